@@ -1,0 +1,112 @@
+"""Typed configuration of :class:`~sb3_corridor.envs.corridor_env.CorridorParallelEnv`."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field, fields
+from typing import Any
+
+from sb3_corridor.envs.reward import RewardConstants, RewardWeights
+from sb3_corridor.sim.backend import BACKENDS
+from sb3_corridor.sim.config import ConfigError, ScenarioConfig
+from sb3_corridor.sim.simulation import CV_MODES
+
+
+@dataclass(frozen=True)
+class EnvConfig:
+    """Everything that defines the environment; validated once at construction.
+
+    :param scenario: road, traffic and EMV description
+    :param reward_weights: weights of the five reward terms
+    :param reward_constants: normalisers of the reward terms
+    :param max_vehicles: padded vehicle rows M in observations (EMV included); fixed so
+        that one policy can be evaluated on denser scenarios than it was trained on
+    :param n_agent_slots: fixed number of agent slots (``None``: the scenario's largest
+        possible number of CVs, at least 1)
+    :param cv_mode: ``"controlled"`` (actions drive CVs) or ``"sumo"`` (CVs drive like HVs;
+        actions are ignored; used by the ``nocontrol`` and ``bluelight`` baselines)
+    :param backend: ``"libsumo"`` (one simulation per process) or ``"traci"``
+    """
+
+    scenario: ScenarioConfig = field(default_factory=ScenarioConfig)
+    reward_weights: RewardWeights = field(default_factory=RewardWeights)
+    reward_constants: RewardConstants = field(default_factory=RewardConstants)
+    max_vehicles: int = 32
+    n_agent_slots: int | None = None
+    cv_mode: str = "controlled"
+    backend: str = "libsumo"
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "reward_weights", RewardWeights.from_any(self.reward_weights))
+        if isinstance(self.scenario, dict):
+            object.__setattr__(self, "scenario", ScenarioConfig(**self.scenario))
+        if self.cv_mode not in CV_MODES:
+            raise ConfigError(f"cv_mode must be one of {CV_MODES}, got {self.cv_mode!r}")
+        if self.backend not in BACKENDS:
+            raise ConfigError(f"backend must be one of {BACKENDS}, got {self.backend!r}")
+        need = self.scenario.vehicles[1] + 1
+        if not isinstance(self.max_vehicles, int) or self.max_vehicles < need:
+            raise ConfigError(
+                f"max_vehicles must be an int >= {need} (vehicles upper bound + the EMV), "
+                f"got {self.max_vehicles!r}"
+            )
+        if self.n_agent_slots is not None:
+            if not isinstance(self.n_agent_slots, int) or self.n_agent_slots < 1:
+                raise ConfigError(
+                    f"n_agent_slots must be None or an int >= 1, got {self.n_agent_slots!r}"
+                )
+            if self.n_agent_slots < self.scenario.max_cvs:
+                raise ConfigError(
+                    f"n_agent_slots must be >= {self.scenario.max_cvs} (the most CVs an "
+                    f"episode can have), got {self.n_agent_slots}"
+                )
+
+    @property
+    def agent_slots(self) -> int:
+        """The number of agent slots actually used (``n_agent_slots`` or derived)."""
+        if self.n_agent_slots is not None:
+            return self.n_agent_slots
+        return max(1, self.scenario.max_cvs)
+
+    @classmethod
+    def from_kwargs(cls, **kwargs: Any) -> EnvConfig:
+        """Build from a flat mapping: scenario fields and env fields side by side.
+
+        ``EnvConfig.from_kwargs(vehicles="9-12", cv_rate=0.67, max_vehicles=32)``
+        """
+        env_names = {f.name for f in fields(cls)}
+        scen_names = ScenarioConfig.field_names()
+        unknown = set(kwargs) - env_names - scen_names
+        if unknown:
+            raise ConfigError(
+                f"unknown environment option(s) {sorted(unknown)}; known: "
+                f"{sorted((env_names - {'scenario'}) | scen_names)}"
+            )
+        scenario = kwargs.pop("scenario", None) or ScenarioConfig()
+        if isinstance(scenario, dict):
+            scenario = ScenarioConfig(**scenario)
+        scen_kw = {k: kwargs.pop(k) for k in list(kwargs) if k in scen_names}
+        if scen_kw:
+            scenario = scenario.replace(**scen_kw)
+        return cls(scenario=scenario, **kwargs)
+
+    def replace(self, **kwargs: Any) -> EnvConfig:
+        """A validated copy with flat changes (scenario or env fields)."""
+        base = {f.name: getattr(self, f.name) for f in fields(self)}
+        if any(k in ScenarioConfig.field_names() for k in kwargs):
+            base["scenario"] = self.scenario.replace(
+                **{k: kwargs.pop(k) for k in list(kwargs) if k in ScenarioConfig.field_names()}
+            )
+        base.update(kwargs)
+        return EnvConfig.from_kwargs(**base)
+
+    def to_dict(self) -> dict[str, Any]:
+        """Flat plain-types dict (scenario fields and env fields side by side)."""
+        out = self.scenario.to_dict()
+        out.update(
+            reward_weights=self.reward_weights.to_dict(),
+            max_vehicles=self.max_vehicles,
+            n_agent_slots=self.n_agent_slots,
+            cv_mode=self.cv_mode,
+            backend=self.backend,
+        )
+        return out

@@ -1,0 +1,182 @@
+"""``CorridorParallelEnv``: the corridor scenario as a PettingZoo ``ParallelEnv``.
+
+Agents are fixed *slots* ``cv_0 .. cv_{K-1}`` (K = ``EnvConfig.agent_slots``) because the
+number of CVs varies between episodes and SuperSuit's vector conversion needs a fixed
+agent set. Slot k holds the episode's k-th CV; a slot without a CV, or whose CV has left
+the network, is *inactive*: zero observation, zero reward, actions ignored (see
+``envs.observation`` for the ``active`` flag). All slots stay in ``agents`` until the
+episode ends, and every slot receives the shared team reward.
+
+Actions: ``Box([-4, -1], [4, 1])`` = [acceleration m/s^2, lane command]; see
+``sim.simulation`` for how they reach SUMO.
+
+An episode terminates when the EMV's front leaves the segment and is truncated at
+``time_limit``. The final ``info`` of every slot carries the episode metrics
+(``envs.metrics``); they are also kept in :attr:`CorridorParallelEnv.last_episode_metrics`.
+"""
+
+from __future__ import annotations
+
+import functools
+from typing import Any
+
+import gymnasium
+import numpy as np
+from pettingzoo import ParallelEnv
+
+from sb3_corridor.envs.config import EnvConfig
+from sb3_corridor.envs.metrics import EpisodeMetrics
+from sb3_corridor.envs.observation import ObservationEncoder
+from sb3_corridor.envs.reward import corridor_blockers, reward_terms, team_reward
+from sb3_corridor.sim.scenario import EpisodeSpec, sample_episode
+from sb3_corridor.sim.simulation import CorridorSimulation, Snapshot
+
+ACCEL_LIMIT = 4.0  # [m/s^2] command range of the acceleration action
+
+
+class CorridorParallelEnv(ParallelEnv):
+    """Connected vehicles opening a corridor for an emergency vehicle, on real SUMO.
+
+    :param config: an :class:`EnvConfig`; keyword arguments (scenario or env fields, flat)
+        override it, e.g. ``CorridorParallelEnv(vehicles="12-18", cv_rate=0.67)``
+    """
+
+    metadata = {"name": "corridor_v0", "render_modes": [], "is_parallelizable": True}
+
+    def __init__(self, config: EnvConfig | None = None, render_mode: str | None = None,
+                 **kwargs: Any) -> None:
+        if render_mode is not None:
+            raise ValueError(f"render_mode must be None (no renderer yet), got {render_mode!r}")
+        base = config or EnvConfig()
+        self.config = base.replace(**kwargs) if kwargs else base
+        self.render_mode = render_mode
+        n = self.config.agent_slots
+        self.possible_agents = [f"cv_{k}" for k in range(n)]
+        self.agents: list[str] = []
+        self._encoder = ObservationEncoder(self.config.scenario, self.config.max_vehicles,
+                                           accel_scale=ACCEL_LIMIT)
+        self._sim: CorridorSimulation | None = None
+        self._rng: np.random.Generator | None = None
+        self._spec: EpisodeSpec | None = None
+        self._state = np.zeros(self._encoder.layout.state_size, dtype=np.float32)
+        self._metrics: EpisodeMetrics | None = None
+        self.last_episode_metrics: dict[str, Any] | None = None
+        low = np.array([-ACCEL_LIMIT, -1.0], dtype=np.float32)
+        self._action_space = gymnasium.spaces.Box(low, -low, dtype=np.float32)
+        size = self._encoder.layout.size
+        self._obs_space = gymnasium.spaces.Box(-np.inf, np.inf, (size,), dtype=np.float32)
+        self.state_space = gymnasium.spaces.Box(
+            -np.inf, np.inf, (self._encoder.layout.state_size,), dtype=np.float32
+        )
+
+    # --------------------------------------------------------------- spaces
+    @functools.lru_cache(maxsize=None)  # noqa: B019 - spaces are per-env constants
+    def observation_space(self, agent: str) -> gymnasium.spaces.Box:
+        return self._obs_space
+
+    @functools.lru_cache(maxsize=None)  # noqa: B019
+    def action_space(self, agent: str) -> gymnasium.spaces.Box:
+        return self._action_space
+
+    @property
+    def layout(self):  # noqa: ANN201
+        """The :class:`~sb3_corridor.envs.observation.ObservationLayout` of observations."""
+        return self._encoder.layout
+
+    @property
+    def simulation(self) -> CorridorSimulation | None:
+        """The owned simulation (``None`` before the first reset)."""
+        return self._sim
+
+    @property
+    def episode_spec(self) -> EpisodeSpec | None:
+        """Initial conditions of the current episode."""
+        return self._spec
+
+    # --------------------------------------------------------------- API
+    def reset(self, seed: int | None = None,
+              options: dict[str, Any] | None = None) -> tuple[dict, dict]:
+        """Sample a new episode (``seed`` reseeds the episode generator) and insert it."""
+        if seed is not None or self._rng is None:
+            self._rng = np.random.default_rng(seed)
+        self._spec = sample_episode(self.config.scenario, self._rng)
+        sumo_seed = int(self._rng.integers(0, 2**31 - 1))
+        if self._sim is None:
+            self._sim = CorridorSimulation(self.config.scenario, backend=self.config.backend,
+                                           cv_mode=self.config.cv_mode)
+        snap = self._sim.reset(self._spec, sumo_seed)
+        self._metrics = EpisodeMetrics(self.config.scenario.road_length,
+                                       self.config.scenario.emv_speed,
+                                       self.config.reward_constants.normal_speed)
+        self._metrics.start(snap)
+        self.last_episode_metrics = None
+        self.agents = list(self.possible_agents)
+        obs = self._observe(snap)
+        return obs, {a: {} for a in self.agents}
+
+    def step(self, actions: dict[str, np.ndarray]) -> tuple[dict, dict, dict, dict, dict]:
+        """Apply the slots' actions, advance SUMO by one step, return the PettingZoo 5-tuple."""
+        if not self.agents:
+            raise RuntimeError("step() called on a finished episode; call reset() first")
+        sim = self._sim
+        rows = sim.cv_rows
+        k = len(rows)
+        accel = np.zeros(k)
+        lane = np.zeros(k)
+        for i in range(k):
+            act = actions.get(self.possible_agents[i])
+            if act is not None:
+                accel[i], lane[i] = act[0], act[1]
+        snap = sim.step(accel, lane)
+        cfg = self.config
+        blockers = corridor_blockers(snap, cfg.scenario, cfg.reward_constants.corridor_length)
+        terms = reward_terms(snap, cfg.scenario, rows, cfg.reward_constants, blockers)
+        reward = team_reward(terms, cfg.reward_weights)
+        self._metrics.update(snap, rows, bool(blockers.any()))
+        terminated = bool(snap.x[0] >= cfg.scenario.road_length or not snap.present[0])
+        truncated = (not terminated) and snap.time >= cfg.scenario.time_limit - 1e-9
+        active = self._active(snap)
+        obs = self._observe(snap, active)
+        agents = self.possible_agents
+        rewards = {a: (reward if active[i] else 0.0) for i, a in enumerate(agents)}
+        infos = {
+            a: {"reward_terms": terms, "active": bool(active[i])} for i, a in enumerate(agents)
+        }
+        if terminated or truncated:
+            self.last_episode_metrics = self._metrics.summary(snap.time)
+            for a in agents:
+                infos[a].update(self.last_episode_metrics)
+            self.agents = []
+        terms_d = dict.fromkeys(agents, terminated)
+        truncs_d = dict.fromkeys(agents, truncated)
+        return obs, rewards, terms_d, truncs_d, infos
+
+    def state(self) -> np.ndarray:
+        """Global state: padded node features ‖ raw quantities ‖ mask (see ``observation``)."""
+        return self._state.copy()
+
+    def render(self) -> None:
+        """No renderer yet (plots come from saved runs)."""
+        return None
+
+    def close(self) -> None:
+        """Stop SUMO; the env can be reset again afterwards (SUMO restarts)."""
+        if self._sim is not None:
+            self._sim.close()
+            self._sim = None
+        self.agents = []
+
+    # --------------------------------------------------------------- helpers
+    def _active(self, snap: Snapshot) -> np.ndarray:
+        rows = self._sim.cv_rows
+        active = np.zeros(len(self.possible_agents), dtype=bool)
+        active[: len(rows)] = snap.present[rows]
+        return active
+
+    def _observe(self, snap: Snapshot, active: np.ndarray | None = None) -> dict[str, np.ndarray]:
+        if active is None:
+            active = self._active(snap)
+        rows = self._sim.cv_rows
+        obs, self._state = self._encoder.encode(snap, rows, active[: len(rows)],
+                                                len(self.possible_agents))
+        return {a: obs[i] for i, a in enumerate(self.possible_agents)}

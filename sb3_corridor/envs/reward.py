@@ -1,0 +1,120 @@
+"""The paper's five-term team reward (Sec. III-D) and the corridor zone it relies on.
+
+r_t = sum_k w_k r_k with, per step:
+
+* ``emv_progress``       r1 = v_EMV / v_EMV_max                           (in [0, 1])
+* ``corridor_clearance`` r2 = 1 - min(N_block, N_max) / N_max, N_max = 5  (in [0, 1])
+* ``collision``          r3 = -10 if SUMO reported a collision this step, else 0
+* ``traffic_efficiency`` r4 = mean CV speed / v_normal, v_normal = 4.5 m/s (0 without CVs)
+* ``smoothness``         r5 = -0.1 * mean |a_CV|                           (0 without CVs)
+
+Weights default to the paper's [5, 2, 1, 0.5, 0.2]; every raw term is reported in
+``info["reward_terms"]``.
+
+The *corridor zone* is the stretch of the EMV's current lane from its front bumper to
+``corridor_length`` (50 m) ahead, cut at the segment end; a background vehicle blocks it
+when its front is ahead of the EMV's front and its rear is inside the stretch.
+"""
+
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass, fields
+from typing import Any
+
+import numpy as np
+
+from sb3_corridor.sim.config import ConfigError, ScenarioConfig
+from sb3_corridor.sim.simulation import Snapshot
+
+TERMS = ("emv_progress", "corridor_clearance", "collision", "traffic_efficiency", "smoothness")
+
+
+@dataclass(frozen=True)
+class RewardWeights:
+    """Weight of each named reward term (paper default [5, 2, 1, 0.5, 0.2])."""
+
+    emv_progress: float = 5.0
+    corridor_clearance: float = 2.0
+    collision: float = 1.0
+    traffic_efficiency: float = 0.5
+    smoothness: float = 0.2
+
+    @classmethod
+    def from_any(cls, value: Any) -> RewardWeights:
+        """Build from ``None``, a ``RewardWeights``, a dict of term names or a 5-sequence."""
+        if value is None:
+            return cls()
+        if isinstance(value, cls):
+            return value
+        if isinstance(value, dict):
+            unknown = set(value) - set(TERMS)
+            if unknown:
+                raise ConfigError(f"reward_weights: unknown term(s) {sorted(unknown)}; "
+                                  f"known: {list(TERMS)}")
+            return cls(**{k: float(v) for k, v in value.items()})
+        try:
+            values = [float(v) for v in value]
+        except (TypeError, ValueError):
+            raise ConfigError(f"reward_weights: expected 5 numbers or a dict, got {value!r}")
+        if len(values) != len(TERMS):
+            raise ConfigError(f"reward_weights: expected {len(TERMS)} weights {list(TERMS)}, "
+                              f"got {len(values)}")
+        return cls(*values)
+
+    def as_array(self) -> np.ndarray:
+        return np.array([getattr(self, f.name) for f in fields(self)])
+
+    def to_dict(self) -> dict[str, float]:
+        return asdict(self)
+
+
+@dataclass(frozen=True)
+class RewardConstants:
+    """Normalisers of the reward terms (paper values)."""
+
+    corridor_length: float = 50.0  # [m] corridor zone ahead of the EMV
+    corridor_capacity: int = 5  # N_max
+    collision_penalty: float = -10.0
+    normal_speed: float = 4.5  # [m/s] v_normal
+    smoothness_scale: float = 0.1
+
+
+def corridor_blockers(snap: Snapshot, scenario: ScenarioConfig,
+                      corridor_length: float) -> np.ndarray:
+    """Bool mask of background vehicles inside the corridor zone ahead of the EMV."""
+    x_emv = snap.x[0]
+    end = min(x_emv + corridor_length, scenario.road_length)
+    rear = snap.x - snap.length
+    block = (
+        snap.present
+        & ~snap.is_emv
+        & (snap.lane == snap.lane[0])
+        & (snap.x > x_emv)
+        & (rear < end)
+    )
+    return block
+
+
+def reward_terms(snap: Snapshot, scenario: ScenarioConfig, cv_rows: np.ndarray,
+                 consts: RewardConstants, blockers: np.ndarray) -> dict[str, float]:
+    """The five raw reward terms for the state after one step."""
+    cvs = cv_rows[snap.present[cv_rows]]
+    n_block = int(blockers.sum())
+    if len(cvs):
+        efficiency = float(snap.speed[cvs].mean()) / consts.normal_speed
+        smooth = -consts.smoothness_scale * float(np.abs(snap.accel[cvs]).mean())
+    else:
+        efficiency = smooth = 0.0
+    return {
+        "emv_progress": float(snap.speed[0]) / scenario.emv_speed,
+        "corridor_clearance": 1.0 - min(n_block, consts.corridor_capacity)
+        / consts.corridor_capacity,
+        "collision": consts.collision_penalty if snap.collisions else 0.0,
+        "traffic_efficiency": efficiency,
+        "smoothness": smooth,
+    }
+
+
+def team_reward(terms: dict[str, float], weights: RewardWeights) -> float:
+    """Weighted sum of the named terms."""
+    return float(sum(getattr(weights, name) * terms[name] for name in TERMS))

@@ -1,0 +1,104 @@
+"""Sample the initial state of one episode (paper Appendix B). Pure NumPy, no SUMO.
+
+* N background vehicles evenly spaced along the segment (slot centres ``(k + 0.5) L / N``)
+  plus N(0, ``position_noise``) noise; lanes uniform.
+* Speeds N(4.5, 1) truncated to [2, 7] m/s; lengths N(4.5, 1) truncated to [2, 8] m
+  (truncation by resampling, i.e. a true truncated normal).
+* Overlaps are resolved per lane so that every bumper-to-bumper gap is at least
+  ``min_gap``: a forward sweep pushes vehicles ahead, then a backward sweep pulls them
+  back inside the segment. ``ScenarioConfig.capacity`` guarantees a feasible packing.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from sb3_corridor.sim.config import ScenarioConfig
+
+
+@dataclass(frozen=True)
+class EpisodeSpec:
+    """Initial conditions of one episode; arrays are indexed by background vehicle.
+
+    ``front`` is the front-bumper position in metres from the segment start.
+    """
+
+    front: np.ndarray  # [m] float, shape (N,)
+    lane: np.ndarray  # int, shape (N,)
+    speed: np.ndarray  # [m/s] initial and desired speed
+    length: np.ndarray  # [m]
+    is_cv: np.ndarray  # bool
+    emv_lane: int
+    cv_rate: float  # the rho drawn for this episode
+
+    @property
+    def n_vehicles(self) -> int:
+        """Number of background vehicles."""
+        return int(self.front.shape[0])
+
+    @property
+    def n_cvs(self) -> int:
+        """Number of connected vehicles."""
+        return int(self.is_cv.sum())
+
+
+def truncated_normal(
+    rng: np.random.Generator, mean: float, std: float, lo: float, hi: float, size: int
+) -> np.ndarray:
+    """Draw ``size`` samples of N(mean, std) restricted to [lo, hi] by rejection."""
+    if std == 0.0 or lo == hi:
+        return np.full(size, float(np.clip(mean, lo, hi)))
+    out = rng.normal(mean, std, size)
+    bad = (out < lo) | (out > hi)
+    for _ in range(1000):
+        if not bad.any():
+            return out
+        out[bad] = rng.normal(mean, std, int(bad.sum()))
+        bad = (out < lo) | (out > hi)
+    # the window holds almost no mass: fall back to clipping rather than looping forever
+    return np.clip(out, lo, hi)
+
+
+def resolve_overlaps(
+    front: np.ndarray, lane: np.ndarray, length: np.ndarray, road_length: float, min_gap: float
+) -> np.ndarray:
+    """Shift front positions so vehicles in one lane keep ``min_gap`` and stay on the road.
+
+    Vehicles keep their order within a lane. Assumes the lane's vehicles fit, i.e.
+    ``sum(length) + (n - 1) * min_gap <= road_length``.
+    """
+    front = front.astype(float).copy()
+    for ln in np.unique(lane):
+        idx = np.flatnonzero(lane == ln)
+        idx = idx[np.argsort(front[idx], kind="stable")]
+        pos = front[idx]
+        lens = length[idx]
+        pos[0] = max(pos[0], lens[0])  # rear bumper not before the segment start
+        for k in range(1, len(idx)):
+            pos[k] = max(pos[k], pos[k - 1] + min_gap + lens[k])
+        pos[-1] = min(pos[-1], road_length)
+        for k in range(len(idx) - 2, -1, -1):
+            pos[k] = min(pos[k], pos[k + 1] - lens[k + 1] - min_gap)
+        front[idx] = pos
+    return front
+
+
+def sample_episode(cfg: ScenarioConfig, rng: np.random.Generator) -> EpisodeSpec:
+    """Draw one episode's initial conditions from ``cfg`` with ``rng``."""
+    n = int(rng.integers(cfg.vehicles[0], cfg.vehicles[1] + 1))
+    rho = float(rng.uniform(*cfg.cv_rate)) if cfg.cv_rate[0] < cfg.cv_rate[1] else cfg.cv_rate[0]
+    emv_lane = int(rng.integers(cfg.lanes)) if cfg.emv_lane is None else cfg.emv_lane
+    base = (np.arange(n) + 0.5) * cfg.road_length / max(n, 1)
+    front = base + rng.normal(0.0, cfg.position_noise, n) if cfg.position_noise else base
+    lane = rng.integers(cfg.lanes, size=n)
+    speed = truncated_normal(rng, cfg.speed_mean, cfg.speed_std, *cfg.speed_range, n)
+    length = truncated_normal(rng, cfg.length_mean, cfg.length_std, *cfg.length_range, n)
+    front = resolve_overlaps(np.clip(front, 0.0, cfg.road_length), lane, length,
+                             cfg.road_length, cfg.min_gap)
+    is_cv = np.zeros(n, dtype=bool)
+    n_cv = min(n, round(rho * n))
+    is_cv[rng.choice(n, size=n_cv, replace=False)] = True
+    return EpisodeSpec(front=front, lane=lane.astype(int), speed=speed, length=length,
+                       is_cv=is_cv, emv_lane=emv_lane, cv_rate=rho)

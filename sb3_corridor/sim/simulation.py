@@ -1,0 +1,333 @@
+"""``CorridorSimulation``: the one object that owns a SUMO simulation.
+
+It builds the network, starts SUMO once, and on every episode *reloads* it
+(``simulation.load``, a few ms, no process restart) with a fresh ``--seed``, inserts
+every vehicle of an :class:`~sb3_corridor.sim.scenario.EpisodeSpec` before the episode
+clock starts, applies CV commands and reads the state through subscriptions.
+
+Vehicle indexing used everywhere downstream: index 0 is the EMV, indices 1..N are the
+background vehicles in :class:`EpisodeSpec` order.
+
+Control of connected vehicles (``cv_mode="controlled"``):
+
+* acceleration command ``a`` in [-4, 4] m/s^2 -> ``vehicle.setSpeed(v + a * dt)``, the
+  target clipped to [0, the vehicle's own max speed]. SUMO's speed mode stays at its
+  default (31: safe speed, max accel / decel, right of way all enforced), so a command
+  can slow a vehicle or make it follow its leader but never makes it crash or exceed
+  its cap. The explicit clip also guards against speed modes that disregard maxSpeed.
+* lane command ``l`` in [-1, 1]: ``|l| > 0.5`` requests a change one lane left (l > 0,
+  towards higher SUMO lane indices) or right, with lane-change mode 512 (no autonomous
+  changes, TraCI requests still checked for safety by SUMO).
+
+With ``cv_mode="sumo"`` CVs are left to SUMO exactly like human-driven vehicles.
+"""
+
+from __future__ import annotations
+
+import math
+import warnings
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from sb3_corridor.sim.backend import (
+    SumoConnection,
+    SumoError,
+    start_sumo,
+    traci_constants,
+    traci_errors,
+)
+from sb3_corridor.sim.config import ScenarioConfig
+from sb3_corridor.sim.network import (
+    DOWNSTREAM_EDGE,
+    SEGMENT_EDGE,
+    UPSTREAM_EDGE,
+    build_network,
+)
+from sb3_corridor.sim.scenario import EpisodeSpec
+
+EMV_ID = "emv"
+CV_MODES = ("controlled", "sumo")
+LANE_CHANGE_MODE_TRACI_ONLY = 512  # no autonomous changes; TraCI requests safety-checked
+LANE_COMMAND_THRESHOLD = 0.5
+
+
+class CollisionWarning(UserWarning):
+    """SUMO reported a collision (``collision.action=warn``: vehicles are not teleported)."""
+
+
+@dataclass
+class Snapshot:
+    """State of every vehicle after a step; arrays have shape (N + 1,), index 0 = EMV.
+
+    Vehicles that already left the network have ``present == False`` and hold their
+    last known values.
+    """
+
+    time: float  # [s] since the episode started (all vehicles inserted)
+    x: np.ndarray  # [m] front bumper, longitudinal, 0 = segment start
+    y: np.ndarray  # [m] lateral position of the centre from the road's right edge
+    speed: np.ndarray  # [m/s]
+    accel: np.ndarray  # [m/s^2]
+    lane: np.ndarray  # int lane index, 0 = rightmost
+    length: np.ndarray  # [m]
+    max_speed: np.ndarray  # [m/s] each vehicle's own cap
+    present: np.ndarray  # bool
+    is_cv: np.ndarray  # bool
+    is_emv: np.ndarray  # bool
+    collisions: list[tuple[str, str]] = field(default_factory=list)
+
+
+class CorridorSimulation:
+    """Owns one SUMO simulation of the corridor scenario.
+
+    :param config: scenario description (validated)
+    :param backend: ``"libsumo"`` (one per process) or ``"traci"``
+    :param cv_mode: ``"controlled"`` (CVs obey commands) or ``"sumo"`` (CVs drive like HVs)
+    """
+
+    def __init__(
+        self, config: ScenarioConfig, backend: str = "libsumo", cv_mode: str = "controlled"
+    ) -> None:
+        if cv_mode not in CV_MODES:
+            raise ValueError(f"cv_mode must be one of {CV_MODES}, got {cv_mode!r}")
+        self.config = config
+        self.backend = backend
+        self.cv_mode = cv_mode
+        self._conn: SumoConnection | None = None
+        self._net = str(build_network(config))
+        self._tc = traci_constants()
+        self._errors = traci_errors()
+        self._vars = (
+            self._tc.VAR_POSITION,
+            self._tc.VAR_SPEED,
+            self._tc.VAR_ACCELERATION,
+            self._tc.VAR_LANE_INDEX,
+        )
+        self._spec: EpisodeSpec | None = None
+        self._ids: list[str] = []
+        self._cv_rows: np.ndarray = np.zeros(0, dtype=int)
+        self._t0 = 0.0
+        self._snap: Snapshot | None = None
+
+    # ------------------------------------------------------------------ lifecycle
+    @property
+    def api(self):  # noqa: ANN201 - libsumo module or traci.Connection
+        """The TraCI domain API of the running simulation."""
+        if self._conn is None:
+            raise SumoError("the simulation is not running; call reset() first")
+        return self._conn.api
+
+    @property
+    def connection(self) -> SumoConnection | None:
+        """The running SUMO connection (``None`` before the first reset or after close)."""
+        return self._conn
+
+    def sumo_args(self, seed: int) -> list[str]:
+        """SUMO command-line options for one episode (without the binary)."""
+        cfg = self.config
+        args = [
+            "--net-file", self._net,
+            "--step-length", str(cfg.step_length),
+            "--begin", "0",
+            "--seed", str(int(seed)),
+            "--no-step-log", "true",
+            "--duration-log.disable", "true",
+            "--no-warnings", "true",
+            "--collision.action", "warn",  # keep colliding vehicles in place, never teleport
+            "--collision.mingap-factor", "0",  # a collision is a physical overlap
+            "--collision.check-junctions", "true",
+            "--time-to-teleport", "-1",  # no silent jam teleports either
+            # Our sampler already guarantees non-overlapping positions; without this SUMO
+            # delays a vehicle whose sampled speed is "unsafe" and inserts it lazily.
+            "--insertion-checks", "none",
+        ]
+        if cfg.bluelight:
+            args += [
+                "--lateral-resolution", str(cfg.lateral_resolution),
+                "--device.bluelight.explicit", EMV_ID,
+                "--device.bluelight.reactiondist", str(cfg.bluelight_reactiondist),
+            ]
+        return args + list(cfg.sumo_args)
+
+    def close(self) -> None:
+        """Stop SUMO (idempotent)."""
+        if self._conn is not None:
+            self._conn.close()
+            self._conn = None
+
+    # ------------------------------------------------------------------ episode
+    def reset(self, spec: EpisodeSpec, seed: int) -> Snapshot:
+        """Start a new episode with initial conditions ``spec``; SUMO RNG seeded by ``seed``."""
+        args = self.sumo_args(seed)
+        try:
+            if self._conn is None:
+                self._conn = start_sumo(args, self.backend)
+            else:
+                self._conn.api.simulation.load(args)
+            self._insert(spec)
+        except self._errors as err:
+            self._die()
+            raise SumoError(f"SUMO failed while resetting the episode: {err}") from err
+        return self._snap  # type: ignore[return-value]
+
+    def _insert(self, spec: EpisodeSpec) -> None:
+        cfg, api = self.config, self.api
+        self._spec = spec
+        api.route.add("r_bg", [SEGMENT_EDGE, DOWNSTREAM_EDGE])
+        api.route.add("r_emv", [UPSTREAM_EDGE, SEGMENT_EDGE, DOWNSTREAM_EDGE])
+        vt = api.vehicletype
+        vt.copy("DEFAULT_VEHTYPE", "hv")
+        vt.setMaxSpeed("hv", cfg.speed_limit)
+        vt.setImperfection("hv", cfg.hv_sigma)
+        vt.setMinGap("hv", cfg.min_gap)
+        vt.copy("hv", "cv")
+        vt.setAccel("cv", cfg.cv_accel)
+        vt.setDecel("cv", cfg.cv_decel)
+        vt.setColor("cv", (0, 120, 255, 255))
+        vt.copy("DEFAULT_VEHTYPE", "emv")
+        vt.setVehicleClass("emv", "emergency")
+        vt.setShapeClass("emv", "emergency")
+        vt.setMaxSpeed("emv", cfg.emv_speed)
+        vt.setLength("emv", cfg.emv_length)
+        vt.setWidth("emv", cfg.emv_width)
+        vt.setMinGap("emv", cfg.min_gap)
+        vt.setImperfection("emv", 0.0)
+        vt.setColor("emv", (255, 0, 0, 255))
+        veh = api.vehicle
+        emv_pos = cfg.upstream_length + cfg.emv_depart_pos  # position on the upstream edge
+        veh.add(EMV_ID, "r_emv", typeID="emv", depart="now", departLane=str(spec.emv_lane),
+                departPos=f"{emv_pos:.3f}", departSpeed=f"{cfg.emv_depart_speed:.3f}")
+        veh.setSpeedFactor(EMV_ID, cfg.emv_speed / cfg.speed_limit)
+        ids = [EMV_ID]
+        for k in range(spec.n_vehicles):
+            vid = f"v{k}"
+            veh.add(vid, "r_bg", typeID="cv" if spec.is_cv[k] else "hv", depart="now",
+                    departLane=str(int(spec.lane[k])), departPos=f"{spec.front[k]:.3f}",
+                    departSpeed=f"{spec.speed[k]:.3f}")
+            veh.setLength(vid, float(spec.length[k]))
+            # desired speed = sampled initial speed (see ScenarioConfig docstring)
+            veh.setSpeedFactor(vid, float(spec.speed[k]) / cfg.speed_limit)
+            ids.append(vid)
+        self._ids = ids
+        n = len(ids)
+        api.simulation.step()
+        missing = set(ids) - set(veh.getIDList())
+        if missing:
+            raise SumoError(f"SUMO did not insert vehicles {sorted(missing)} at t=0")
+        for vid in ids:
+            veh.subscribe(vid, self._vars)
+        self._cv_rows = 1 + np.flatnonzero(spec.is_cv)
+        if self.cv_mode == "controlled":
+            for row in self._cv_rows:
+                veh.setLaneChangeMode(ids[row], LANE_CHANGE_MODE_TRACI_ONLY)
+        self._t0 = api.simulation.getTime()
+        length = np.concatenate([[cfg.emv_length], spec.length])
+        max_speed = np.concatenate([[cfg.emv_speed], np.full(spec.n_vehicles, cfg.speed_limit)])
+        is_emv = np.zeros(n, dtype=bool)
+        is_emv[0] = True
+        self._snap = Snapshot(
+            time=0.0, x=np.zeros(n), y=np.zeros(n), speed=np.zeros(n), accel=np.zeros(n),
+            lane=np.zeros(n, dtype=int), length=length, max_speed=max_speed,
+            present=np.ones(n, dtype=bool), is_cv=np.concatenate([[False], spec.is_cv]),
+            is_emv=is_emv,
+        )
+        self._read_state()
+
+    def _read_state(self) -> None:
+        """Refresh the snapshot from this step's subscription results (one API call)."""
+        snap = self._snap
+        results = self.api.vehicle.getAllSubscriptionResults()
+        pos_v, spd_v, acc_v, lane_v = self._vars
+        y_off = self.config.lanes * self.config.lane_width  # lane 0's right edge is at -y_off
+        x, y, speed, accel, lane, present = (
+            snap.x, snap.y, snap.speed, snap.accel, snap.lane, snap.present
+        )
+        for row, vid in enumerate(self._ids):
+            res = results.get(vid)
+            if res is None:
+                present[row] = False
+                continue
+            px, py = res[pos_v]
+            x[row] = px
+            y[row] = py + y_off
+            speed[row] = res[spd_v]
+            accel[row] = res[acc_v]
+            lane[row] = res[lane_v]
+        snap.time = self.api.simulation.getTime() - self._t0
+        collisions = self.api.simulation.getCollisions()
+        snap.collisions = [(c.collider, c.victim) for c in collisions]
+        for collider, victim in snap.collisions:
+            warnings.warn(f"collision at t={snap.time:.1f}s: {collider} hit {victim}",
+                          CollisionWarning, stacklevel=3)
+
+    @property
+    def cv_rows(self) -> np.ndarray:
+        """Snapshot rows of this episode's CVs, in agent-slot order."""
+        return self._cv_rows
+
+    @property
+    def snapshot(self) -> Snapshot:
+        """The state after the last reset / step."""
+        if self._snap is None:
+            raise SumoError("no episode is running; call reset() first")
+        return self._snap
+
+    def step(self, accel: np.ndarray | None = None, lane_cmd: np.ndarray | None = None,
+             active: np.ndarray | None = None) -> Snapshot:
+        """Apply CV commands (one row per CV, see ``cv_rows``) and advance one step.
+
+        :param accel: [m/s^2] acceleration commands, clipped to [-cv_decel, cv_accel]
+        :param lane_cmd: lane commands in [-1, 1]
+        :param active: bool mask of CVs whose command is applied (default: all present)
+        """
+        snap = self.snapshot
+        try:
+            if self.cv_mode == "controlled" and accel is not None and len(self._cv_rows):
+                self._apply(snap, accel, lane_cmd, active)
+            self.api.simulation.step()
+            self._read_state()
+        except self._errors as err:
+            self._die()
+            raise SumoError(
+                f"SUMO died during the episode at t={snap.time:.1f}s ({err}); "
+                "call reset() to start a fresh simulation"
+            ) from err
+        return snap
+
+    def _apply(self, snap: Snapshot, accel: np.ndarray, lane_cmd: np.ndarray | None,
+               active: np.ndarray | None) -> None:
+        cfg = self.config
+        rows = self._cv_rows
+        ok = snap.present[rows] if active is None else snap.present[rows] & active
+        acc = np.clip(np.nan_to_num(np.asarray(accel, dtype=float)), -cfg.cv_decel,
+                      cfg.cv_accel)
+        target = np.clip(snap.speed[rows] + acc * cfg.step_length, 0.0, snap.max_speed[rows])
+        veh = self.api.vehicle
+        ids = self._ids
+        for k in np.flatnonzero(ok):
+            veh.setSpeed(ids[rows[k]], float(target[k]))
+        if lane_cmd is None:
+            return
+        lane_cmd = np.nan_to_num(np.asarray(lane_cmd, dtype=float))
+        want = np.where(lane_cmd > LANE_COMMAND_THRESHOLD, 1,
+                        np.where(lane_cmd < -LANE_COMMAND_THRESHOLD, -1, 0))
+        for k in np.flatnonzero(ok & (want != 0)):
+            row = rows[k]
+            target_lane = int(snap.lane[row]) + int(want[k])
+            if 0 <= target_lane < cfg.lanes:
+                veh.changeLane(ids[row], target_lane, cfg.step_length)
+
+    def _die(self) -> None:
+        """Forget a SUMO that failed so the next reset starts a fresh one."""
+        conn, self._conn, self._snap = self._conn, None, None
+        if conn is not None:
+            conn.close()
+
+
+def interpolate_crossing(t0: float, x0: float, t1: float, x1: float, line: float) -> float:
+    """Time at which a front bumper moving from ``x0`` (t0) to ``x1`` (t1) passes ``line``."""
+    if x1 == x0:
+        return t1
+    frac = (line - x0) / (x1 - x0)
+    return t0 + (t1 - t0) * min(max(frac, 0.0), 1.0) if math.isfinite(frac) else t1
