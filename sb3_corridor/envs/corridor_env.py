@@ -32,6 +32,7 @@ from sb3_corridor.sim.scenario import EpisodeSpec, sample_episode
 from sb3_corridor.sim.simulation import CorridorSimulation, Snapshot
 
 ACCEL_LIMIT = 4.0  # [m/s^2] command range of the acceleration action
+_NO_ACTION = (np.nan, np.nan)
 
 
 class CorridorParallelEnv(ParallelEnv):
@@ -121,13 +122,12 @@ class CorridorParallelEnv(ParallelEnv):
         sim = self._sim
         rows = sim.cv_rows
         k = len(rows)
-        accel = np.zeros(k)
-        lane = np.zeros(k)
-        for i in range(k):
-            act = actions.get(self.possible_agents[i])
-            if act is not None:
-                accel[i], lane[i] = act[0], act[1]
-        snap = sim.step(accel, lane)
+        if k:  # a missing action means "no command" (NaN is ignored downstream)
+            cmd = np.array([actions.get(a, _NO_ACTION) for a in self.possible_agents[:k]],
+                           dtype=float).reshape(k, 2)
+            snap = sim.step(cmd[:, 0], cmd[:, 1])
+        else:
+            snap = sim.step()
         cfg = self.config
         blockers = corridor_blockers(snap, cfg.scenario, cfg.reward_constants.corridor_length)
         terms = reward_terms(snap, cfg.scenario, rows, cfg.reward_constants, blockers)

@@ -13,7 +13,7 @@ field          size       meaning
 ``ego_index``  1          row of the ego vehicle in the padded arrays below (float).
 ``local``      19         the paper's local observation o_i (Sec. III-A), normalised:
                           [dx_EMV/L, dv_EMV/v_lim, dlane_EMV,            (EMV relative to ego)
-                          x/L, v/v_lim, lane/max(lanes-1, 1), a/a_scale,  (ego)
+                          x/L, v/v_lim, lane/lanes, a/a_scale,            (ego)
                           4 x (gap/d_nb, dv/v_lim, exists)]               (neighbours)
                           neighbours: front and back in the ego lane, nearest front and back
                           in an adjacent lane; gap is bumper to bumper; a missing neighbour is
@@ -43,6 +43,7 @@ NODE_FEATURES = 8
 RAW_FEATURES = 5
 LOCAL_FEATURES = 19
 RAW_X, RAW_Y, RAW_V, RAW_LANE, RAW_LENGTH = range(RAW_FEATURES)
+_EGO_COLUMNS = np.array([0, 2, 4, 3])  # node columns x/L, v/v_lim, lane/lanes, a/a_scale
 
 
 @dataclass(frozen=True)
@@ -120,71 +121,74 @@ class ObservationEncoder:
         self.layout = ObservationLayout(max_vehicles)
         self.accel_scale = accel_scale
         self.neighbour_range = neighbour_range
+        self._arange = np.arange(max_vehicles)
+        # EMV-relative features: dx/L and dv/v_lim come from node columns directly; the lane
+        # difference is in lanes, so undo the node's 1/lanes normalisation.
+        self._emv_rel_scale = np.array([1.0, 1.0, scenario.lanes], dtype=np.float32)
 
     def shared(self, snap: Snapshot) -> np.ndarray:
-        """The global state vector ``nodes ‖ raw ‖ mask`` (float32)."""
+        """The global state vector ``nodes ‖ raw ‖ mask`` (float32, a new array)."""
         cfg, m = self.scenario, self.layout.max_vehicles
         n = snap.x.shape[0]
+        state = np.zeros(self.layout.state_size, dtype=np.float32)
+        nodes = state[: m * NODE_FEATURES].reshape(m, NODE_FEATURES)[:n]
+        raw = state[m * NODE_FEATURES : m * (NODE_FEATURES + RAW_FEATURES)].reshape(
+            m, RAW_FEATURES
+        )[:n]
         pres = snap.present
-        nodes = np.zeros((m, NODE_FEATURES), dtype=np.float32)
-        raw = np.zeros((m, RAW_FEATURES), dtype=np.float32)
-        mask = np.zeros(m, dtype=np.float32)
-        d_emv = np.hypot(snap.x - snap.x[0], snap.y - snap.y[0])
-        nodes[:n] = np.stack(
-            [
-                snap.x / cfg.road_length,
-                snap.y / cfg.lane_width,
-                snap.speed / cfg.speed_limit,
-                snap.accel / self.accel_scale,
-                snap.lane / cfg.lanes,
-                snap.is_cv,
-                snap.is_emv,
-                d_emv / cfg.road_length,
-            ],
-            axis=1,
-        ) * pres[:, None]
-        raw[:n] = np.stack([snap.x, snap.y, snap.speed, snap.lane, snap.length], axis=1) * pres[
-            :, None
-        ]
-        mask[:n] = pres
-        return np.concatenate([nodes.ravel(), raw.ravel(), mask])
+        nodes[:, 0] = snap.x / cfg.road_length
+        nodes[:, 1] = snap.y / cfg.lane_width
+        nodes[:, 2] = snap.speed / cfg.speed_limit
+        nodes[:, 3] = snap.accel / self.accel_scale
+        nodes[:, 4] = snap.lane / cfg.lanes
+        nodes[:, 5] = snap.is_cv
+        nodes[:, 6] = snap.is_emv
+        nodes[:, 7] = np.hypot(snap.x - snap.x[0], snap.y - snap.y[0]) / cfg.road_length
+        raw[:, RAW_X] = snap.x
+        raw[:, RAW_Y] = snap.y
+        raw[:, RAW_V] = snap.speed
+        raw[:, RAW_LANE] = snap.lane
+        raw[:, RAW_LENGTH] = snap.length
+        if not pres.all():  # vehicles that left the network become padding
+            nodes[~pres] = 0.0
+            raw[~pres] = 0.0
+        state[m * (NODE_FEATURES + RAW_FEATURES) :][:n] = pres
+        return state
 
-    def local(self, snap: Snapshot, rows: np.ndarray) -> np.ndarray:
-        """The 19-d local observations of the vehicles at snapshot ``rows``: (len(rows), 19)."""
-        cfg = self.scenario
+    def local(self, snap: Snapshot, rows: np.ndarray, state: np.ndarray) -> np.ndarray:
+        """The 19-d local observations of the vehicles at snapshot ``rows``: (len(rows), 19).
+
+        ``state`` is :meth:`shared` of the same snapshot (its node features are reused).
+        """
+        cfg, m = self.scenario, self.layout.max_vehicles
         k = len(rows)
-        out = np.zeros((k, LOCAL_FEATURES), dtype=np.float32)
+        out = np.empty((k, LOCAL_FEATURES), dtype=np.float32)
         if k == 0:
             return out
+        nodes = state[: m * NODE_FEATURES].reshape(m, NODE_FEATURES)
+        # ego [x/L, v/v_lim, lane/lanes, a/a_scale] and EMV - ego in the same units
+        ego = nodes[rows][:, _EGO_COLUMNS]
+        out[:, 3:7] = ego
+        out[:, 0:3] = (nodes[0, _EGO_COLUMNS[:3]] - ego[:, :3]) * self._emv_rel_scale
+        # All four neighbour searches at once: candidates (4, k, n) -> argmin over n.
         x, v, lane, length = snap.x, snap.speed, snap.lane, snap.length
-        xi, vi, li = x[rows, None], v[rows, None], lane[rows, None]
-        out[:, 0] = (x[0] - x[rows]) / cfg.road_length
-        out[:, 1] = (v[0] - v[rows]) / cfg.speed_limit
-        out[:, 2] = lane[0] - lane[rows]
-        out[:, 3] = x[rows] / cfg.road_length
-        out[:, 4] = v[rows] / cfg.speed_limit
-        out[:, 5] = lane[rows] / max(cfg.lanes - 1, 1)
-        out[:, 6] = snap.accel[rows] / self.accel_scale
-        # bumper gaps to every other present vehicle: (k, n)
-        other = snap.present[None, :] & (np.arange(x.shape[0])[None, :] != rows[:, None])
-        ahead = x[None, :] > xi
-        front_gap = (x[None, :] - length[None, :]) - xi
-        back_gap = (xi - length[rows, None]) - x[None, :]
-        gap = np.where(ahead, front_gap, back_gap)
-        dlane = np.abs(lane[None, :] - li)
-        dv = (v[None, :] - vi) / cfg.speed_limit
-        big = np.inf
-        col = 7
-        for lane_ok in (dlane == 0, dlane == 1):
-            for side in (ahead, ~ahead):
-                cand = np.where(other & lane_ok & side, gap, big)
-                j = np.argmin(cand, axis=1)
-                found = np.isfinite(cand[np.arange(k), j])
-                g = np.clip(cand[np.arange(k), j] / self.neighbour_range, -1.0, 1.0)
-                out[:, col] = np.where(found, g, 1.0)
-                out[:, col + 1] = np.where(found, dv[np.arange(k), j], 0.0)
-                out[:, col + 2] = found
-                col += 3
+        xi, li = x[rows, None], lane[rows, None]
+        other = snap.present & (self._arange[: x.shape[0]] != rows[:, None])
+        ahead = x > xi
+        gap = np.where(ahead, (x - length) - xi, (xi - length[rows, None]) - x)
+        dlane = np.abs(lane - li)
+        same = (dlane == 0) & other
+        adj = (dlane == 1) & other
+        cond = np.stack([same & ahead, same & ~ahead, adj & ahead, adj & ~ahead])
+        cand = np.where(cond, gap, np.inf)
+        j = cand.argmin(axis=2)  # (4, k)
+        best = np.take_along_axis(cand, j[..., None], axis=2)[..., 0]  # (4, k)
+        found = np.isfinite(best)
+        nb = np.empty((3, 4, k), dtype=np.float32)
+        nb[0] = np.where(found, np.clip(best / self.neighbour_range, -1.0, 1.0), 1.0)
+        nb[1] = np.where(found, (v[j] - v[rows]) / cfg.speed_limit, 0.0)
+        nb[2] = found
+        out[:, 7:] = nb.transpose(2, 1, 0).reshape(k, 12)
         return out
 
     def encode(self, snap: Snapshot, rows: np.ndarray, active: np.ndarray,
@@ -202,6 +206,6 @@ class ObservationEncoder:
             obs[:k, lay.shared] = state
             obs[:k, lay.active] = 1.0
             obs[:k, lay.ego_index] = rows[:, None]
-            obs[:k, lay.local] = self.local(snap, rows)
+            obs[:k, lay.local] = self.local(snap, rows, state)
             obs[:k][~active] = 0.0
         return obs, state

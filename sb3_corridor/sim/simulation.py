@@ -300,16 +300,17 @@ class CorridorSimulation:
         cfg = self.config
         rows = self._cv_rows
         ok = snap.present[rows] if active is None else snap.present[rows] & active
-        acc = np.clip(np.nan_to_num(np.asarray(accel, dtype=float)), -cfg.cv_decel,
-                      cfg.cv_accel)
+        acc = np.asarray(accel, dtype=float)
+        has_cmd = ok & np.isfinite(acc)  # NaN = no command for this CV this step
+        acc = np.clip(acc, -cfg.cv_decel, cfg.cv_accel)
         target = np.clip(snap.speed[rows] + acc * cfg.step_length, 0.0, snap.max_speed[rows])
         veh = self.api.vehicle
         ids = self._ids
-        for k in np.flatnonzero(ok):
+        for k in np.flatnonzero(has_cmd):
             veh.setSpeed(ids[rows[k]], float(target[k]))
         if lane_cmd is None:
             return
-        lane_cmd = np.nan_to_num(np.asarray(lane_cmd, dtype=float))
+        lane_cmd = np.asarray(lane_cmd, dtype=float)  # NaN compares False: no change
         want = np.where(lane_cmd > LANE_COMMAND_THRESHOLD, 1,
                         np.where(lane_cmd < -LANE_COMMAND_THRESHOLD, -1, 0))
         for k in np.flatnonzero(ok & (want != 0)):

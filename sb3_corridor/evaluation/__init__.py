@@ -1,0 +1,1 @@
+"""Evaluation: run policies on fixed seed lists, summarise metrics, print tables."""

@@ -1,0 +1,147 @@
+"""``python -m sb3_corridor.evaluate``: evaluate policies and print the results table.
+
+Examples::
+
+    python -m sb3_corridor.evaluate                      # the four baselines, defaults
+    python -m sb3_corridor.evaluate --policy heuristic --episodes 100 --vehicles 9-12 \\
+        --cv-rate 0.67 --seed 0 --json heuristic.json
+    python -m sb3_corridor.evaluate --policy logs/mappo/.../best_model.zip nocontrol empty
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import sys
+from typing import Any
+
+from sb3_corridor.baselines import BASELINES
+from sb3_corridor.envs.config import EnvConfig
+from sb3_corridor.sim.config import ConfigError
+
+DEFAULT_POLICIES = ("nocontrol", "bluelight", "heuristic", "empty")
+
+
+def build_parser() -> argparse.ArgumentParser:
+    """The argument parser (exposed for documentation and tests)."""
+    p = argparse.ArgumentParser(
+        prog="python -m sb3_corridor.evaluate",
+        description="Run policies on a fixed list of seeds and report T_EMV, T_corridor, "
+        "collision rate and traffic efficiency (mean ± std, 95%% CI).",
+    )
+    p.add_argument("--policy", nargs="+", default=list(DEFAULT_POLICIES), metavar="POLICY",
+                   help=f"baseline name(s) ({', '.join(BASELINES)}) and/or saved model .zip "
+                   f"path(s); default: {' '.join(DEFAULT_POLICIES)}")
+    p.add_argument("--episodes", type=int, default=50, help="episodes per policy (default 50)")
+    p.add_argument("--vehicles", default="9-12",
+                   help="background vehicles per episode, N or LO-HI (default 9-12)")
+    p.add_argument("--cv-rate", default="1.0",
+                   help="CV penetration rho in [0, 1], a value or LO-HI (default 1.0)")
+    p.add_argument("--seed", type=int, default=0, help="root of the seed list (default 0)")
+    p.add_argument("--road-length", type=float, help="segment length L [m] (default 200)")
+    p.add_argument("--emv-speed", type=float, help="EMV target speed [m/s] (default 12)")
+    p.add_argument("--lanes", type=int, help="number of lanes (default 2)")
+    p.add_argument("--max-vehicles", type=int,
+                   help="padded vehicle rows of the observation (default 32; a trained "
+                   "model needs the value it was trained with)")
+    p.add_argument("--n-jobs", type=int, default=min(2, os.cpu_count() or 1),
+                   help="worker processes (default: min(2, CPUs))")
+    p.add_argument("--backend", choices=("libsumo", "traci"), default="libsumo")
+    p.add_argument("--json", metavar="FILE", help="write the summary as JSON")
+    p.add_argument("--no-progress", action="store_true", help="hide the progress bar")
+    return p
+
+
+def config_from_args(args: argparse.Namespace) -> EnvConfig:
+    """Validated env config from CLI arguments (raises ``ConfigError``)."""
+    kwargs: dict[str, Any] = {
+        "vehicles": args.vehicles,
+        "cv_rate": args.cv_rate,
+        "backend": args.backend,
+    }
+    for name in ("road_length", "emv_speed", "lanes", "max_vehicles"):
+        value = getattr(args, name)
+        if value is not None:
+            kwargs[name] = value
+    return EnvConfig.from_kwargs(**kwargs)
+
+
+def _fmt(stat: dict[str, Any] | None) -> str:
+    if not stat or stat.get("mean") is None:
+        return "n/a"
+    if stat["std"] is None:
+        return f"{stat['mean']:.2f}"
+    lo, hi = stat["ci95"]
+    return f"{stat['mean']:6.2f} ± {stat['std']:5.2f} [{lo:6.2f}, {hi:6.2f}]"
+
+
+def removed_delay_share(results: list[dict[str, Any]]) -> dict[str, float]:
+    """(T_nocontrol - T) / (T_nocontrol - T_floor) per policy, when both references ran."""
+    by = {r["policy"]: r for r in results}
+    if "nocontrol" not in by or "empty" not in by:
+        return {}
+    t_nc, t_floor = by["nocontrol"]["t_emv"]["mean"], by["empty"]["t_emv"]["mean"]
+    if t_nc is None or t_floor is None or t_nc - t_floor <= 1e-9:
+        return {}
+    return {p: (t_nc - r["t_emv"]["mean"]) / (t_nc - t_floor)
+            for p, r in by.items() if r["t_emv"]["mean"] is not None}
+
+
+def format_table(results: list[dict[str, Any]]) -> str:
+    """Markdown table of the summaries (mean ± std [95% CI])."""
+    share = removed_delay_share(results)
+    header = ("| policy | T_EMV [s] | T_corridor [s] | collisions | traffic eff. | "
+              "delay removed | unfinished |")
+    lines = [header, "|" + "---|" * 7]
+    for r in results:
+        eff = "n/a" if r["traffic_efficiency"] is None else f"{r['traffic_efficiency']:.3f}"
+        rem = f"{100 * share[r['policy']]:.0f} %" if r["policy"] in share else "n/a"
+        lines.append(
+            f"| {os.path.basename(r['policy'])} | {_fmt(r['t_emv'])} | {_fmt(r['t_corridor'])} | "
+            f"{100 * r['collision_rate']:.1f} % | {eff} | {rem} | {r['unfinished']} |"
+        )
+    return "\n".join(lines)
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Entry point; returns the process exit code."""
+    from sb3_corridor.evaluation.runner import check_policy, evaluate_policies
+    from sb3_corridor.evaluation.stats import episode_seeds
+
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    if args.episodes < 1:
+        parser.error(f"--episodes must be an int >= 1, got {args.episodes}")
+    if args.n_jobs < 1:
+        parser.error(f"--n-jobs must be an int >= 1, got {args.n_jobs}")
+    try:
+        config = config_from_args(args)
+        for policy in args.policy:
+            check_policy(policy)
+    except (ConfigError, ValueError) as err:
+        parser.error(str(err))
+    seeds = episode_seeds(args.seed, args.episodes)
+    results = evaluate_policies(args.policy, config, seeds, n_jobs=args.n_jobs,
+                                progress=not args.no_progress)
+    scen = config.scenario
+    print(
+        f"\n{args.episodes} episodes per policy, seed {args.seed}: "
+        f"{scen.vehicles[0]}-{scen.vehicles[1]} vehicles, CV rate "
+        f"{scen.cv_rate[0]:g}-{scen.cv_rate[1]:g}, {scen.lanes} lanes, "
+        f"L = {scen.road_length:g} m, EMV {scen.emv_speed:g} m/s "
+        f"(floor {scen.emv_floor_time:.2f} s)\n"
+    )
+    print(format_table(results))
+    print("\nmean ± std [95% CI]; delay removed = (T_nocontrol - T) / (T_nocontrol - T_empty); "
+          "unfinished = episodes truncated before the EMV left the segment")
+    if args.json:
+        payload = results[0] if len(results) == 1 else results
+        with open(args.json, "w") as fh:
+            json.dump(payload, fh, indent=2)
+        print(f"wrote {args.json}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

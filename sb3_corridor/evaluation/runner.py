@@ -1,0 +1,164 @@
+"""Run policies for many episodes on fixed seeds, in parallel worker processes.
+
+libsumo allows one simulation per process, so parallelism is a ``spawn`` process pool:
+each worker keeps one environment alive and reuses it (``simulation.load`` between
+episodes) for every episode it is handed. Results do not depend on the number of
+workers: episode i always runs on seed ``episode_seeds(seed, n)[i]``.
+
+A policy is a baseline name (``sb3_corridor.baselines``) or the path of a saved SB3
+model (``.zip``), run deterministically through ``model.predict``.
+"""
+
+from __future__ import annotations
+
+import json
+import multiprocessing as mp
+import os
+from concurrent.futures import ProcessPoolExecutor, as_completed
+from typing import Any
+
+import numpy as np
+from tqdm.auto import tqdm
+
+from sb3_corridor.baselines import BASELINES, get_baseline
+from sb3_corridor.envs.config import EnvConfig
+from sb3_corridor.envs.corridor_env import CorridorParallelEnv
+from sb3_corridor.evaluation.stats import summarize
+
+METRIC_KEYS = ("t_emv", "t_corridor", "emv_blocked_time", "traffic_efficiency")
+
+
+def check_policy(policy: str) -> str:
+    """Validate a policy name or model path; returns it, raises ``ValueError`` otherwise."""
+    if policy in BASELINES:
+        return policy
+    if policy.endswith(".zip"):
+        if not os.path.isfile(policy):
+            raise ValueError(f"policy: model file {policy!r} does not exist")
+        return policy
+    raise ValueError(
+        f"policy: unknown {policy!r}; choose from {', '.join(BASELINES)} "
+        "or the path of a saved model (.zip)"
+    )
+
+
+class _PolicyRunner:
+    """Turns observations into actions for one policy (baseline rule or SB3 model)."""
+
+    def __init__(self, policy: str) -> None:
+        self.policy = policy
+        self._model = None
+        self._act = None
+        if policy in BASELINES:
+            self._act = get_baseline(policy).act
+        else:
+            from stable_baselines3 import PPO  # trained models: loaded lazily, per worker
+
+            self._model = PPO.load(policy, device="cpu")
+
+    def env_config(self, config: EnvConfig) -> EnvConfig:
+        if self.policy in BASELINES:
+            return get_baseline(self.policy).env_config(config)
+        return config
+
+    def actions(self, env: CorridorParallelEnv, obs: dict[str, np.ndarray]) -> dict:
+        if self._act is None and self._model is None:
+            return {}
+        batch = np.stack([obs[a] for a in env.possible_agents])
+        if self._model is not None:
+            acts, _ = self._model.predict(batch, deterministic=True)
+        else:
+            acts = self._act(batch, env.layout, env.config.scenario)
+        return {a: acts[i] for i, a in enumerate(env.possible_agents) if a in env.agents}
+
+
+def run_episode(env: CorridorParallelEnv, runner: _PolicyRunner, seed: int) -> dict[str, Any]:
+    """Play one episode on ``seed``; returns its final metrics plus scenario facts."""
+    obs, _ = env.reset(seed=seed)
+    while env.agents:
+        obs, *_ = env.step(runner.actions(env, obs))
+    spec = env.episode_spec
+    return {
+        "seed": seed,
+        "vehicles": spec.n_vehicles,
+        "cvs": spec.n_cvs,
+        **env.last_episode_metrics,
+    }
+
+
+# ---------------------------------------------------------------- worker side
+_WORKER: dict[str, Any] = {"key": None, "env": None, "runner": None}
+
+
+def _worker_episode(policy: str, config_json: str, seed: int) -> dict[str, Any]:
+    """Run one episode in a worker, reusing its env / policy when the task matches."""
+    key = (policy, config_json)
+    if _WORKER["key"] != key:
+        if _WORKER["env"] is not None:
+            _WORKER["env"].close()
+        runner = _PolicyRunner(policy)
+        config = runner.env_config(EnvConfig.from_kwargs(**json.loads(config_json)))
+        _WORKER.update(key=key, env=CorridorParallelEnv(config), runner=runner)
+    return run_episode(_WORKER["env"], _WORKER["runner"], seed)
+
+
+def evaluate_policies(
+    policies: list[str],
+    config: EnvConfig,
+    seeds: list[int],
+    n_jobs: int = 1,
+    progress: bool = True,
+) -> list[dict[str, Any]]:
+    """Evaluate every policy on every seed; returns one summary per policy (input order).
+
+    :param n_jobs: worker processes (1: run in this process)
+    """
+    for policy in policies:
+        check_policy(policy)
+    config_json = json.dumps(config.to_dict())
+    tasks = [(p, s_i, s) for p in policies for s_i, s in enumerate(seeds)]
+    episodes: dict[str, list[dict[str, Any] | None]] = {p: [None] * len(seeds) for p in policies}
+    bar = tqdm(total=len(tasks), desc="episodes", unit="ep", disable=not progress)
+    try:
+        if n_jobs <= 1:
+            for p, i, s in tasks:
+                episodes[p][i] = _worker_episode(p, config_json, s)
+                bar.update()
+            if _WORKER["env"] is not None:
+                _WORKER["env"].close()
+                _WORKER.update(key=None, env=None, runner=None)
+        else:
+            ctx = mp.get_context("spawn")  # never fork a process that may hold libsumo
+            with ProcessPoolExecutor(max_workers=n_jobs, mp_context=ctx) as pool:
+                futures = {pool.submit(_worker_episode, p, config_json, s): (p, i)
+                           for p, i, s in tasks}
+                for fut in as_completed(futures):
+                    p, i = futures[fut]
+                    episodes[p][i] = fut.result()
+                    bar.update()
+    finally:
+        bar.close()
+    return [summarize_policy(p, runner_config(p, config), episodes[p]) for p in policies]
+
+
+def runner_config(policy: str, config: EnvConfig) -> EnvConfig:
+    """The env config a policy actually runs on (baselines change it)."""
+    return get_baseline(policy).env_config(config) if policy in BASELINES else config
+
+
+def summarize_policy(policy: str, config: EnvConfig,
+                     episodes: list[dict[str, Any]]) -> dict[str, Any]:
+    """The JSON-ready summary of one policy's episodes."""
+    out: dict[str, Any] = {
+        "policy": policy,
+        "episodes": len(episodes),
+        "scenario": config.to_dict(),
+    }
+    for key in METRIC_KEYS:
+        out[key] = summarize(ep[key] for ep in episodes)
+    out["traffic_efficiency"] = out["traffic_efficiency"]["mean"]
+    out["collision_rate"] = float(np.mean([ep["collided"] for ep in episodes]))
+    out["unfinished"] = int(sum(not ep["emv_finished"] for ep in episodes))
+    out["floor_t_emv"] = config.scenario.emv_floor_time
+    out["per_episode"] = episodes
+    return out

@@ -1,0 +1,37 @@
+"""Summary statistics of per-episode metrics (mean, std, Student-t 95 % CI)."""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Iterable
+from typing import Any
+
+import numpy as np
+from scipy import stats
+
+
+def summarize(values: Iterable[float | None]) -> dict[str, Any]:
+    """``{"mean", "std", "ci95": [lo, hi], "n"}`` of the non-``None`` values.
+
+    ``std`` is the sample standard deviation (ddof=1); the CI is the t-interval of the
+    mean. With no value every statistic is ``None``; with one, std and CI are ``None``.
+    """
+    arr = np.array([v for v in values if v is not None and math.isfinite(v)], dtype=float)
+    n = int(arr.size)
+    if n == 0:
+        return {"mean": None, "std": None, "ci95": None, "n": 0}
+    mean = float(arr.mean())
+    if n == 1:
+        return {"mean": mean, "std": None, "ci95": None, "n": 1}
+    std = float(arr.std(ddof=1))
+    half = float(stats.t.ppf(0.975, n - 1) * std / math.sqrt(n))
+    return {"mean": mean, "std": std, "ci95": [mean - half, mean + half], "n": n}
+
+
+def episode_seeds(seed: int, episodes: int) -> list[int]:
+    """The fixed evaluation seed list derived from ``seed``.
+
+    Episode i's seed depends only on (seed, i), so a longer run extends a shorter one and
+    different ``seed`` values give independent lists.
+    """
+    return [int(np.random.SeedSequence([seed, i]).generate_state(1)[0]) for i in range(episodes)]
