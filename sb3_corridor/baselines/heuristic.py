@@ -53,8 +53,9 @@ class HeuristicPolicy:
     normal_speed: float = 4.5
     neighbour_range: float = 50.0  # must match the observation encoder
 
-    def act(self, obs: np.ndarray, layout: ObservationLayout,
-            scenario: ScenarioConfig) -> np.ndarray:
+    def act(
+        self, obs: np.ndarray, layout: ObservationLayout, scenario: ScenarioConfig
+    ) -> np.ndarray:
         """Actions (n, 2) = [accel, lane] for a batch of observations (n, size)."""
         local = obs[:, layout.local].astype(float)
         active = obs[:, layout.active][:, 0] > 0.5
@@ -67,8 +68,9 @@ class HeuristicPolicy:
         if lanes < 2:
             yielding[:] = False
         direction = np.where(lane < lanes - 1, 1.0, -1.0)  # left if possible
-        f_gap = np.where(local[:, _FRONT_ADJ + 2] > 0.5,
-                         local[:, _FRONT_ADJ] * self.neighbour_range, np.inf)
+        f_gap = np.where(
+            local[:, _FRONT_ADJ + 2] > 0.5, local[:, _FRONT_ADJ] * self.neighbour_range, np.inf
+        )
         b_exists = local[:, _BACK_ADJ + 2] > 0.5
         b_gap = np.where(b_exists, local[:, _BACK_ADJ] * self.neighbour_range, np.inf)
         b_speed = speed + local[:, _BACK_ADJ + 1] * v_lim

@@ -54,15 +54,26 @@ class Baseline:
 BASELINES: dict[str, Baseline] = {
     b.name: b
     for b in (
-        Baseline("nocontrol", "all vehicles follow SUMO (no coordination)",
-                 lambda c: {"cv_mode": "sumo"}),
-        Baseline("bluelight", "SUMO device.bluelight rescue lane (sublane model)",
-                 lambda c: {"cv_mode": "sumo", "bluelight": True}),
-        Baseline("heuristic", "rule-based CVs: move over when safe, else slow and hold",
-                 lambda c: {}, HeuristicPolicy().act),
+        Baseline(
+            "nocontrol", "all vehicles follow SUMO (no coordination)", lambda c: {"cv_mode": "sumo"}
+        ),
+        Baseline(
+            "bluelight",
+            "SUMO device.bluelight rescue lane (sublane model)",
+            lambda c: {"cv_mode": "sumo", "bluelight": True},
+        ),
+        Baseline(
+            "heuristic",
+            "rule-based CVs: move over when safe, else slow and hold",
+            lambda c: {},
+            HeuristicPolicy().act,
+        ),
         # keep the slot count of the user's scenario so observation shapes match
-        Baseline("empty", "EMV alone on the road: physical floor",
-                 lambda c: {"vehicles": (0, 0), "n_agent_slots": c.agent_slots}),
+        Baseline(
+            "empty",
+            "EMV alone on the road: physical floor",
+            lambda c: {"vehicles": (0, 0), "n_agent_slots": c.agent_slots},
+        ),
     )
 }
 

@@ -8,12 +8,15 @@ import sys
 
 
 def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(prog="python -m sb3_corridor.benchmark",
-                                     description=__doc__)
+    parser = argparse.ArgumentParser(prog="python -m sb3_corridor.benchmark", description=__doc__)
     parser.add_argument("target", choices=["env"], help="what to benchmark")
     parser.add_argument("--json", metavar="FILE", help="also write the result as JSON")
-    parser.add_argument("--min-steps", type=int, default=3000,
-                        help="steps measured per configuration (default 3000)")
+    parser.add_argument(
+        "--min-steps",
+        type=int,
+        default=3000,
+        help="steps measured per configuration (default 3000)",
+    )
     args = parser.parse_args(argv)
     if args.min_steps < 1:
         parser.error("--min-steps must be >= 1")

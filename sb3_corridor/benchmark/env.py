@@ -1,9 +1,11 @@
 """Environment step cost against raw libsumo stepping of the same scenario.
 
-``raw`` runs the same episodes (same seeds, same vehicles) with only
-``simulation.step()`` per step: the floor any Python wrapper around SUMO pays. ``env``
-is ``CorridorParallelEnv.step`` with zero actions for every slot (commands are still
-sent to every CV). Reset time is excluded from both. ratio = env step time / raw step time.
+``raw`` runs the same episodes (same seeds, same initial vehicles, every vehicle driven by
+SUMO as in ``nocontrol``) with only ``simulation.step()`` per step: the floor any Python
+wrapper around SUMO pays. ``env`` is ``CorridorParallelEnv.step`` with zero acceleration
+for every slot (a speed command is still sent to every CV each step, and every vehicle's
+state is read back). Reset time is excluded from both. ratio = env step time / raw step
+time.
 """
 
 from __future__ import annotations
@@ -55,27 +57,37 @@ def _time_raw(env: CorridorParallelEnv, seeds: list[int], min_steps: int) -> tup
     return total, steps
 
 
-def run(vehicles: tuple[int, ...] = DEFAULT_VEHICLES, cv_rate: float = 0.67,
-        min_steps: int = 3000, episodes: int = 5) -> dict[str, Any]:
+def run(
+    vehicles: tuple[int, ...] = DEFAULT_VEHICLES,
+    cv_rate: float = 0.67,
+    min_steps: int = 3000,
+    episodes: int = 5,
+) -> dict[str, Any]:
     """Measure env and raw steps/s per vehicle count; returns ``{"rows": [...]}``."""
     rows = []
     seeds = list(range(episodes))
     for n in vehicles:
         env = CorridorParallelEnv(vehicles=(n, n), cv_rate=cv_rate)
         try:
-            _time_env(env, seeds[:1], 50)  # warm-up (network build, imports)
+            _time_env(env, seeds[:1], 50)  # warm-up (network build, JIT, imports)
             env_s, env_n = _time_env(env, seeds, min_steps)
-            raw_s, raw_n = _time_raw(env, seeds, min_steps)
         finally:
             env.close()
+        raw_env = CorridorParallelEnv(env.config.replace(cv_mode="sumo"))
+        try:
+            raw_s, raw_n = _time_raw(raw_env, seeds, min_steps)
+        finally:
+            raw_env.close()
         env_rate, raw_rate = env_n / env_s, raw_n / raw_s
-        rows.append({
-            "vehicles": n,
-            "cvs": round(n * cv_rate),
-            "env_steps_per_s": round(env_rate, 1),
-            "raw_steps_per_s": round(raw_rate, 1),
-            "ratio": round(raw_rate / env_rate, 2),
-        })
+        rows.append(
+            {
+                "vehicles": n,
+                "cvs": round(n * cv_rate),
+                "env_steps_per_s": round(env_rate, 1),
+                "raw_steps_per_s": round(raw_rate, 1),
+                "ratio": round(raw_rate / env_rate, 2),
+            }
+        )
     return {"rows": rows}
 
 
@@ -83,6 +95,8 @@ def format_rows(result: dict[str, Any]) -> str:
     """A plain-text table of :func:`run`'s result."""
     lines = [f"{'vehicles':>8} {'CVs':>4} {'env steps/s':>12} {'raw steps/s':>12} {'ratio':>6}"]
     for r in result["rows"]:
-        lines.append(f"{r['vehicles']:>8} {r['cvs']:>4} {r['env_steps_per_s']:>12.0f} "
-                     f"{r['raw_steps_per_s']:>12.0f} {r['ratio']:>6.2f}")
+        lines.append(
+            f"{r['vehicles']:>8} {r['cvs']:>4} {r['env_steps_per_s']:>12.0f} "
+            f"{r['raw_steps_per_s']:>12.0f} {r['ratio']:>6.2f}"
+        )
     return "\n".join(lines)

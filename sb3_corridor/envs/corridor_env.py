@@ -18,7 +18,7 @@ An episode terminates when the EMV's front leaves the segment and is truncated a
 from __future__ import annotations
 
 import functools
-from typing import Any
+from typing import Any, ClassVar
 
 import gymnasium
 import numpy as np
@@ -27,7 +27,7 @@ from pettingzoo import ParallelEnv
 from sb3_corridor.envs.config import EnvConfig
 from sb3_corridor.envs.metrics import EpisodeMetrics
 from sb3_corridor.envs.observation import ObservationEncoder
-from sb3_corridor.envs.reward import corridor_blockers, reward_terms, team_reward
+from sb3_corridor.envs.reward import reward_terms, step_statistics, team_reward
 from sb3_corridor.sim.scenario import EpisodeSpec, sample_episode
 from sb3_corridor.sim.simulation import CorridorSimulation, Snapshot
 
@@ -42,10 +42,15 @@ class CorridorParallelEnv(ParallelEnv):
         override it, e.g. ``CorridorParallelEnv(vehicles="12-18", cv_rate=0.67)``
     """
 
-    metadata = {"name": "corridor_v0", "render_modes": [], "is_parallelizable": True}
+    metadata: ClassVar[dict[str, Any]] = {
+        "name": "corridor_v0",
+        "render_modes": [],
+        "is_parallelizable": True,
+    }
 
-    def __init__(self, config: EnvConfig | None = None, render_mode: str | None = None,
-                 **kwargs: Any) -> None:
+    def __init__(
+        self, config: EnvConfig | None = None, render_mode: str | None = None, **kwargs: Any
+    ) -> None:
         if render_mode is not None:
             raise ValueError(f"render_mode must be None (no renderer yet), got {render_mode!r}")
         base = config or EnvConfig()
@@ -54,8 +59,9 @@ class CorridorParallelEnv(ParallelEnv):
         n = self.config.agent_slots
         self.possible_agents = [f"cv_{k}" for k in range(n)]
         self.agents: list[str] = []
-        self._encoder = ObservationEncoder(self.config.scenario, self.config.max_vehicles,
-                                           accel_scale=ACCEL_LIMIT)
+        self._encoder = ObservationEncoder(
+            self.config.scenario, self.config.max_vehicles, accel_scale=ACCEL_LIMIT
+        )
         self._sim: CorridorSimulation | None = None
         self._rng: np.random.Generator | None = None
         self._spec: EpisodeSpec | None = None
@@ -71,16 +77,16 @@ class CorridorParallelEnv(ParallelEnv):
         )
 
     # --------------------------------------------------------------- spaces
-    @functools.lru_cache(maxsize=None)  # noqa: B019 - spaces are per-env constants
+    @functools.cache  # noqa: B019 - spaces are per-env constants
     def observation_space(self, agent: str) -> gymnasium.spaces.Box:
         return self._obs_space
 
-    @functools.lru_cache(maxsize=None)  # noqa: B019
+    @functools.cache  # noqa: B019
     def action_space(self, agent: str) -> gymnasium.spaces.Box:
         return self._action_space
 
     @property
-    def layout(self):  # noqa: ANN201
+    def layout(self):
         """The :class:`~sb3_corridor.envs.observation.ObservationLayout` of observations."""
         return self._encoder.layout
 
@@ -95,20 +101,24 @@ class CorridorParallelEnv(ParallelEnv):
         return self._spec
 
     # --------------------------------------------------------------- API
-    def reset(self, seed: int | None = None,
-              options: dict[str, Any] | None = None) -> tuple[dict, dict]:
+    def reset(
+        self, seed: int | None = None, options: dict[str, Any] | None = None
+    ) -> tuple[dict, dict]:
         """Sample a new episode (``seed`` reseeds the episode generator) and insert it."""
         if seed is not None or self._rng is None:
             self._rng = np.random.default_rng(seed)
         self._spec = sample_episode(self.config.scenario, self._rng)
         sumo_seed = int(self._rng.integers(0, 2**31 - 1))
         if self._sim is None:
-            self._sim = CorridorSimulation(self.config.scenario, backend=self.config.backend,
-                                           cv_mode=self.config.cv_mode)
+            self._sim = CorridorSimulation(
+                self.config.scenario, backend=self.config.backend, cv_mode=self.config.cv_mode
+            )
         snap = self._sim.reset(self._spec, sumo_seed)
-        self._metrics = EpisodeMetrics(self.config.scenario.road_length,
-                                       self.config.scenario.emv_speed,
-                                       self.config.reward_constants.normal_speed)
+        self._metrics = EpisodeMetrics(
+            self.config.scenario.road_length,
+            self.config.scenario.emv_speed,
+            self.config.reward_constants.normal_speed,
+        )
         self._metrics.start(snap)
         self.last_episode_metrics = None
         self.agents = list(self.possible_agents)
@@ -123,16 +133,17 @@ class CorridorParallelEnv(ParallelEnv):
         rows = sim.cv_rows
         k = len(rows)
         if k:  # a missing action means "no command" (NaN is ignored downstream)
-            cmd = np.array([actions.get(a, _NO_ACTION) for a in self.possible_agents[:k]],
-                           dtype=float).reshape(k, 2)
+            cmd = np.array(
+                [actions.get(a, _NO_ACTION) for a in self.possible_agents[:k]], dtype=float
+            ).reshape(k, 2)
             snap = sim.step(cmd[:, 0], cmd[:, 1])
         else:
             snap = sim.step()
         cfg = self.config
-        blockers = corridor_blockers(snap, cfg.scenario, cfg.reward_constants.corridor_length)
-        terms = reward_terms(snap, cfg.scenario, rows, cfg.reward_constants, blockers)
+        stats = step_statistics(snap, cfg.scenario, rows, cfg.reward_constants.corridor_length)
+        terms = reward_terms(snap, cfg.scenario, cfg.reward_constants, stats)
         reward = team_reward(terms, cfg.reward_weights)
-        self._metrics.update(snap, rows, bool(blockers.any()))
+        self._metrics.update(snap, stats, has_cvs=k > 0)
         terminated = bool(snap.x[0] >= cfg.scenario.road_length or not snap.present[0])
         truncated = (not terminated) and snap.time >= cfg.scenario.time_limit - 1e-9
         active = self._active(snap)
@@ -177,6 +188,7 @@ class CorridorParallelEnv(ParallelEnv):
         if active is None:
             active = self._active(snap)
         rows = self._sim.cv_rows
-        obs, self._state = self._encoder.encode(snap, rows, active[: len(rows)],
-                                                len(self.possible_agents))
+        obs, self._state = self._encoder.encode(
+            snap, rows, active[: len(rows)], len(self.possible_agents)
+        )
         return {a: obs[i] for i, a in enumerate(self.possible_agents)}

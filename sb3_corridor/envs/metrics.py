@@ -21,8 +21,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 
-import numpy as np
-
+from sb3_corridor.envs.reward import StepStatistics
 from sb3_corridor.sim.simulation import Snapshot, interpolate_crossing
 
 BLOCKED_SPEED_FRACTION = 0.9
@@ -52,16 +51,18 @@ class EpisodeMetrics:
         if self._prev_x >= 0.0:  # EMV configured to start on the segment
             self.entry_time = snap.time
 
-    def update(self, snap: Snapshot, cv_rows: np.ndarray, zone_blocked: bool) -> None:
-        """Account for the step that ended in ``snap``."""
+    def update(self, snap: Snapshot, stats: StepStatistics, has_cvs: bool) -> None:
+        """Account for the step that ended in ``snap`` (``has_cvs``: the episode has CVs)."""
+        zone_blocked = stats.n_block > 0
         t, x = snap.time, float(snap.x[0])
         dt = t - self._prev_t
         if self.entry_time is None and x >= 0.0:
             self.entry_time = interpolate_crossing(self._prev_t, self._prev_x, t, x, 0.0)
         on_segment = self.entry_time is not None and self.exit_time is None
         if on_segment and x >= self.road_length:
-            self.exit_time = interpolate_crossing(self._prev_t, self._prev_x, t, x,
-                                                  self.road_length)
+            self.exit_time = interpolate_crossing(
+                self._prev_t, self._prev_x, t, x, self.road_length
+            )
         if on_segment:
             if zone_blocked and x < self.road_length:
                 self.last_blocked_time, self.clear_after_block = t, None
@@ -70,9 +71,8 @@ class EpisodeMetrics:
             if snap.speed[0] < BLOCKED_SPEED_FRACTION * self.emv_speed:
                 self.blocked_time += dt
         self.n_collisions += len(snap.collisions)
-        cvs = cv_rows[snap.present[cv_rows]]
-        if len(cv_rows):
-            self._eff_sum += float(snap.speed[cvs].mean()) / self.normal_speed if len(cvs) else 0.0
+        if has_cvs:
+            self._eff_sum += stats.mean_cv_speed / self.normal_speed
             self._eff_steps += 1
         self._prev_t, self._prev_x = t, x
 

@@ -19,10 +19,11 @@ when its front is ahead of the EMV's front and its rear is inside the stretch.
 from __future__ import annotations
 
 from dataclasses import asdict, dataclass, fields
-from typing import Any
+from typing import Any, NamedTuple
 
 import numpy as np
 
+from sb3_corridor.envs._kernels import step_statistics as _step_statistics
 from sb3_corridor.sim.config import ConfigError, ScenarioConfig
 from sb3_corridor.sim.simulation import Snapshot
 
@@ -49,16 +50,20 @@ class RewardWeights:
         if isinstance(value, dict):
             unknown = set(value) - set(TERMS)
             if unknown:
-                raise ConfigError(f"reward_weights: unknown term(s) {sorted(unknown)}; "
-                                  f"known: {list(TERMS)}")
+                raise ConfigError(
+                    f"reward_weights: unknown term(s) {sorted(unknown)}; known: {list(TERMS)}"
+                )
             return cls(**{k: float(v) for k, v in value.items()})
         try:
             values = [float(v) for v in value]
         except (TypeError, ValueError):
-            raise ConfigError(f"reward_weights: expected 5 numbers or a dict, got {value!r}")
+            raise ConfigError(
+                f"reward_weights: expected 5 numbers or a dict, got {value!r}"
+            ) from None
         if len(values) != len(TERMS):
-            raise ConfigError(f"reward_weights: expected {len(TERMS)} weights {list(TERMS)}, "
-                              f"got {len(values)}")
+            raise ConfigError(
+                f"reward_weights: expected {len(TERMS)} weights {list(TERMS)}, got {len(values)}"
+            )
         return cls(*values)
 
     def as_array(self) -> np.ndarray:
@@ -79,39 +84,39 @@ class RewardConstants:
     smoothness_scale: float = 0.1
 
 
-def corridor_blockers(snap: Snapshot, scenario: ScenarioConfig,
-                      corridor_length: float) -> np.ndarray:
-    """Bool mask of background vehicles inside the corridor zone ahead of the EMV."""
-    x_emv = snap.x[0]
-    end = min(x_emv + corridor_length, scenario.road_length)
-    rear = snap.x - snap.length
-    block = (
-        snap.present
-        & ~snap.is_emv
-        & (snap.lane == snap.lane[0])
-        & (snap.x > x_emv)
-        & (rear < end)
-    )
-    return block
+class StepStatistics(NamedTuple):
+    """Per-step quantities shared by the reward and the episode metrics."""
+
+    n_block: int  # background vehicles inside the corridor zone
+    n_cv: int  # CVs still in the network
+    mean_cv_speed: float  # [m/s] 0 without CVs
+    mean_cv_abs_accel: float  # [m/s^2] 0 without CVs
 
 
-def reward_terms(snap: Snapshot, scenario: ScenarioConfig, cv_rows: np.ndarray,
-                 consts: RewardConstants, blockers: np.ndarray) -> dict[str, float]:
+def step_statistics(
+    snap: Snapshot, scenario: ScenarioConfig, cv_rows: np.ndarray, corridor_length: float
+) -> StepStatistics:
+    """Corridor-zone occupancy and CV speed / acceleration means of one snapshot."""
+    n_block, n_cv, v_sum, a_sum = _step_statistics(
+        snap.x, snap.length, snap.lane, snap.present, snap.speed, snap.accel,
+        cv_rows, scenario.road_length, corridor_length,
+    )  # fmt: skip
+    if n_cv == 0:
+        return StepStatistics(n_block, 0, 0.0, 0.0)
+    return StepStatistics(n_block, n_cv, v_sum / n_cv, a_sum / n_cv)
+
+
+def reward_terms(
+    snap: Snapshot, scenario: ScenarioConfig, consts: RewardConstants, stats: StepStatistics
+) -> dict[str, float]:
     """The five raw reward terms for the state after one step."""
-    cvs = cv_rows[snap.present[cv_rows]]
-    n_block = int(blockers.sum())
-    if len(cvs):
-        efficiency = float(snap.speed[cvs].mean()) / consts.normal_speed
-        smooth = -consts.smoothness_scale * float(np.abs(snap.accel[cvs]).mean())
-    else:
-        efficiency = smooth = 0.0
+    cap = consts.corridor_capacity
     return {
         "emv_progress": float(snap.speed[0]) / scenario.emv_speed,
-        "corridor_clearance": 1.0 - min(n_block, consts.corridor_capacity)
-        / consts.corridor_capacity,
+        "corridor_clearance": 1.0 - min(stats.n_block, cap) / cap,
         "collision": consts.collision_penalty if snap.collisions else 0.0,
-        "traffic_efficiency": efficiency,
-        "smoothness": smooth,
+        "traffic_efficiency": stats.mean_cv_speed / consts.normal_speed,
+        "smoothness": -consts.smoothness_scale * stats.mean_cv_abs_accel,
     }
 
 

@@ -30,23 +30,47 @@ def build_parser() -> argparse.ArgumentParser:
         description="Run policies on a fixed list of seeds and report T_EMV, T_corridor, "
         "collision rate and traffic efficiency (mean ± std, 95%% CI).",
     )
-    p.add_argument("--policy", nargs="+", default=list(DEFAULT_POLICIES), metavar="POLICY",
-                   help=f"baseline name(s) ({', '.join(BASELINES)}) and/or saved model .zip "
-                   f"path(s); default: {' '.join(DEFAULT_POLICIES)}")
-    p.add_argument("--episodes", type=int, default=50, help="episodes per policy (default 50)")
-    p.add_argument("--vehicles", default="9-12",
-                   help="background vehicles per episode, N or LO-HI (default 9-12)")
-    p.add_argument("--cv-rate", default="1.0",
-                   help="CV penetration rho in [0, 1], a value or LO-HI (default 1.0)")
+    p.add_argument(
+        "--policy",
+        nargs="+",
+        default=list(DEFAULT_POLICIES),
+        metavar="POLICY",
+        help=f"baseline name(s) ({', '.join(BASELINES)}) and/or saved model .zip "
+        f"path(s); default: {' '.join(DEFAULT_POLICIES)}",
+    )
+    p.add_argument("--episodes", type=int, default=100, help="episodes per policy (default 100)")
+    p.add_argument("--vehicles", help="background vehicles per episode, N or LO-HI (default 9-12)")
+    p.add_argument("--cv-rate", help="CV penetration rho in [0, 1], a value or LO-HI (default 1.0)")
     p.add_argument("--seed", type=int, default=0, help="root of the seed list (default 0)")
     p.add_argument("--road-length", type=float, help="segment length L [m] (default 200)")
     p.add_argument("--emv-speed", type=float, help="EMV target speed [m/s] (default 12)")
     p.add_argument("--lanes", type=int, help="number of lanes (default 2)")
-    p.add_argument("--max-vehicles", type=int,
-                   help="padded vehicle rows of the observation (default 32; a trained "
-                   "model needs the value it was trained with)")
-    p.add_argument("--n-jobs", type=int, default=min(2, os.cpu_count() or 1),
-                   help="worker processes (default: min(2, CPUs))")
+    p.add_argument(
+        "--max-vehicles",
+        type=int,
+        help="padded vehicle rows of the observation (default 32; a trained "
+        "model needs the value it was trained with)",
+    )
+    p.add_argument(
+        "--config",
+        metavar="YAML",
+        help="scenario preset: a YAML mapping of env options (see zoo_configs/); "
+        "explicit flags override it",
+    )
+    p.add_argument(
+        "--env-kwargs",
+        nargs="+",
+        default=[],
+        metavar="KEY:VALUE",
+        help="extra env options, rl-zoo style, e.g. bluelight_reactiondist:25 "
+        "lateral_resolution:0.8 (values parsed as YAML)",
+    )
+    p.add_argument(
+        "--n-jobs",
+        type=int,
+        default=min(2, os.cpu_count() or 1),
+        help="worker processes (default: min(2, CPUs))",
+    )
     p.add_argument("--backend", choices=("libsumo", "traci"), default="libsumo")
     p.add_argument("--json", metavar="FILE", help="write the summary as JSON")
     p.add_argument("--no-progress", action="store_true", help="hide the progress bar")
@@ -55,16 +79,43 @@ def build_parser() -> argparse.ArgumentParser:
 
 def config_from_args(args: argparse.Namespace) -> EnvConfig:
     """Validated env config from CLI arguments (raises ``ConfigError``)."""
-    kwargs: dict[str, Any] = {
-        "vehicles": args.vehicles,
-        "cv_rate": args.cv_rate,
-        "backend": args.backend,
-    }
-    for name in ("road_length", "emv_speed", "lanes", "max_vehicles"):
+    kwargs: dict[str, Any] = load_preset(args.config) if args.config else {}
+    kwargs.update(parse_env_kwargs(args.env_kwargs))
+    kwargs["backend"] = args.backend
+    for name in ("vehicles", "cv_rate", "road_length", "emv_speed", "lanes", "max_vehicles"):
         value = getattr(args, name)
         if value is not None:
             kwargs[name] = value
     return EnvConfig.from_kwargs(**kwargs)
+
+
+def load_preset(path: str) -> dict[str, Any]:
+    """Flat env options from a YAML preset file (``zoo_configs/*.yml``)."""
+    import yaml
+
+    try:
+        with open(path) as fh:
+            data = yaml.safe_load(fh) or {}
+    except OSError as err:
+        raise ConfigError(f"config: cannot read {path!r}: {err.strerror}") from None
+    except yaml.YAMLError as err:
+        raise ConfigError(f"config: {path!r} is not valid YAML: {err}") from None
+    if not isinstance(data, dict):
+        raise ConfigError(f"config: {path!r} must hold a mapping of env options")
+    return data
+
+
+def parse_env_kwargs(items: list[str]) -> dict[str, Any]:
+    """``["lanes:3", "bluelight:true"]`` -> ``{"lanes": 3, "bluelight": True}``."""
+    import yaml
+
+    out: dict[str, Any] = {}
+    for item in items:
+        key, sep, value = item.partition(":")
+        if not sep or not key:
+            raise ConfigError(f"env-kwargs: expected KEY:VALUE, got {item!r}")
+        out[key] = yaml.safe_load(value)
+    return out
 
 
 def _fmt(stat: dict[str, Any] | None) -> str:
@@ -84,15 +135,20 @@ def removed_delay_share(results: list[dict[str, Any]]) -> dict[str, float]:
     t_nc, t_floor = by["nocontrol"]["t_emv"]["mean"], by["empty"]["t_emv"]["mean"]
     if t_nc is None or t_floor is None or t_nc - t_floor <= 1e-9:
         return {}
-    return {p: (t_nc - r["t_emv"]["mean"]) / (t_nc - t_floor)
-            for p, r in by.items() if r["t_emv"]["mean"] is not None}
+    return {
+        p: (t_nc - r["t_emv"]["mean"]) / (t_nc - t_floor)
+        for p, r in by.items()
+        if r["t_emv"]["mean"] is not None
+    }
 
 
 def format_table(results: list[dict[str, Any]]) -> str:
     """Markdown table of the summaries (mean ± std [95% CI])."""
     share = removed_delay_share(results)
-    header = ("| policy | T_EMV [s] | T_corridor [s] | collisions | traffic eff. | "
-              "delay removed | unfinished |")
+    header = (
+        "| policy | T_EMV [s] | T_corridor [s] | collisions | traffic eff. | "
+        "delay removed | unfinished |"
+    )
     lines = [header, "|" + "---|" * 7]
     for r in results:
         eff = "n/a" if r["traffic_efficiency"] is None else f"{r['traffic_efficiency']:.3f}"
@@ -122,8 +178,9 @@ def main(argv: list[str] | None = None) -> int:
     except (ConfigError, ValueError) as err:
         parser.error(str(err))
     seeds = episode_seeds(args.seed, args.episodes)
-    results = evaluate_policies(args.policy, config, seeds, n_jobs=args.n_jobs,
-                                progress=not args.no_progress)
+    results = evaluate_policies(
+        args.policy, config, seeds, n_jobs=args.n_jobs, progress=not args.no_progress
+    )
     scen = config.scenario
     print(
         f"\n{args.episodes} episodes per policy, seed {args.seed}: "
@@ -133,8 +190,10 @@ def main(argv: list[str] | None = None) -> int:
         f"(floor {scen.emv_floor_time:.2f} s)\n"
     )
     print(format_table(results))
-    print("\nmean ± std [95% CI]; delay removed = (T_nocontrol - T) / (T_nocontrol - T_empty); "
-          "unfinished = episodes truncated before the EMV left the segment")
+    print(
+        "\nmean ± std [95% CI]; delay removed = (T_nocontrol - T) / (T_nocontrol - T_empty); "
+        "unfinished = episodes truncated before the EMV left the segment"
+    )
     if args.json:
         payload = results[0] if len(results) == 1 else results
         with open(args.json, "w") as fh:

@@ -130,8 +130,9 @@ def evaluate_policies(
         else:
             ctx = mp.get_context("spawn")  # never fork a process that may hold libsumo
             with ProcessPoolExecutor(max_workers=n_jobs, mp_context=ctx) as pool:
-                futures = {pool.submit(_worker_episode, p, config_json, s): (p, i)
-                           for p, i, s in tasks}
+                futures = {
+                    pool.submit(_worker_episode, p, config_json, s): (p, i) for p, i, s in tasks
+                }
                 for fut in as_completed(futures):
                     p, i = futures[fut]
                     episodes[p][i] = fut.result()
@@ -146,8 +147,9 @@ def runner_config(policy: str, config: EnvConfig) -> EnvConfig:
     return get_baseline(policy).env_config(config) if policy in BASELINES else config
 
 
-def summarize_policy(policy: str, config: EnvConfig,
-                     episodes: list[dict[str, Any]]) -> dict[str, Any]:
+def summarize_policy(
+    policy: str, config: EnvConfig, episodes: list[dict[str, Any]]
+) -> dict[str, Any]:
     """The JSON-ready summary of one policy's episodes."""
     out: dict[str, Any] = {
         "policy": policy,

@@ -110,7 +110,7 @@ class SumoConnection:
         global _LIBSUMO_OWNER
         try:
             self.api.close()
-        except Exception:  # noqa: BLE001 - closing a dead SUMO must not raise
+        except Exception:
             pass
         finally:
             if self.backend == "libsumo":

@@ -150,25 +150,44 @@ class ScenarioConfig:
         for name in ("position_noise", "speed_std", "length_std", "min_gap", "emv_depart_speed"):
             value = getattr(self, name)
             _check(isinstance(value, (int, float)) and value >= 0, name, "a number >= 0", value)
-        _check(isinstance(self.lanes, int) and 1 <= self.lanes <= 8, "lanes", "an int in [1, 8]",
-               self.lanes)
-        _check(self.lane_width >= self.emv_width, "lane_width",
-               f">= the EMV width {self.emv_width} m", self.lane_width)
+        _check(
+            isinstance(self.lanes, int) and 1 <= self.lanes <= 8,
+            "lanes",
+            "an int in [1, 8]",
+            self.lanes,
+        )
+        _check(
+            self.lane_width >= self.emv_width,
+            "lane_width",
+            f">= the EMV width {self.emv_width} m",
+            self.lane_width,
+        )
         _check(self.step_length <= 2.0, "step_length", "in (0, 2] s", self.step_length)
-        _check(self.time_limit >= self.step_length, "time_limit", ">= step_length",
-               self.time_limit)
+        _check(self.time_limit >= self.step_length, "time_limit", ">= step_length", self.time_limit)
         _check(0.0 <= self.hv_sigma <= 1.0, "hv_sigma", "in [0, 1]", self.hv_sigma)
         lo, hi = self.cv_rate
-        _check(0.0 <= lo and hi <= 1.0, "cv_rate", "within [0, 1]", self.cv_rate)
+        _check(lo >= 0.0 and hi <= 1.0, "cv_rate", "within [0, 1]", self.cv_rate)
         slo, shi = self.speed_range
-        _check(0.0 <= slo and shi <= self.speed_limit, "speed_range",
-               f"within [0, speed_limit={self.speed_limit}] m/s", self.speed_range)
+        _check(
+            slo >= 0.0 and shi <= self.speed_limit,
+            "speed_range",
+            f"within [0, speed_limit={self.speed_limit}] m/s",
+            self.speed_range,
+        )
         llo, lhi = self.length_range
         _check(llo > 0.0, "length_range", "strictly positive lengths", self.length_range)
-        _check(self.emv_speed <= 3 * self.speed_limit, "emv_speed",
-               f"in (0, {3 * self.speed_limit:.2f}] m/s (3x speed_limit)", self.emv_speed)
-        _check(self.emv_depart_speed <= self.emv_speed, "emv_depart_speed",
-               f"in [0, emv_speed={self.emv_speed}] m/s", self.emv_depart_speed)
+        _check(
+            self.emv_speed <= 3 * self.speed_limit,
+            "emv_speed",
+            f"in (0, {3 * self.speed_limit:.2f}] m/s (3x speed_limit)",
+            self.emv_speed,
+        )
+        _check(
+            self.emv_depart_speed <= self.emv_speed,
+            "emv_depart_speed",
+            f"in [0, emv_speed={self.emv_speed}] m/s",
+            self.emv_depart_speed,
+        )
         _check(
             -self.upstream_length + self.emv_length <= self.emv_depart_pos <= 0.0,
             "emv_depart_pos",
@@ -176,8 +195,12 @@ class ScenarioConfig:
             self.emv_depart_pos,
         )
         if self.emv_lane is not None:
-            _check(isinstance(self.emv_lane, int) and 0 <= self.emv_lane < self.lanes,
-                   "emv_lane", f"None or an int in [0, {self.lanes - 1}]", self.emv_lane)
+            _check(
+                isinstance(self.emv_lane, int) and 0 <= self.emv_lane < self.lanes,
+                "emv_lane",
+                f"None or an int in [0, {self.lanes - 1}]",
+                self.emv_lane,
+            )
         vlo, vhi = self.vehicles
         cap = self.capacity
         _check(vlo >= 0, "vehicles", f"in [0, {cap}]", self.vehicles)
@@ -210,8 +233,7 @@ class ScenarioConfig:
         data = asdict(self)
         unknown = set(changes) - set(data)
         if unknown:
-            raise ConfigError(f"unknown scenario field(s) {sorted(unknown)}; "
-                              f"known: {sorted(data)}")
+            raise ConfigError(f"unknown scenario field(s) {sorted(unknown)}; known: {sorted(data)}")
         data.update(changes)
         return ScenarioConfig(**data)
 

@@ -3,7 +3,8 @@
 Three edges in a line along the x axis, so a vehicle's x coordinate is its longitudinal
 position relative to the segment start:
 
-``up`` [-upstream_length, 0] -> ``seg`` [0, road_length] -> ``down`` [road_length, +downstream_length]
+``up`` [-upstream_length, 0] -> ``seg`` [0, road_length]
+-> ``down`` [road_length, road_length + downstream_length]
 
 Junctions between equal-width edges are straight, so netconvert keeps every edge at its
 nominal length (internal lanes are 0.1 m long and have zero geometric length).
@@ -84,12 +85,18 @@ def build_network(cfg: ScenarioConfig, cache_dir: Path | None = None) -> Path:
         edg.write_text(f"<edges>\n{edges}\n</edges>\n")
         cmd = [
             sumo_binary("netconvert"),
-            "--node-files", str(nod),
-            "--edge-files", str(edg),
-            "--output-file", str(out),
-            "--no-turnarounds", "true",
-            "--offset.disable-normalization", "true",
-            "--no-warnings", "true",
+            "--node-files",
+            str(nod),
+            "--edge-files",
+            str(edg),
+            "--output-file",
+            str(out),
+            "--no-turnarounds",
+            "true",
+            "--offset.disable-normalization",
+            "true",
+            "--no-warnings",
+            "true",
         ]
         result = subprocess.run(cmd, capture_output=True, text=True, check=False)
         if result.returncode != 0 or not out.exists():

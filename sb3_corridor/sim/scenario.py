@@ -95,10 +95,18 @@ def sample_episode(cfg: ScenarioConfig, rng: np.random.Generator) -> EpisodeSpec
     lane = rng.integers(cfg.lanes, size=n)
     speed = truncated_normal(rng, cfg.speed_mean, cfg.speed_std, *cfg.speed_range, n)
     length = truncated_normal(rng, cfg.length_mean, cfg.length_std, *cfg.length_range, n)
-    front = resolve_overlaps(np.clip(front, 0.0, cfg.road_length), lane, length,
-                             cfg.road_length, cfg.min_gap)
+    front = resolve_overlaps(
+        np.clip(front, 0.0, cfg.road_length), lane, length, cfg.road_length, cfg.min_gap
+    )
     is_cv = np.zeros(n, dtype=bool)
     n_cv = min(n, round(rho * n))
     is_cv[rng.choice(n, size=n_cv, replace=False)] = True
-    return EpisodeSpec(front=front, lane=lane.astype(int), speed=speed, length=length,
-                       is_cv=is_cv, emv_lane=emv_lane, cv_rate=rho)
+    return EpisodeSpec(
+        front=front,
+        lane=lane.astype(int),
+        speed=speed,
+        length=length,
+        is_cv=is_cv,
+        emv_lane=emv_lane,
+        cv_rate=rho,
+    )

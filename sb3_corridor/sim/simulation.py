@@ -11,10 +11,12 @@ background vehicles in :class:`EpisodeSpec` order.
 Control of connected vehicles (``cv_mode="controlled"``):
 
 * acceleration command ``a`` in [-4, 4] m/s^2 -> ``vehicle.setSpeed(v + a * dt)``, the
-  target clipped to [0, the vehicle's own max speed]. SUMO's speed mode stays at its
-  default (31: safe speed, max accel / decel, right of way all enforced), so a command
-  can slow a vehicle or make it follow its leader but never makes it crash or exceed
-  its cap. The explicit clip also guards against speed modes that disregard maxSpeed.
+  target clipped to [0, the vehicle's own max speed] (the speed limit; a controlled CV's
+  desired speed is lifted to it, since SUMO caps setSpeed at the desired speed). SUMO's
+  speed mode stays at its default (31: safe speed, max accel / decel, right of way all
+  enforced), so a command can slow a vehicle or make it follow its leader but never makes
+  it crash or exceed its cap. The explicit clip also guards against speed modes that
+  disregard the max speed (mode 0: a test sets it and checks the cap still holds).
 * lane command ``l`` in [-1, 1]: ``|l| > 0.5`` requests a change one lane left (l > 0,
   towards higher SUMO lane indices) or right, with lane-change mode 512 (no autonomous
   changes, TraCI requests still checked for safety by SUMO).
@@ -112,7 +114,7 @@ class CorridorSimulation:
 
     # ------------------------------------------------------------------ lifecycle
     @property
-    def api(self):  # noqa: ANN201 - libsumo module or traci.Connection
+    def api(self):
         """The TraCI domain API of the running simulation."""
         if self._conn is None:
             raise SumoError("the simulation is not running; call reset() first")
@@ -127,26 +129,41 @@ class CorridorSimulation:
         """SUMO command-line options for one episode (without the binary)."""
         cfg = self.config
         args = [
-            "--net-file", self._net,
-            "--step-length", str(cfg.step_length),
-            "--begin", "0",
-            "--seed", str(int(seed)),
-            "--no-step-log", "true",
-            "--duration-log.disable", "true",
-            "--no-warnings", "true",
-            "--collision.action", "warn",  # keep colliding vehicles in place, never teleport
-            "--collision.mingap-factor", "0",  # a collision is a physical overlap
-            "--collision.check-junctions", "true",
-            "--time-to-teleport", "-1",  # no silent jam teleports either
+            "--net-file",
+            self._net,
+            "--step-length",
+            str(cfg.step_length),
+            "--begin",
+            "0",
+            "--seed",
+            str(int(seed)),
+            "--no-step-log",
+            "true",
+            "--duration-log.disable",
+            "true",
+            "--no-warnings",
+            "true",
+            "--collision.action",
+            "warn",  # keep colliding vehicles in place, never teleport
+            "--collision.mingap-factor",
+            "0",  # a collision is a physical overlap
+            "--collision.check-junctions",
+            "true",
+            "--time-to-teleport",
+            "-1",  # no silent jam teleports either
             # Our sampler already guarantees non-overlapping positions; without this SUMO
             # delays a vehicle whose sampled speed is "unsafe" and inserts it lazily.
-            "--insertion-checks", "none",
+            "--insertion-checks",
+            "none",
         ]
         if cfg.bluelight:
             args += [
-                "--lateral-resolution", str(cfg.lateral_resolution),
-                "--device.bluelight.explicit", EMV_ID,
-                "--device.bluelight.reactiondist", str(cfg.bluelight_reactiondist),
+                "--lateral-resolution",
+                str(cfg.lateral_resolution),
+                "--device.bluelight.explicit",
+                EMV_ID,
+                "--device.bluelight.reactiondist",
+                str(cfg.bluelight_reactiondist),
             ]
         return args + list(cfg.sumo_args)
 
@@ -164,7 +181,7 @@ class CorridorSimulation:
             if self._conn is None:
                 self._conn = start_sumo(args, self.backend)
             else:
-                self._conn.api.simulation.load(args)
+                self._conn.api.load(args)
             self._insert(spec)
         except self._errors as err:
             self._die()
@@ -196,15 +213,28 @@ class CorridorSimulation:
         vt.setColor("emv", (255, 0, 0, 255))
         veh = api.vehicle
         emv_pos = cfg.upstream_length + cfg.emv_depart_pos  # position on the upstream edge
-        veh.add(EMV_ID, "r_emv", typeID="emv", depart="now", departLane=str(spec.emv_lane),
-                departPos=f"{emv_pos:.3f}", departSpeed=f"{cfg.emv_depart_speed:.3f}")
+        veh.add(
+            EMV_ID,
+            "r_emv",
+            typeID="emv",
+            depart="now",
+            departLane=str(spec.emv_lane),
+            departPos=f"{emv_pos:.3f}",
+            departSpeed=f"{cfg.emv_depart_speed:.3f}",
+        )
         veh.setSpeedFactor(EMV_ID, cfg.emv_speed / cfg.speed_limit)
         ids = [EMV_ID]
         for k in range(spec.n_vehicles):
             vid = f"v{k}"
-            veh.add(vid, "r_bg", typeID="cv" if spec.is_cv[k] else "hv", depart="now",
-                    departLane=str(int(spec.lane[k])), departPos=f"{spec.front[k]:.3f}",
-                    departSpeed=f"{spec.speed[k]:.3f}")
+            veh.add(
+                vid,
+                "r_bg",
+                typeID="cv" if spec.is_cv[k] else "hv",
+                depart="now",
+                departLane=str(int(spec.lane[k])),
+                departPos=f"{spec.front[k]:.3f}",
+                departSpeed=f"{spec.speed[k]:.3f}",
+            )
             veh.setLength(vid, float(spec.length[k]))
             # desired speed = sampled initial speed (see ScenarioConfig docstring)
             veh.setSpeedFactor(vid, float(spec.speed[k]) / cfg.speed_limit)
@@ -221,15 +251,25 @@ class CorridorSimulation:
         if self.cv_mode == "controlled":
             for row in self._cv_rows:
                 veh.setLaneChangeMode(ids[row], LANE_CHANGE_MODE_TRACI_ONLY)
+                # SUMO caps setSpeed at the *desired* speed (speedFactor x limit); a controlled
+                # CV may use the whole speed limit, so lift its desired speed to the limit.
+                veh.setSpeedFactor(ids[row], 1.0)
         self._t0 = api.simulation.getTime()
         length = np.concatenate([[cfg.emv_length], spec.length])
         max_speed = np.concatenate([[cfg.emv_speed], np.full(spec.n_vehicles, cfg.speed_limit)])
         is_emv = np.zeros(n, dtype=bool)
         is_emv[0] = True
         self._snap = Snapshot(
-            time=0.0, x=np.zeros(n), y=np.zeros(n), speed=np.zeros(n), accel=np.zeros(n),
-            lane=np.zeros(n, dtype=int), length=length, max_speed=max_speed,
-            present=np.ones(n, dtype=bool), is_cv=np.concatenate([[False], spec.is_cv]),
+            time=0.0,
+            x=np.zeros(n),
+            y=np.zeros(n),
+            speed=np.zeros(n),
+            accel=np.zeros(n),
+            lane=np.zeros(n, dtype=int),
+            length=length,
+            max_speed=max_speed,
+            present=np.ones(n, dtype=bool),
+            is_cv=np.concatenate([[False], spec.is_cv]),
             is_emv=is_emv,
         )
         self._read_state()
@@ -241,7 +281,12 @@ class CorridorSimulation:
         pos_v, spd_v, acc_v, lane_v = self._vars
         y_off = self.config.lanes * self.config.lane_width  # lane 0's right edge is at -y_off
         x, y, speed, accel, lane, present = (
-            snap.x, snap.y, snap.speed, snap.accel, snap.lane, snap.present
+            snap.x,
+            snap.y,
+            snap.speed,
+            snap.accel,
+            snap.lane,
+            snap.present,
         )
         for row, vid in enumerate(self._ids):
             res = results.get(vid)
@@ -258,8 +303,11 @@ class CorridorSimulation:
         collisions = self.api.simulation.getCollisions()
         snap.collisions = [(c.collider, c.victim) for c in collisions]
         for collider, victim in snap.collisions:
-            warnings.warn(f"collision at t={snap.time:.1f}s: {collider} hit {victim}",
-                          CollisionWarning, stacklevel=3)
+            warnings.warn(
+                f"collision at t={snap.time:.1f}s: {collider} hit {victim}",
+                CollisionWarning,
+                stacklevel=3,
+            )
 
     @property
     def cv_rows(self) -> np.ndarray:
@@ -273,8 +321,12 @@ class CorridorSimulation:
             raise SumoError("no episode is running; call reset() first")
         return self._snap
 
-    def step(self, accel: np.ndarray | None = None, lane_cmd: np.ndarray | None = None,
-             active: np.ndarray | None = None) -> Snapshot:
+    def step(
+        self,
+        accel: np.ndarray | None = None,
+        lane_cmd: np.ndarray | None = None,
+        active: np.ndarray | None = None,
+    ) -> Snapshot:
         """Apply CV commands (one row per CV, see ``cv_rows``) and advance one step.
 
         :param accel: [m/s^2] acceleration commands, clipped to [-cv_decel, cv_accel]
@@ -295,29 +347,41 @@ class CorridorSimulation:
             ) from err
         return snap
 
-    def _apply(self, snap: Snapshot, accel: np.ndarray, lane_cmd: np.ndarray | None,
-               active: np.ndarray | None) -> None:
+    def _apply(
+        self,
+        snap: Snapshot,
+        accel: np.ndarray,
+        lane_cmd: np.ndarray | None,
+        active: np.ndarray | None,
+    ) -> None:
+        # A plain loop: with at most a few dozen CVs it beats ~15 tiny NumPy calls.
         cfg = self.config
-        rows = self._cv_rows
-        ok = snap.present[rows] if active is None else snap.present[rows] & active
-        acc = np.asarray(accel, dtype=float)
-        has_cmd = ok & np.isfinite(acc)  # NaN = no command for this CV this step
-        acc = np.clip(acc, -cfg.cv_decel, cfg.cv_accel)
-        target = np.clip(snap.speed[rows] + acc * cfg.step_length, 0.0, snap.max_speed[rows])
+        lo, hi, dt, lanes = -cfg.cv_decel, cfg.cv_accel, cfg.step_length, cfg.lanes
         veh = self.api.vehicle
-        ids = self._ids
-        for k in np.flatnonzero(has_cmd):
-            veh.setSpeed(ids[rows[k]], float(target[k]))
-        if lane_cmd is None:
-            return
-        lane_cmd = np.asarray(lane_cmd, dtype=float)  # NaN compares False: no change
-        want = np.where(lane_cmd > LANE_COMMAND_THRESHOLD, 1,
-                        np.where(lane_cmd < -LANE_COMMAND_THRESHOLD, -1, 0))
-        for k in np.flatnonzero(ok & (want != 0)):
-            row = rows[k]
-            target_lane = int(snap.lane[row]) + int(want[k])
-            if 0 <= target_lane < cfg.lanes:
-                veh.changeLane(ids[row], target_lane, cfg.step_length)
+        ids, present, speed, vmax, lane = (
+            self._ids,
+            snap.present,
+            snap.speed,
+            snap.max_speed,
+            snap.lane,
+        )
+        acc_list = np.asarray(accel, dtype=float).tolist()
+        lane_list = None if lane_cmd is None else np.asarray(lane_cmd, dtype=float).tolist()
+        act_list = None if active is None else np.asarray(active, dtype=bool).tolist()
+        for k, row in enumerate(self._cv_rows.tolist()):
+            if not present[row] or (act_list is not None and not act_list[k]):
+                continue
+            a = acc_list[k]
+            if a == a:  # NaN = no speed command for this CV this step
+                target = speed[row] + min(max(a, lo), hi) * dt
+                veh.setSpeed(ids[row], min(max(target, 0.0), vmax[row]))
+            if lane_list is None:
+                continue
+            cmd = lane_list[k]  # NaN compares False: no lane change
+            if cmd > LANE_COMMAND_THRESHOLD or cmd < -LANE_COMMAND_THRESHOLD:
+                target_lane = int(lane[row]) + (1 if cmd > 0 else -1)
+                if 0 <= target_lane < lanes:
+                    veh.changeLane(ids[row], target_lane, dt)
 
     def _die(self) -> None:
         """Forget a SUMO that failed so the next reset starts a fresh one."""

@@ -1,0 +1,20 @@
+"""The env benchmark runs and writes the documented JSON (no timing assertions)."""
+
+from __future__ import annotations
+
+import json
+
+import pytest
+
+from sb3_corridor.benchmark.__main__ import main
+
+
+def test_env_benchmark_json(tmp_path):
+    out = tmp_path / "bench.json"
+    assert main(["env", "--min-steps", "60", "--json", str(out)]) == 0
+    rows = json.loads(out.read_text())["rows"]
+    assert [r["vehicles"] for r in rows] == [6, 12, 18]
+    for r in rows:
+        assert {"vehicles", "env_steps_per_s", "raw_steps_per_s", "ratio"} <= set(r)
+        assert r["env_steps_per_s"] > 0 and r["raw_steps_per_s"] > 0
+        assert r["ratio"] == pytest.approx(r["raw_steps_per_s"] / r["env_steps_per_s"], abs=0.02)

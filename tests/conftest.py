@@ -1,0 +1,69 @@
+"""Shared fixtures: small, fast scenarios on real SUMO."""
+
+from __future__ import annotations
+
+import warnings
+
+import numpy as np
+import pytest
+
+from sb3_corridor.envs import CorridorParallelEnv, EnvConfig
+from sb3_corridor.sim.simulation import CollisionWarning, Snapshot
+
+
+@pytest.fixture
+def small_config() -> EnvConfig:
+    """6-9 background vehicles, mixed traffic, short time limit."""
+    return EnvConfig.from_kwargs(vehicles="6-9", cv_rate="0.5-1.0", time_limit=80.0)
+
+
+@pytest.fixture
+def make_env():
+    """Factory that closes every env it built (libsumo: one simulation per process)."""
+    envs: list[CorridorParallelEnv] = []
+
+    def _make(*args, **kwargs) -> CorridorParallelEnv:
+        env = CorridorParallelEnv(*args, **kwargs)
+        envs.append(env)
+        return env
+
+    yield _make
+    for env in envs:
+        env.close()
+
+
+def rollout(env: CorridorParallelEnv, seed: int, policy=None, record=None) -> dict:
+    """Play one episode; ``policy(env, obs) -> actions``; ``record(env)`` after each step."""
+    obs, _ = env.reset(seed=seed)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", CollisionWarning)
+        while env.agents:
+            actions = policy(env, obs) if policy else {}
+            obs, *_ = env.step(actions)
+            if record:
+                record(env)
+    return env.last_episode_metrics
+
+
+def make_snapshot(
+    x, lane, speed=None, length=None, is_cv=None, accel=None, lane_width=3.5, present=None
+) -> Snapshot:
+    """A synthetic snapshot (row 0 = EMV) for pure tests without SUMO."""
+    x = np.asarray(x, dtype=float)
+    n = len(x)
+    lane = np.asarray(lane, dtype=int)
+    is_emv = np.zeros(n, dtype=bool)
+    is_emv[0] = True
+    return Snapshot(
+        time=0.0,
+        x=x,
+        y=(lane + 0.5) * lane_width,
+        speed=np.asarray(speed if speed is not None else np.full(n, 5.0), dtype=float),
+        accel=np.asarray(accel if accel is not None else np.zeros(n), dtype=float),
+        lane=lane,
+        length=np.asarray(length if length is not None else np.full(n, 4.5), dtype=float),
+        max_speed=np.full(n, 13.89),
+        present=np.ones(n, dtype=bool) if present is None else np.asarray(present, dtype=bool),
+        is_cv=np.asarray(is_cv if is_cv is not None else [False] + [True] * (n - 1)),
+        is_emv=is_emv,
+    )

@@ -1,0 +1,110 @@
+"""PettingZoo contract, determinism, state(), agent slots."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from pettingzoo.test import parallel_api_test, parallel_seed_test
+
+from sb3_corridor.envs import CorridorParallelEnv
+from sb3_corridor.sim.backend import BackendBusyError
+from tests.conftest import rollout
+
+
+def test_parallel_api_test(make_env, small_config):
+    parallel_api_test(make_env(small_config), num_cycles=300)
+
+
+def test_parallel_seed_test(small_config):
+    # two simulations alive at once: libsumo allows one per process, so use traci here
+    parallel_seed_test(lambda: CorridorParallelEnv(small_config, backend="traci"), num_cycles=100)
+
+
+def _trajectory(env: CorridorParallelEnv, seed: int) -> list[np.ndarray]:
+    out: list[np.ndarray] = []
+    rng = np.random.default_rng(123)
+
+    def policy(env, obs):
+        return {a: rng.uniform(-1, 1, 2).astype(np.float32) * [4, 1] for a in env.agents}
+
+    rollout(env, seed, policy, record=lambda e: out.append(e.state()))
+    return out
+
+
+def test_same_seed_same_trajectory_and_backends_agree(make_env, small_config):
+    env = make_env(small_config)
+    first = _trajectory(env, 5)
+    again = _trajectory(env, 5)
+    assert len(first) == len(again)
+    assert all(np.array_equal(a, b) for a, b in zip(first, again, strict=True))
+    other = _trajectory(env, 6)
+    same_len = len(other) == len(first)
+    assert not same_len or not all(np.array_equal(a, b) for a, b in zip(first, other, strict=True))
+    env.close()
+    via_traci = _trajectory(make_env(small_config, backend="traci"), 5)
+    assert len(via_traci) == len(first)
+    assert all(np.allclose(a, b, atol=1e-4) for a, b in zip(first, via_traci, strict=False))
+
+
+def test_reset_inserts_every_vehicle_before_the_clock_starts(make_env, small_config):
+    env = make_env(small_config)
+    env.reset(seed=3)
+    spec, snap = env.episode_spec, env.simulation.snapshot
+    assert snap.time == 0.0
+    assert snap.present.all() and len(snap.x) == spec.n_vehicles + 1
+    assert np.allclose(snap.x[1:], spec.front, atol=1e-3)
+    assert np.array_equal(snap.lane[1:], spec.lane)
+    assert snap.x[0] == pytest.approx(small_config.scenario.emv_depart_pos)
+    assert snap.speed[0] == pytest.approx(small_config.scenario.emv_depart_speed)
+
+
+def test_state_matches_shared_part_of_observations(make_env, small_config):
+    env = make_env(small_config)
+    obs, _ = env.reset(seed=0)
+    state = env.state()
+    assert env.state_space.contains(state)
+    lay = env.layout
+    active = [a for a in env.agents if obs[a][0] == 1.0]
+    assert active
+    for a in active:
+        assert np.array_equal(obs[a][lay.shared], state)
+
+
+def test_inactive_slots_get_zero_observation_and_reward(make_env):
+    env = make_env(vehicles=6, cv_rate=0.5, n_agent_slots=6)
+    obs, _ = env.reset(seed=0)
+    n_cv = env.episode_spec.n_cvs
+    assert n_cv == 3
+    for k, a in enumerate(env.possible_agents):
+        assert (obs[a][0] == 1.0) == (k < n_cv)
+        if k >= n_cv:
+            assert not obs[a].any()
+    obs, rew, *_, infos = env.step({a: np.array([4.0, 1.0], np.float32) for a in env.agents})
+    for k, a in enumerate(env.possible_agents):
+        assert infos[a]["active"] == (k < n_cv)
+        if k >= n_cv:
+            assert rew[a] == 0.0 and not obs[a].any()
+        else:
+            assert rew[a] != 0.0
+
+
+def test_reward_terms_and_weights_in_info(make_env):
+    env = make_env(vehicles=6, reward_weights=[1, 0, 0, 0, 0])
+    env.reset(seed=0)
+    _, rew, _, _, infos = env.step({})
+    a = env.possible_agents[0]
+    terms = infos[a]["reward_terms"]
+    assert set(terms) == {
+        "emv_progress",
+        "corridor_clearance",
+        "collision",
+        "traffic_efficiency",
+        "smoothness",
+    }
+    assert rew[a] == pytest.approx(terms["emv_progress"])
+
+
+def test_second_libsumo_simulation_in_one_process_is_refused(make_env, small_config):
+    make_env(small_config).reset(seed=0)
+    with pytest.raises(BackendBusyError, match="one simulation per process"):
+        make_env(small_config).reset(seed=0)

@@ -1,0 +1,113 @@
+"""The evaluate CLI, run as a user runs it: in a subprocess."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+
+import pytest
+
+from sb3_corridor.evaluation.stats import episode_seeds, summarize
+
+
+def _run(*args: str) -> subprocess.CompletedProcess:
+    return subprocess.run(
+        [sys.executable, "-m", "sb3_corridor.evaluate", *args],
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
+
+
+def test_baselines_table_and_json(tmp_path):
+    out = tmp_path / "res.json"
+    res = _run(
+        "--episodes",
+        "6",
+        "--vehicles",
+        "9-12",
+        "--cv-rate",
+        "1.0",
+        "--seed",
+        "1",
+        "--n-jobs",
+        "2",
+        "--json",
+        str(out),
+        "--no-progress",
+    )
+    assert res.returncode == 0, res.stderr
+    for name in ("nocontrol", "bluelight", "heuristic", "empty"):
+        assert f"| {name} |" in res.stdout
+    data = {r["policy"]: r for r in json.loads(out.read_text())}
+    for r in data.values():
+        assert {
+            "policy",
+            "episodes",
+            "scenario",
+            "t_emv",
+            "t_corridor",
+            "collision_rate",
+            "traffic_efficiency",
+        } <= set(r)
+        assert set(r["t_emv"]) >= {"mean", "std", "ci95"}
+        assert r["episodes"] == 6
+        assert [e["seed"] for e in r["per_episode"]] == episode_seeds(1, 6)
+    floor = 200.0 / 12.0
+    assert abs(data["empty"]["t_emv"]["mean"] - floor) < 0.5
+    assert data["empty"]["collision_rate"] == 0.0 and data["nocontrol"]["collision_rate"] == 0.0
+    assert data["heuristic"]["t_emv"]["mean"] < data["nocontrol"]["t_emv"]["mean"]
+
+
+def test_results_do_not_depend_on_worker_count(tmp_path):
+    a, b = tmp_path / "a.json", tmp_path / "b.json"
+    for n_jobs, path in (("1", a), ("2", b)):
+        res = _run(
+            "--policy",
+            "heuristic",
+            "--episodes",
+            "4",
+            "--n-jobs",
+            n_jobs,
+            "--json",
+            str(path),
+            "--no-progress",
+        )
+        assert res.returncode == 0, res.stderr
+    ja, jb = json.loads(a.read_text()), json.loads(b.read_text())
+    assert ja["per_episode"] == jb["per_episode"]
+
+
+@pytest.mark.parametrize(
+    ("args", "needle"),
+    [
+        (["--policy", "teleport"], "policy: unknown 'teleport'"),
+        (["--policy", "missing_model.zip"], "does not exist"),
+        (["--vehicles", "9-x"], "vehicles"),
+        (["--vehicles", "80"], "vehicles must be at most"),
+        (["--cv-rate", "1.5"], "cv_rate must be within [0, 1]"),
+        (["--road-length", "-5"], "road_length must be"),
+        (["--lanes", "0"], "lanes must be"),
+        (["--emv-speed", "0"], "emv_speed must be"),
+        (["--episodes", "0"], "--episodes must be"),
+    ],
+)
+def test_bad_input_is_one_clear_error(args, needle):
+    res = _run(*args)
+    assert res.returncode == 2
+    assert needle in res.stderr
+    assert "Traceback" not in res.stderr
+
+
+def test_summarize_statistics():
+    s = summarize([1.0, 2.0, 3.0, None])
+    assert s["n"] == 3 and s["mean"] == 2.0 and s["std"] == 1.0
+    lo, hi = s["ci95"]
+    assert lo == pytest.approx(2.0 - 4.302653 / 3**0.5, rel=1e-5) and hi > 2.0
+    assert summarize([])["mean"] is None
+
+
+def test_seed_list_is_prefix_stable_and_seed_dependent():
+    assert episode_seeds(0, 5) == episode_seeds(0, 8)[:5]
+    assert not set(episode_seeds(0, 20)) & set(episode_seeds(1, 20))

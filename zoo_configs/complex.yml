@@ -1,0 +1,3 @@
+# Curriculum stage 3 / "heavy" density: 12-18 vehicles, rho 0-0.33.
+vehicles: 12-18
+cv_rate: 0.0-0.33

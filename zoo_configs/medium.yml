@@ -1,0 +1,3 @@
+# Curriculum stage 2 / "moderate" density: 9-12 vehicles, rho 0.33-0.67.
+vehicles: 9-12
+cv_rate: 0.33-0.67
