@@ -1,4 +1,4 @@
-"""``python -m sb3_corridor.benchmark {env} [--json FILE]``."""
+"""``python -m sb3_corridor.benchmark {env,layers} [--json FILE]``: print speed figures."""
 
 from __future__ import annotations
 
@@ -8,22 +8,32 @@ import sys
 
 
 def main(argv: list[str] | None = None) -> int:
+    """Entry point; returns the exit code."""
     parser = argparse.ArgumentParser(prog="python -m sb3_corridor.benchmark", description=__doc__)
-    parser.add_argument("target", choices=["env"], help="what to benchmark")
+    parser.add_argument("target", choices=["env", "layers"], help="what to benchmark")
     parser.add_argument("--json", metavar="FILE", help="also write the result as JSON")
     parser.add_argument(
-        "--min-steps",
-        type=int,
-        default=3000,
-        help="steps measured per configuration (default 3000)",
-    )
+        "--min-steps", type=int, default=3000,
+        help="env: steps measured per configuration (default 3000)",
+    )  # fmt: skip
+    parser.add_argument(
+        "--min-time", type=float, default=0.3,
+        help="layers: seconds measured per point (default 0.3)",
+    )  # fmt: skip
     args = parser.parse_args(argv)
     if args.min_steps < 1:
-        parser.error("--min-steps must be >= 1")
-    from sb3_corridor.benchmark import env as bench_env
+        parser.error(f"--min-steps must be >= 1, got {args.min_steps}")
+    if args.min_time <= 0:
+        parser.error(f"--min-time must be > 0, got {args.min_time}")
+    if args.target == "env":
+        from sb3_corridor.benchmark import env as bench
 
-    result = bench_env.run(min_steps=args.min_steps)
-    print(bench_env.format_rows(result))
+        result = bench.run(min_steps=args.min_steps)
+    else:
+        from sb3_corridor.benchmark import layers as bench
+
+        result = bench.run(min_time=args.min_time)
+    print(bench.format_rows(result))
     if args.json:
         with open(args.json, "w") as fh:
             json.dump(result, fh, indent=2)

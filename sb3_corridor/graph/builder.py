@@ -114,17 +114,21 @@ def build_graph(
     adj = torch.stack([prox, lane_adj, emv], dim=1)
     union = prox | lane_adj | emv
     tau = torch.where(emv, 1.0, torch.where(lane_adj, 0.5, 0.0)).to(nodes.dtype)
-    edge_attr = torch.stack(
-        [dx / cfg.proximity_range, dv / cfg.speed_scale, (dlane < 0.5).to(nodes.dtype), tau],
-        dim=-1,
-    ) * union[..., None]
+    edge_attr = (
+        torch.stack(
+            [dx / cfg.proximity_range, dv / cfg.speed_scale, (dlane < 0.5).to(nodes.dtype), tau],
+            dim=-1,
+        )
+        * union[..., None]
+    )
     if cfg.self_loops:
         eye = torch.eye(m, dtype=torch.bool, device=mask.device) & mask[:, :, None]
         union = union | eye
         loop = torch.tensor(SELF_LOOP_FEATURES, dtype=nodes.dtype, device=nodes.device)
         edge_attr = torch.where(eye[..., None], loop, edge_attr)
-    return DenseGraph(x=nodes * mask[..., None], adj=adj, union=union, edge_attr=edge_attr,
-                      mask=mask)
+    return DenseGraph(
+        x=nodes * mask[..., None], adj=adj, union=union, edge_attr=edge_attr, mask=mask
+    )
 
 
 def graph_from_observation(

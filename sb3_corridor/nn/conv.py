@@ -115,19 +115,28 @@ class GraphAttentionLayer(nn.Module):
         if self.attention:
             conv = self.conv
             hc, c = self.heads, self.out_dim // self.heads
-            wh = (h @ conv.lin.weight.T).view(b, m, hc, c)
-            s_src = (wh * conv.att_src).sum(-1)  # (B, M, H): the j term
-            s_dst = (wh * conv.att_dst).sum(-1)  # the i term
-            logits = s_dst[:, :, None, :] + s_src[:, None, :, :]  # (B, i, j, H)
+            # heads-first layout (B, H, M, .) so the aggregation is one batched matmul
+            wh = (h @ conv.lin.weight.T).view(b, m, hc, c).transpose(1, 2)  # (B, H, M, C)
+            s_src = (wh * conv.att_src.view(1, hc, 1, c)).sum(-1)  # (B, H, M): the j term
+            s_dst = (wh * conv.att_dst.view(1, hc, 1, c)).sum(-1)  # the i term
+            logits = s_dst[..., :, None] + s_src[..., None, :]  # (B, H, i, j)
             if self.edge_dim is not None and edge_attr is not None:
                 # a_edge^T W_e e_ij = e_ij . v_h with v_h = W_e,h^T a_edge,h  (H, edge_dim)
                 w_e = conv.lin_edge.weight.view(hc, c, -1)
                 v = (w_e * conv.att_edge.view(hc, c, 1)).sum(1)
-                logits = logits + edge_attr @ v.T
+                logits = logits + torch.einsum("bijd,hd->bhij", edge_attr, v)
             logits = F.leaky_relu(logits, self.negative_slope)
-            logits = logits.masked_fill(~adj[..., None], float("-inf"))
-            alpha = torch.softmax(logits, dim=2).nan_to_num(0.0)  # isolated rows -> 0
-            out = torch.einsum("bijh,bjhc->bihc", alpha, wh).reshape(b, m, self.out_dim)
+            # Masked softmax over j written out: torch.softmax over a last dim of ~15 is
+            # ~10x slower on CPU than these element-wise ops, and exp() of -inf or of large
+            # negatives takes a slow path, so masked entries are set to the row max
+            # (exp(0) = 1) and zeroed afterwards. Rows without neighbours get alpha = 0.
+            mask4 = adj[:, None]
+            row_max = logits.masked_fill(~mask4, float("-inf")).amax(dim=-1, keepdim=True)
+            row_max = row_max.clamp_min(-1e30).detach()  # any constant works; no gradient
+            e = torch.exp(torch.where(mask4, logits, row_max) - row_max) * mask4
+            alpha = e / e.sum(dim=-1, keepdim=True).clamp_min(1e-30)
+            out = (alpha @ wh).transpose(1, 2).reshape(b, m, self.out_dim)
+            alpha = alpha.permute(0, 2, 3, 1)  # (B, i, j, H) for inspection
         else:
             wh = self.lin(h)
             a = adj.to(h.dtype)

@@ -78,8 +78,10 @@ def test_pyg_conversion_preserves_edges_and_features():
 @pytest.mark.parametrize("batch", [1, 5])
 def test_batched_build_equals_one_by_one(batch):
     rng = np.random.default_rng(0)
-    items = [_snapshot(list(rng.uniform(0, 200, k)), list(rng.integers(0, 2, k)), m=8)
-             for k in rng.integers(1, 8, batch)]
+    items = [
+        _snapshot(list(rng.uniform(0, 200, k)), list(rng.integers(0, 2, k)), m=8)
+        for k in rng.integers(1, 8, batch)
+    ]
     nodes = torch.cat([it[0] for it in items])
     raw = torch.cat([it[1] for it in items])
     mask = torch.cat([it[2] for it in items])
