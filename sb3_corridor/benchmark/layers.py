@@ -21,7 +21,7 @@ DEFAULT_GRID = ((1, 15), (64, 15), (256, 15), (1, 25), (64, 25), (256, 25))
 CROSSOVER_NODES = (15, 25, 50, 100, 200)
 
 
-def random_graphs(batch: int, nodes: int, seed: int = 0):  # noqa: ANN201
+def random_graphs(batch: int, nodes: int, seed: int = 0):
     """``batch`` corridor-like graphs of ``nodes`` vehicles (EMV at row 0), 2 lanes.
 
     The road grows with the vehicle count (200 m per 15 vehicles, the paper's density) so

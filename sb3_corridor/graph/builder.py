@@ -158,7 +158,7 @@ def local_subgraph(
     return graph.masked_nodes(keep)
 
 
-def to_pyg(graph: DenseGraph):  # noqa: ANN201 - torch_geometric.data.Batch
+def to_pyg(graph: DenseGraph):
     """Convert to a ``torch_geometric`` ``Batch`` of the real nodes and union edges.
 
     Edge (j -> i) is stored as ``edge_index[:, e] = [j, i]`` (PyG's source -> target), with

@@ -4,8 +4,9 @@
 
 .. math::
 
-    e^k_{ij} = \\mathrm{LeakyReLU}\\big(a_k^\\top [W_k h_i \\,\\|\\, W_k h_j \\,\\|\\, W^e_k e_{ij}]\\big),
-    \\qquad \\alpha^k_{ij} = \\mathrm{softmax}_{j \\in N(i)}(e^k_{ij}),
+    e^k_{ij} = \\mathrm{LeakyReLU}\\big(a_k^\\top [W_k h_i \\| W_k h_j \\| W^e_k e_{ij}]\\big),
+
+    \\alpha^k_{ij} = \\mathrm{softmax}_{j \\in N(i)}(e^k_{ij}),
 
     h'_i = \\mathrm{LayerNorm}\\Big(\\mathrm{ReLU}\\big(\\big\\|_{k} \\textstyle\\sum_{j \\in N(i)}
     \\alpha^k_{ij} W_k h_j\\big)\\Big)
@@ -188,13 +189,13 @@ class GraphEncoder(nn.Module):
         )
         self.out_dim = sizes[-1]
 
-    def forward_dense(self, h, adj, edge_attr, mask) -> torch.Tensor:  # noqa: ANN001
+    def forward_dense(self, h, adj, edge_attr, mask) -> torch.Tensor:
         """(B, M, in_dim) -> (B, M, out_dim)."""
         for layer in self.layers:
             h = layer.forward_dense(h, adj, edge_attr, mask)
         return h
 
-    def forward_sparse(self, x, edge_index, edge_attr) -> torch.Tensor:  # noqa: ANN001
+    def forward_sparse(self, x, edge_index, edge_attr) -> torch.Tensor:
         """(N, in_dim) -> (N, out_dim)."""
         for layer in self.layers:
             x = layer.forward_sparse(x, edge_index, edge_attr)

@@ -49,12 +49,12 @@ def _paper_reference(layer: GraphAttentionLayer, g, b):
             if not nbrs:
                 heads.append(torch.zeros(c))
                 continue
-            wh = lambda j: w[k] @ g.x[b, j]  # noqa: E731
+            wh = [w[k] @ g.x[b, j] for j in range(n)]
             logits = torch.stack(
-                [a[k] @ torch.cat([wh(i), wh(j), we[k] @ g.edge_attr[b, i, j]]) for j in nbrs]
+                [a[k] @ torch.cat([wh[i], wh[j], we[k] @ g.edge_attr[b, i, j]]) for j in nbrs]
             )
             alpha = torch.softmax(F.leaky_relu(logits, 0.2), 0)
-            heads.append(sum(alpha[t] * wh(j) for t, j in enumerate(nbrs)))
+            heads.append(sum(alpha[t] * wh[j] for t, j in enumerate(nbrs)))
         out[i] = torch.cat(heads)
     return layer.norm(F.relu(out))
 
