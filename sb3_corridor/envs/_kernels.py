@@ -14,7 +14,7 @@ from numba import njit
 
 NODE_FEATURES = 8
 RAW_FEATURES = 5
-LOCAL_OFFSET = 2  # after ``active`` and ``ego_index``
+LOCAL_OFFSET = 5  # after ``active``, ``ego_index`` and the three plan fields
 LOCAL_FEATURES = 19
 
 

@@ -5,6 +5,7 @@ from __future__ import annotations
 from dataclasses import dataclass, field, fields
 from typing import Any
 
+from sb3_corridor.envs.actions import ACTION_MODES
 from sb3_corridor.envs.reward import RewardConstants, RewardWeights
 from sb3_corridor.sim.backend import BACKENDS
 from sb3_corridor.sim.config import ConfigError, ScenarioConfig
@@ -25,6 +26,9 @@ class EnvConfig:
     :param cv_mode: ``"controlled"`` (actions drive CVs) or ``"sumo"`` (CVs drive like HVs;
         actions are ignored; used by the ``nocontrol`` and ``bluelight`` baselines)
     :param backend: ``"libsumo"`` (one simulation per process) or ``"traci"``
+    :param action_mode: ``"control"`` ([accel, lane]) or ``"hierarchical"`` ([strategy,
+        corridor lane, accel, lane]); see ``envs.actions``
+    :param planner_interval: env steps between the hierarchical planner's decisions
     """
 
     scenario: ScenarioConfig = field(default_factory=ScenarioConfig)
@@ -34,6 +38,8 @@ class EnvConfig:
     n_agent_slots: int | None = None
     cv_mode: str = "controlled"
     backend: str = "libsumo"
+    action_mode: str = "control"
+    planner_interval: int = 5
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "reward_weights", RewardWeights.from_any(self.reward_weights))
@@ -41,6 +47,14 @@ class EnvConfig:
             object.__setattr__(self, "scenario", ScenarioConfig(**self.scenario))
         if self.cv_mode not in CV_MODES:
             raise ConfigError(f"cv_mode must be one of {CV_MODES}, got {self.cv_mode!r}")
+        if self.action_mode not in ACTION_MODES:
+            raise ConfigError(
+                f"action_mode must be one of {ACTION_MODES}, got {self.action_mode!r}"
+            )
+        if not isinstance(self.planner_interval, int) or self.planner_interval < 1:
+            raise ConfigError(
+                f"planner_interval must be an int >= 1, got {self.planner_interval!r}"
+            )
         if self.backend not in BACKENDS:
             raise ConfigError(f"backend must be one of {BACKENDS}, got {self.backend!r}")
         need = self.scenario.vehicles[1] + 1
@@ -108,5 +122,7 @@ class EnvConfig:
             n_agent_slots=self.n_agent_slots,
             cv_mode=self.cv_mode,
             backend=self.backend,
+            action_mode=self.action_mode,
+            planner_interval=self.planner_interval,
         )
         return out

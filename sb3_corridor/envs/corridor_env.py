@@ -24,6 +24,7 @@ import gymnasium
 import numpy as np
 from pettingzoo import ParallelEnv
 
+from sb3_corridor.envs.actions import ACCEL_LIMIT, STRATEGIES, make_action_space
 from sb3_corridor.envs.config import EnvConfig
 from sb3_corridor.envs.metrics import EpisodeMetrics
 from sb3_corridor.envs.observation import ObservationEncoder
@@ -31,8 +32,7 @@ from sb3_corridor.envs.reward import reward_terms, step_statistics, team_reward
 from sb3_corridor.sim.scenario import EpisodeSpec, sample_episode
 from sb3_corridor.sim.simulation import CorridorSimulation, Snapshot
 
-ACCEL_LIMIT = 4.0  # [m/s^2] command range of the acceleration action
-_NO_ACTION = (np.nan, np.nan)
+_NO_ACTION = (np.nan,) * 4
 
 
 class CorridorParallelEnv(ParallelEnv):
@@ -68,8 +68,11 @@ class CorridorParallelEnv(ParallelEnv):
         self._state = np.zeros(self._encoder.layout.state_size, dtype=np.float32)
         self._metrics: EpisodeMetrics | None = None
         self.last_episode_metrics: dict[str, Any] | None = None
-        low = np.array([-ACCEL_LIMIT, -1.0], dtype=np.float32)
-        self._action_space = gymnasium.spaces.Box(low, -low, dtype=np.float32)
+        self._action_space = make_action_space(self.config.action_mode, self.config.scenario.lanes)
+        self._hierarchical = self.config.action_mode == "hierarchical"
+        self._t = 0  # env steps taken in this episode
+        self._strategy = np.zeros(n)
+        self._corridor = np.zeros(n)
         size = self._encoder.layout.size
         self._obs_space = gymnasium.spaces.Box(-np.inf, np.inf, (size,), dtype=np.float32)
         self.state_space = gymnasium.spaces.Box(
@@ -122,6 +125,9 @@ class CorridorParallelEnv(ParallelEnv):
         self._metrics.start(snap)
         self.last_episode_metrics = None
         self.agents = list(self.possible_agents)
+        self._t = 0
+        self._strategy[:] = 0.0
+        self._corridor[:] = 0.0
         obs = self._observe(snap)
         return obs, {a: {} for a in self.agents}
 
@@ -132,13 +138,18 @@ class CorridorParallelEnv(ParallelEnv):
         sim = self._sim
         rows = sim.cv_rows
         k = len(rows)
+        width = self._action_space.shape[0]
         if k:  # a missing action means "no command" (NaN is ignored downstream)
             cmd = np.array(
-                [actions.get(a, _NO_ACTION) for a in self.possible_agents[:k]], dtype=float
-            ).reshape(k, 2)
-            snap = sim.step(cmd[:, 0], cmd[:, 1])
+                [actions.get(a, _NO_ACTION[:width]) for a in self.possible_agents[:k]],
+                dtype=float,
+            ).reshape(k, width)
+            if self._hierarchical and self._t % self.config.planner_interval == 0:
+                self._hold_plan(cmd[:, :2])
+            snap = sim.step(cmd[:, -2], cmd[:, -1])
         else:
             snap = sim.step()
+        self._t += 1
         cfg = self.config
         stats = step_statistics(snap, cfg.scenario, rows, cfg.reward_constants.corridor_length)
         terms = reward_terms(snap, cfg.scenario, cfg.reward_constants, stats)
@@ -153,6 +164,10 @@ class CorridorParallelEnv(ParallelEnv):
         infos = {
             a: {"reward_terms": terms, "active": bool(active[i])} for i, a in enumerate(agents)
         }
+        if self._hierarchical:
+            for i, a in enumerate(agents):
+                infos[a]["strategy"] = int(self._strategy[i])
+                infos[a]["corridor"] = int(self._corridor[i])
         if terminated or truncated:
             self.last_episode_metrics = self._metrics.summary(snap.time)
             for a in agents:
@@ -184,11 +199,22 @@ class CorridorParallelEnv(ParallelEnv):
         active[: len(rows)] = snap.present[rows]
         return active
 
+    def _hold_plan(self, plan: np.ndarray) -> None:
+        """Store the strategy / corridor lane chosen on a decision step (NaN keeps the old)."""
+        k = plan.shape[0]
+        top = (len(STRATEGIES) - 1, self.config.scenario.lanes - 1)
+        for col, held in ((0, self._strategy), (1, self._corridor)):
+            value = plan[:, col]
+            ok = np.isfinite(value)
+            held[:k][ok] = np.clip(np.rint(value[ok]), 0, top[col])
+
     def _observe(self, snap: Snapshot, active: np.ndarray | None = None) -> dict[str, np.ndarray]:
         if active is None:
             active = self._active(snap)
         rows = self._sim.cv_rows
+        decision = float(self._t % self.config.planner_interval == 0)
         obs, self._state = self._encoder.encode(
-            snap, rows, active[: len(rows)], len(self.possible_agents)
-        )
+            snap, rows, active[: len(rows)], len(self.possible_agents),
+            plan=(decision, self._strategy, self._corridor),
+        )  # fmt: skip
         return {a: obs[i] for i, a in enumerate(self.possible_agents)}

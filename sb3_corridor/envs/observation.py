@@ -11,6 +11,11 @@ field          size       meaning
 ``active``     1          1.0 if this slot holds a CV that is still in the network, else 0.
                           An inactive slot's whole vector is zero and its actions are ignored.
 ``ego_index``  1          row of the ego vehicle in the padded arrays below (float).
+``decision``   1          1.0 on the hierarchical planner's decision steps (every
+                          ``planner_interval`` env steps from the episode start), else 0.
+``strategy``   1          the high-level strategy this slot currently holds (0..3, see
+                          ``envs.actions``); 0 with ``action_mode="control"``.
+``corridor``   1          the corridor lane this slot currently holds (index); 0 likewise.
 ``local``      19         the paper's local observation o_i (Sec. III-A), normalised:
                           [dx_EMV/L, dv_EMV/v_lim, dlane_EMV,            (EMV relative to ego)
                           x/L, v/v_lim, lane/lanes, a/a_scale,            (ego)
@@ -38,6 +43,7 @@ import numpy as np
 
 from sb3_corridor.envs._kernels import (
     LOCAL_FEATURES,
+    LOCAL_OFFSET,
     NODE_FEATURES,
     RAW_FEATURES,
     encode_into,
@@ -63,8 +69,20 @@ class ObservationLayout:
         return slice(1, 2)
 
     @cached_property
+    def decision(self) -> slice:
+        return slice(2, 3)
+
+    @cached_property
+    def strategy(self) -> slice:
+        return slice(3, 4)
+
+    @cached_property
+    def corridor(self) -> slice:
+        return slice(4, 5)
+
+    @cached_property
     def local(self) -> slice:
-        return slice(2, 2 + LOCAL_FEATURES)
+        return slice(LOCAL_OFFSET, LOCAL_OFFSET + LOCAL_FEATURES)
 
     @cached_property
     def nodes(self) -> slice:
@@ -101,6 +119,9 @@ class ObservationLayout:
         return {
             "active": obs[..., self.active][..., 0],
             "ego_index": obs[..., self.ego_index][..., 0],
+            "decision": obs[..., self.decision][..., 0],
+            "strategy": obs[..., self.strategy][..., 0],
+            "corridor": obs[..., self.corridor][..., 0],
             "local": obs[..., self.local],
             "nodes": obs[..., self.nodes].reshape(*lead, m, NODE_FEATURES),
             "raw": obs[..., self.raw].reshape(*lead, m, RAW_FEATURES),
@@ -130,12 +151,18 @@ class ObservationEncoder:
         self.neighbour_range = neighbour_range
 
     def encode(
-        self, snap: Snapshot, rows: np.ndarray, active: np.ndarray, n_slots: int
+        self,
+        snap: Snapshot,
+        rows: np.ndarray,
+        active: np.ndarray,
+        n_slots: int,
+        plan: tuple[float, np.ndarray, np.ndarray] | None = None,
     ) -> tuple[np.ndarray, np.ndarray]:
         """Observations of all ``n_slots`` agent slots, shape (n_slots, size), and the state.
 
         :param rows: snapshot row of the CV in each of the first ``len(rows)`` slots
         :param active: bool per CV slot (len(rows)); inactive slots get zeros
+        :param plan: (decision flag, held strategy per slot, held corridor per slot)
         """
         cfg, lay = self.scenario, self.layout
         state = np.zeros(lay.state_size, dtype=np.float32)
@@ -147,4 +174,10 @@ class ObservationEncoder:
             cfg.speed_limit, self.accel_scale, cfg.lanes, self.neighbour_range,
             lay.max_vehicles,
         )  # fmt: skip
+        if plan is not None:
+            on = obs[:, 0]  # the active flag: inactive slots stay all-zero
+            decision, strategy, corridor = plan
+            obs[:, 2] = decision * on
+            obs[:, 3] = strategy * on
+            obs[:, 4] = corridor * on
         return obs, state

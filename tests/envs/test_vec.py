@@ -65,3 +65,24 @@ def test_episode_end_resets_and_reports_metrics():
 def test_several_libsumo_copies_in_one_process_are_refused_up_front():
     with pytest.raises(ConfigError, match="n_cpus must equal n_envs"):
         make_vec_env(n_envs=2, n_cpus=0)
+
+
+def test_seed_reaches_the_envs_and_time_limit_is_flagged():
+    vec = make_vec_env(vehicles=4, cv_rate=1.0, time_limit=3.0)
+    try:
+        vec.seed(7)
+        first = vec.reset()
+        vec.seed(7)
+        again = vec.reset()
+        np.testing.assert_array_equal(first, again)
+        vec.seed(8)
+        assert not np.array_equal(first, vec.reset())
+        for _ in range(20):
+            _, _, dones, infos = vec.step(np.zeros((vec.num_envs, 2), np.float32))
+            if dones.any():
+                assert all(info.get("TimeLimit.truncated") for info in infos)
+                break
+        else:
+            pytest.fail("no time-limit end")
+    finally:
+        vec.close()

@@ -1,0 +1,416 @@
+"""``CorridorPolicy``: the hierarchical GAT policy and its ablations, one implementation.
+
+Architecture (paper Sec. III-C), all sizes configurable:
+
+* **planner** (hierarchical variants): a 3-layer graph encoder (64, 128, 128; 4 heads) on
+  the *global* graph -> per-CV strategy head (4 logits, from the ego node's embedding) and
+  a corridor-target head (global mean pool -> one logit per lane). It decides every
+  ``planner_interval`` env steps; in between the env holds its choice (``envs.actions``).
+  Our reading of the corridor head (the paper only says it "validates the learned
+  preference"): its sampled lane is part of the plan and conditions the controller
+  together with the strategy, so that the head is trained by the policy gradient.
+* **controller**: a 2-layer graph encoder (32 d / 2 heads, 64 d / 2 heads) on the ego's
+  local subgraph (vehicles within 30 m) -> ego embedding ‖ 32-d plan embedding -> MLP ->
+  mean [4 tanh(.), tanh(.)] of a Gaussian over [acceleration, lane command].
+* **critic** (centralized, CTDE): a 3-layer encoder (128 d, 4 heads) on the global graph ->
+  mean ‖ max pool -> MLP [256, 256, 128] -> V.
+
+Variants (``variant=``): ``hier-gat`` (the method), ``flat-gat`` (GNN-Flat: the
+planner-sized global encoder outputs the continuous action directly, no plan), ``gcn``
+(uniform neighbour weights instead of attention), ``no-edge`` (no edge features),
+``mlp`` (w/o graph: MLPs on the 19-d local observation for planner and controller, an
+MLP on the flattened global state for the critic).
+
+The planner and the critic run once per *distinct* global graph in a batch (all agent
+slots of one env step share it, see ``policies.dedup``), and padded vehicle rows beyond
+the largest real graph of the batch are cropped before the dense layers.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import gymnasium
+import numpy as np
+import torch
+from stable_baselines3.common.policies import ActorCriticPolicy
+from torch import nn
+
+from sb3_corridor.envs.actions import STRATEGIES
+from sb3_corridor.envs.observation import (
+    LOCAL_FEATURES,
+    NODE_FEATURES,
+    RAW_FEATURES,
+    ObservationLayout,
+)
+from sb3_corridor.graph.builder import DenseGraph, GraphConfig, build_graph
+from sb3_corridor.nn import GraphEncoder
+from sb3_corridor.policies.dedup import unique_rows
+from sb3_corridor.policies.distributions import HybridDistribution
+
+VARIANTS: dict[str, dict[str, Any]] = {
+    "hier-gat": {"encoder": "gat", "hierarchical": True, "edge_features": True},
+    "flat-gat": {"encoder": "gat", "hierarchical": False, "edge_features": True},
+    "gcn": {"encoder": "gcn", "hierarchical": True, "edge_features": False},
+    "no-edge": {"encoder": "gat", "hierarchical": True, "edge_features": False},
+    "mlp": {"encoder": "mlp", "hierarchical": True, "edge_features": False},
+}
+_HEADER = 5  # active, ego_index, decision, strategy, corridor
+
+
+def layout_from_space(space: gymnasium.spaces.Space) -> ObservationLayout:
+    """Recover the observation layout (``max_vehicles``) from the flat Box's size."""
+    size = int(np.prod(space.shape))
+    per_vehicle = NODE_FEATURES + RAW_FEATURES + 1
+    m, rest = divmod(size - _HEADER - LOCAL_FEATURES, per_vehicle)
+    if rest or m < 1:
+        raise ValueError(f"observation of size {size} is not a corridor observation")
+    layout = ObservationLayout(m)
+    assert layout.size == size
+    return layout
+
+
+def _mlp(sizes: tuple[int, ...], act: type[nn.Module] = nn.ReLU, last_act: bool = True):
+    layers: list[nn.Module] = []
+    for k in range(len(sizes) - 1):
+        layers.append(nn.Linear(sizes[k], sizes[k + 1]))
+        if last_act or k < len(sizes) - 2:
+            layers.append(act())
+    return nn.Sequential(*layers)
+
+
+def _masked_mean(h: torch.Tensor, mask: torch.Tensor) -> torch.Tensor:
+    w = mask.to(h.dtype)[..., None]
+    return (h * w).sum(1) / w.sum(1).clamp_min(1.0)
+
+
+def _masked_max(h: torch.Tensor, mask: torch.Tensor) -> torch.Tensor:
+    out = h.masked_fill(~mask[..., None], float("-inf")).amax(1)
+    return torch.where(torch.isfinite(out), out, torch.zeros_like(out))
+
+
+class CorridorPolicy(ActorCriticPolicy):
+    """SB3 actor-critic policy for ``CorridorParallelEnv`` observations.
+
+    :param variant: ``hier-gat``, ``flat-gat``, ``gcn``, ``no-edge`` or ``mlp`` (see module)
+    :param planner_dims: planner (and flat) encoder layer sizes
+    :param planner_heads: planner attention heads
+    :param controller_dims: controller encoder layer sizes
+    :param controller_heads: controller attention heads
+    :param critic_dims: critic encoder layer sizes
+    :param critic_heads: critic attention heads
+    :param critic_mlp: critic head sizes after mean ‖ max pooling
+    :param plan_embedding: size of the strategy (+ corridor) embedding
+    :param control_hidden: hidden sizes of the controller's control head
+    :param mlp_dims: encoder sizes of the ``mlp`` variant
+    :param graph_config: graph construction constants
+    :param deduplicate: run planner and critic once per distinct global graph
+    """
+
+    default_variant = "hier-gat"
+
+    def __init__(
+        self,
+        observation_space: gymnasium.spaces.Space,
+        action_space: gymnasium.spaces.Box,
+        lr_schedule,
+        variant: str | None = None,
+        planner_dims: tuple[int, ...] = (64, 128, 128),
+        planner_heads: int = 4,
+        controller_dims: tuple[int, ...] = (32, 64),
+        controller_heads: int = 2,
+        critic_dims: tuple[int, ...] = (128, 128, 128),
+        critic_heads: int = 4,
+        critic_mlp: tuple[int, ...] = (256, 256, 128),
+        plan_embedding: int = 32,
+        control_hidden: tuple[int, ...] = (64,),
+        mlp_dims: tuple[int, ...] = (64, 128),
+        graph_config: GraphConfig | None = None,
+        deduplicate: bool = True,
+        **kwargs: Any,
+    ) -> None:
+        variant = variant or self.default_variant
+        if variant not in VARIANTS:
+            raise ValueError(f"variant must be one of {list(VARIANTS)}, got {variant!r}")
+        self.variant = variant
+        self.encoder_kind = VARIANTS[variant]["encoder"]
+        self.hierarchical = VARIANTS[variant]["hierarchical"]
+        self.edge_features = VARIANTS[variant]["edge_features"]
+        self.arch = {
+            "planner_dims": tuple(planner_dims),
+            "planner_heads": planner_heads,
+            "controller_dims": tuple(controller_dims),
+            "controller_heads": controller_heads,
+            "critic_dims": tuple(critic_dims),
+            "critic_heads": critic_heads,
+            "critic_mlp": tuple(critic_mlp),
+            "plan_embedding": plan_embedding,
+            "control_hidden": tuple(control_hidden),
+            "mlp_dims": tuple(mlp_dims),
+        }
+        self.graph_config = graph_config or GraphConfig()
+        self.deduplicate = deduplicate
+        self.layout = layout_from_space(observation_space)
+        width = 4 if self.hierarchical else 2
+        if action_space.shape != (width,):
+            mode = "hierarchical" if self.hierarchical else "control"
+            raise ValueError(
+                f"policy variant {variant!r} needs the env's action_mode={mode!r} "
+                f"(a {width}-d action Box), got an action space of shape {action_space.shape}"
+            )
+        self.n_lanes = round(float(action_space.high[1])) + 1 if self.hierarchical else 0
+        kwargs.setdefault("ortho_init", False)
+        super().__init__(observation_space, action_space, lr_schedule, **kwargs)
+
+    # ------------------------------------------------------------------ building
+    def _encoder(self, dims: tuple[int, ...], heads: int) -> GraphEncoder:
+        return GraphEncoder(
+            NODE_FEATURES,
+            dims,
+            heads=heads,
+            edge_dim=4 if self.edge_features else None,
+            attention=self.encoder_kind == "gat",
+        )
+
+    def _build(self, lr_schedule) -> None:
+        a = self.arch
+        graph = self.encoder_kind != "mlp"
+        m = self.layout.max_vehicles
+        if graph:
+            self.planner_encoder = self._encoder(a["planner_dims"], a["planner_heads"])
+            self.critic_encoder = self._encoder(a["critic_dims"], a["critic_heads"])
+            plan_out = self.planner_encoder.out_dim
+            critic_in = 2 * self.critic_encoder.out_dim
+        else:
+            self.planner_encoder = _mlp((LOCAL_FEATURES, *a["mlp_dims"]))
+            self.critic_encoder = _mlp((m * (NODE_FEATURES + 1), *a["mlp_dims"]))
+            plan_out = a["mlp_dims"][-1]
+            critic_in = a["mlp_dims"][-1]
+        self.value_head = _mlp((critic_in, *a["critic_mlp"], 1), last_act=False)
+        if self.hierarchical:
+            self.strategy_head = nn.Linear(plan_out, len(STRATEGIES))
+            self.corridor_head = nn.Linear(plan_out, self.n_lanes)
+            self.plan_embed = nn.Linear(len(STRATEGIES) + self.n_lanes, a["plan_embedding"])
+            if graph:
+                self.controller_encoder = self._encoder(a["controller_dims"], a["controller_heads"])
+                ctrl_out = self.controller_encoder.out_dim
+            else:
+                self.controller_encoder = _mlp((LOCAL_FEATURES, *a["controller_dims"]))
+                ctrl_out = a["controller_dims"][-1]
+            head_in = ctrl_out + a["plan_embedding"]
+        else:
+            head_in = plan_out
+        self.control_head = _mlp((head_in, *a["control_hidden"], 2), last_act=False)
+        self.log_std = nn.Parameter(torch.full((2,), float(self.log_std_init)))
+        self.register_buffer("control_scale", torch.tensor([4.0, 1.0]))
+        self.optimizer = self.optimizer_class(
+            self.parameters(), lr=lr_schedule(1), **self.optimizer_kwargs
+        )
+
+    def _get_constructor_parameters(self) -> dict[str, Any]:
+        data = super()._get_constructor_parameters()
+        data.update(
+            variant=self.variant,
+            graph_config=self.graph_config,
+            deduplicate=self.deduplicate,
+            **self.arch,
+        )
+        return data
+
+    # ------------------------------------------------------------------ graphs
+    def _global_graphs(self, obs: torch.Tensor) -> tuple[DenseGraph, torch.Tensor, torch.Tensor]:
+        """Distinct global graphs of the batch, each agent's graph index, and raw (U, M, 5)."""
+        lay = self.layout
+        shared = obs[:, lay.shared]
+        if self.deduplicate:
+            shared, inverse = unique_rows(shared)
+        else:
+            inverse = torch.arange(obs.shape[0], device=obs.device)
+        m = lay.max_vehicles
+        n_nodes, n_raw = m * NODE_FEATURES, m * RAW_FEATURES
+        nodes = shared[:, :n_nodes].reshape(-1, m, NODE_FEATURES)
+        raw = shared[:, n_nodes : n_nodes + n_raw].reshape(-1, m, RAW_FEATURES)
+        mask = shared[:, n_nodes + n_raw :] > 0.5
+        # rows are filled from 0 upward: crop padding beyond the largest real graph
+        real = mask.any(0).nonzero()
+        keep = int(real.max()) + 1 if real.numel() else 1
+        nodes, raw, mask = nodes[:, :keep], raw[:, :keep], mask[:, :keep]
+        return build_graph(nodes, raw, mask, self.graph_config), inverse, raw
+
+    @staticmethod
+    def _encode(encoder: GraphEncoder, g: DenseGraph) -> torch.Tensor:
+        return encoder.forward_dense(g.x, g.union, g.edge_attr, g.mask)
+
+    # ------------------------------------------------------------------ heads
+    def _values(self, obs: torch.Tensor, graphs=None) -> torch.Tensor:
+        if self.encoder_kind == "mlp":
+            lay, m = self.layout, self.layout.max_vehicles
+            state = torch.cat([obs[:, lay.nodes], obs[:, lay.mask]], dim=1)
+            state, inverse = unique_rows(state) if self.deduplicate else (state, None)
+            v = self.value_head(self.critic_encoder(state.reshape(-1, m * (NODE_FEATURES + 1))))
+            return v if inverse is None else v[inverse]
+        g, inverse, _ = graphs if graphs is not None else self._global_graphs(obs)
+        h = self._encode(self.critic_encoder, g)
+        pooled = torch.cat([_masked_mean(h, g.mask), _masked_max(h, g.mask)], dim=-1)
+        return self.value_head(pooled)[inverse]
+
+    def _actor(self, obs: torch.Tensor, graphs=None):
+        """Build the distribution; returns (dist, controller_fn(plan) -> mean)."""
+        lay = self.layout
+        ego = obs[:, lay.ego_index][:, 0].round().long()
+        if self.encoder_kind == "mlp":
+            local = obs[:, lay.local]
+            emb = self.planner_encoder(local)
+            corridor_in = emb
+            z = self.controller_encoder(local) if self.hierarchical else None
+        else:
+            g, inverse, raw = graphs if graphs is not None else self._global_graphs(obs)
+            h = self._encode(self.planner_encoder, g)  # (U, M', D)
+            ego = ego.clamp(max=h.shape[1] - 1)
+            emb = h[inverse, ego]
+            corridor_in = _masked_mean(h, g.mask)[inverse]
+            z = None
+            if self.hierarchical:
+                z = self._local_embedding(g, raw, inverse, ego)
+        if not self.hierarchical:
+            dist = HybridDistribution()
+            mean = torch.tanh(self.control_head(emb)) * self.control_scale
+            return dist.set_control(mean, self.log_std), None
+        dist = HybridDistribution(
+            self.strategy_head(emb),
+            self.corridor_head(corridor_in),
+            obs[:, lay.decision][:, 0] > 0.5,
+            torch.cat([obs[:, lay.strategy], obs[:, lay.corridor]], dim=1),
+        )
+
+        def controller(plan: torch.Tensor) -> torch.Tensor:
+            onehot = torch.cat(
+                [
+                    nn.functional.one_hot(
+                        plan[:, 0].clamp(0, len(STRATEGIES) - 1), len(STRATEGIES)
+                    ),
+                    nn.functional.one_hot(plan[:, 1].clamp(0, self.n_lanes - 1), self.n_lanes),
+                ],
+                dim=1,
+            ).to(z.dtype)
+            f = torch.cat([z, self.plan_embed(onehot)], dim=1)
+            return torch.tanh(self.control_head(f)) * self.control_scale
+
+        return dist, controller
+
+    def _local_embedding(
+        self, g: DenseGraph, raw: torch.Tensor, inverse: torch.Tensor, ego: torch.Tensor
+    ) -> torch.Tensor:
+        """Controller embedding of each agent's ego node on its 30 m local subgraph."""
+        idx = torch.arange(ego.shape[0], device=ego.device)
+        r = raw[inverse]
+        ex, ey = r[idx, ego, 0], r[idx, ego, 1]
+        dist2 = (r[..., 0] - ex[:, None]).square() + (r[..., 1] - ey[:, None]).square()
+        keep = (dist2 < self.graph_config.local_radius**2) & g.mask[inverse]
+        pair = keep[:, :, None] & keep[:, None, :]
+        x = g.x[inverse] * keep[..., None]
+        adj = g.union[inverse] & pair
+        edge = g.edge_attr[inverse] * pair[..., None]
+        h = self.controller_encoder.forward_dense(x, adj, edge, keep)
+        return h[idx, ego]
+
+    # ------------------------------------------------------------------ SB3 API
+    def forward(self, obs: torch.Tensor, deterministic: bool = False):
+        graphs = None if self.encoder_kind == "mlp" else self._global_graphs(obs)
+        actions, log_prob = self._act(obs, deterministic, graphs)
+        return actions, self._values(obs, graphs), log_prob
+
+    def _act(self, obs: torch.Tensor, deterministic: bool, graphs=None):
+        dist, controller = self._actor(obs, graphs)
+        if controller is None:
+            actions = dist.control(deterministic)
+            return actions, dist.log_prob(actions)
+        plan = dist.plan(deterministic)
+        dist.set_control(controller(plan), self.log_std)
+        actions = torch.cat([plan.to(obs.dtype), dist.control(deterministic)], dim=1)
+        return actions, dist.log_prob(actions)
+
+    def evaluate_actions(self, obs: torch.Tensor, actions: torch.Tensor):
+        graphs = None if self.encoder_kind == "mlp" else self._global_graphs(obs)
+        dist, controller = self._actor(obs, graphs)
+        if controller is not None:
+            dist.set_control(controller(dist.plan_from_actions(actions)), self.log_std)
+        return self._values(obs, graphs), dist.log_prob(actions), dist.entropy()
+
+    def predict_values(self, obs: torch.Tensor) -> torch.Tensor:
+        return self._values(obs)
+
+    def _predict(self, observation: torch.Tensor, deterministic: bool = False) -> torch.Tensor:
+        return self._act(observation, deterministic)[0]
+
+    def get_distribution(self, obs: torch.Tensor):
+        raise NotImplementedError(
+            "CorridorPolicy's distribution depends on the sampled plan; use forward(), "
+            "evaluate_actions() or predict()"
+        )
+
+    # ------------------------------------------------------------------ inspection
+    def parameter_counts(self) -> dict[str, int]:
+        """Trainable parameters per component (planner / controller / critic / total)."""
+
+        def count(*mods: nn.Module | None) -> int:
+            return sum(p.numel() for m in mods if m is not None for p in m.parameters())
+
+        actor_extra = [
+            getattr(self, n, None)
+            for n in ("strategy_head", "corridor_head", "plan_embed", "control_head")
+        ]
+        out = {
+            "planner": count(self.planner_encoder),
+            "controller": count(getattr(self, "controller_encoder", None)),
+            "heads": count(*actor_extra) + self.log_std.numel(),
+            "critic": count(self.critic_encoder, self.value_head),
+        }
+        out["actor"] = out["planner"] + out["controller"] + out["heads"]
+        out["total"] = out["actor"] + out["critic"]
+        return out
+
+
+class HierGATPolicy(CorridorPolicy):
+    """The paper's hierarchical GAT planner + controller with a centralized GAT critic."""
+
+    default_variant = "hier-gat"
+
+
+class FlatGATPolicy(CorridorPolicy):
+    """GNN-Flat: the global GAT encoder outputs continuous actions directly."""
+
+    default_variant = "flat-gat"
+
+
+class GCNPolicy(CorridorPolicy):
+    """Hierarchical policy with uniform neighbour weights (no attention)."""
+
+    default_variant = "gcn"
+
+
+class NoEdgePolicy(CorridorPolicy):
+    """Hierarchical GAT policy without edge features."""
+
+    default_variant = "no-edge"
+
+
+class MLPPolicy(CorridorPolicy):
+    """Hierarchical policy without graphs: MLPs on the 19-d local observation."""
+
+    default_variant = "mlp"
+
+
+POLICY_ALIASES: dict[str, type[CorridorPolicy]] = {
+    "hier-gat": HierGATPolicy,
+    "flat-gat": FlatGATPolicy,
+    "gcn": GCNPolicy,
+    "no-edge": NoEdgePolicy,
+    "mlp": MLPPolicy,
+}
+
+
+def action_mode_for(policy: str | type[CorridorPolicy]) -> str:
+    """The env ``action_mode`` a policy (short name or class) needs."""
+    cls = POLICY_ALIASES[policy] if isinstance(policy, str) else policy
+    return "hierarchical" if VARIANTS[cls.default_variant]["hierarchical"] else "control"
