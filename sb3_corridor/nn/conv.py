@@ -118,14 +118,15 @@ class GraphAttentionLayer(nn.Module):
             hc, c = self.heads, self.out_dim // self.heads
             # heads-first layout (B, H, M, .) so the aggregation is one batched matmul
             wh = (h @ conv.lin.weight.T).view(b, m, hc, c).transpose(1, 2)  # (B, H, M, C)
-            s_src = (wh * conv.att_src.view(1, hc, 1, c)).sum(-1)  # (B, H, M): the j term
-            s_dst = (wh * conv.att_dst.view(1, hc, 1, c)).sum(-1)  # the i term
-            logits = s_dst[..., :, None] + s_src[..., None, :]  # (B, H, i, j)
+            # both node terms in one matmul: [a_dst, a_src]^T W h  -> (B, H, M, 2)
+            att = torch.stack([conv.att_dst, conv.att_src], dim=-1).view(1, hc, c, 2)
+            s = wh @ att
+            logits = s[..., :, None, 0] + s[..., None, :, 1]  # (B, H, i, j)
             if self.edge_dim is not None and edge_attr is not None:
                 # a_edge^T W_e e_ij = e_ij . v_h with v_h = W_e,h^T a_edge,h  (H, edge_dim)
                 w_e = conv.lin_edge.weight.view(hc, c, -1)
                 v = (w_e * conv.att_edge.view(hc, c, 1)).sum(1)
-                logits = logits + torch.einsum("bijd,hd->bhij", edge_attr, v)
+                logits = logits + (edge_attr @ v.T).permute(0, 3, 1, 2)
             logits = F.leaky_relu(logits, self.negative_slope)
             # Masked softmax over j written out: torch.softmax over a last dim of ~15 is
             # ~10x slower on CPU than these element-wise ops, and exp() of -inf or of large
@@ -137,7 +138,8 @@ class GraphAttentionLayer(nn.Module):
             e = torch.exp(torch.where(mask4, logits, row_max) - row_max) * mask4
             alpha = e / e.sum(dim=-1, keepdim=True).clamp_min(1e-30)
             out = (alpha @ wh).transpose(1, 2).reshape(b, m, self.out_dim)
-            alpha = alpha.permute(0, 2, 3, 1)  # (B, i, j, H) for inspection
+            if return_attention:
+                alpha = alpha.permute(0, 2, 3, 1)  # (B, i, j, H) for inspection
         else:
             wh = self.lin(h)
             a = adj.to(h.dtype)

@@ -303,16 +303,22 @@ class CorridorPolicy(ActorCriticPolicy):
     ) -> torch.Tensor:
         """Controller embedding of each agent's ego node on its 30 m local subgraph."""
         idx = torch.arange(ego.shape[0], device=ego.device)
-        r = raw[inverse]
-        ex, ey = r[idx, ego, 0], r[idx, ego, 1]
-        dist2 = (r[..., 0] - ex[:, None]).square() + (r[..., 1] - ey[:, None]).square()
-        keep = (dist2 < self.graph_config.local_radius**2) & g.mask[inverse]
-        pair = keep[:, :, None] & keep[:, None, :]
-        x = g.x[inverse] * keep[..., None]
-        adj = g.union[inverse] & pair
-        edge = g.edge_attr[inverse] * pair[..., None]
-        h = self.controller_encoder.forward_dense(x, adj, edge, keep)
-        return h[idx, ego]
+        # "within r_local" once per distinct graph, then one row per agent
+        xy = raw[..., :2]
+        near = torch.cdist(xy, xy) < self.graph_config.local_radius  # (U, M, M)
+        keep = near[inverse, ego] & g.mask[inverse]  # (B, M)
+        # gather each agent's local nodes to the front and crop to the largest local graph
+        k = max(int(keep.sum(1).max()), 1)
+        order = torch.argsort((~keep).to(torch.int8), dim=1, stable=True)[:, :k]  # (B, K)
+        kept = torch.gather(keep, 1, order)
+        rows = inverse[:, None]
+        x = g.x[rows, order]  # (B, K, 8)
+        adj = g.union[rows[:, :, None], order[:, :, None], order[:, None, :]]
+        adj = adj & (kept[:, :, None] & kept[:, None, :])
+        edge = g.edge_attr[rows[:, :, None], order[:, :, None], order[:, None, :]]
+        h = self.controller_encoder.forward_dense(x, adj, edge, kept)
+        ego_pos = (order == ego[:, None]).to(torch.int8).argmax(1)
+        return h[idx, ego_pos]
 
     # ------------------------------------------------------------------ SB3 API
     def forward(self, obs: torch.Tensor, deterministic: bool = False):
