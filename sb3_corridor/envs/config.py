@@ -29,6 +29,10 @@ class EnvConfig:
     :param action_mode: ``"control"`` ([accel, lane]) or ``"hierarchical"`` ([strategy,
         corridor lane, accel, lane]); see ``envs.actions``
     :param planner_interval: env steps between the hierarchical planner's decisions
+    :param schedule_file: optional JSON file ``{"vehicles": [lo, hi], "cv_rate": [lo, hi]}``
+        re-read at each reset when it changes: how a curriculum reaches envs that live in
+        other processes (``callbacks.curriculum``); its ranges must fit ``max_vehicles``
+        and the agent slots
     """
 
     scenario: ScenarioConfig = field(default_factory=ScenarioConfig)
@@ -40,6 +44,7 @@ class EnvConfig:
     backend: str = "libsumo"
     action_mode: str = "control"
     planner_interval: int = 5
+    schedule_file: str | None = None
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "reward_weights", RewardWeights.from_any(self.reward_weights))
@@ -73,6 +78,18 @@ class EnvConfig:
                     f"n_agent_slots must be >= {self.scenario.max_cvs} (the most CVs an "
                     f"episode can have), got {self.n_agent_slots}"
                 )
+
+    def check_sampling(self, scenario: ScenarioConfig) -> None:
+        """Raise ``ConfigError`` if episodes of ``scenario`` do not fit this env's shapes."""
+        if scenario.vehicles[1] + 1 > self.max_vehicles:
+            raise ConfigError(
+                f"vehicles {scenario.vehicles} do not fit max_vehicles={self.max_vehicles}"
+            )
+        if scenario.max_cvs > self.agent_slots:
+            raise ConfigError(
+                f"vehicles {scenario.vehicles} x cv_rate {scenario.cv_rate} can give "
+                f"{scenario.max_cvs} CVs, more than the {self.agent_slots} agent slots"
+            )
 
     @property
     def agent_slots(self) -> int:
@@ -124,5 +141,6 @@ class EnvConfig:
             backend=self.backend,
             action_mode=self.action_mode,
             planner_interval=self.planner_interval,
+            schedule_file=self.schedule_file,
         )
         return out

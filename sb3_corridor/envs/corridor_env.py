@@ -18,6 +18,8 @@ An episode terminates when the EMV's front leaves the segment and is truncated a
 from __future__ import annotations
 
 import functools
+import json
+import os
 from typing import Any, ClassVar
 
 import gymnasium
@@ -29,6 +31,7 @@ from sb3_corridor.envs.config import EnvConfig
 from sb3_corridor.envs.metrics import EpisodeMetrics
 from sb3_corridor.envs.observation import ObservationEncoder
 from sb3_corridor.envs.reward import reward_terms, step_statistics, team_reward
+from sb3_corridor.sim.config import ScenarioConfig
 from sb3_corridor.sim.scenario import EpisodeSpec, sample_episode
 from sb3_corridor.sim.simulation import CorridorSimulation, Snapshot
 
@@ -71,6 +74,8 @@ class CorridorParallelEnv(ParallelEnv):
         self._action_space = make_action_space(self.config.action_mode, self.config.scenario.lanes)
         self._hierarchical = self.config.action_mode == "hierarchical"
         self._t = 0  # env steps taken in this episode
+        self._sampling = self.config.scenario
+        self._schedule_mtime: int | None = None
         self._strategy = np.zeros(n)
         self._corridor = np.zeros(n)
         size = self._encoder.layout.size
@@ -110,7 +115,7 @@ class CorridorParallelEnv(ParallelEnv):
         """Sample a new episode (``seed`` reseeds the episode generator) and insert it."""
         if seed is not None or self._rng is None:
             self._rng = np.random.default_rng(seed)
-        self._spec = sample_episode(self.config.scenario, self._rng)
+        self._spec = sample_episode(self._episode_scenario(), self._rng)
         sumo_seed = int(self._rng.integers(0, 2**31 - 1))
         if self._sim is None:
             self._sim = CorridorSimulation(
@@ -198,6 +203,29 @@ class CorridorParallelEnv(ParallelEnv):
         active = np.zeros(len(self.possible_agents), dtype=bool)
         active[: len(rows)] = snap.present[rows]
         return active
+
+    def _episode_scenario(self) -> ScenarioConfig:
+        """The scenario to sample from: the config's, or the schedule file's ranges."""
+        path = self.config.schedule_file
+        if not path:
+            return self.config.scenario
+        try:
+            mtime = os.stat(path).st_mtime_ns
+        except FileNotFoundError:
+            return self._sampling
+        if mtime != self._schedule_mtime:
+            with open(path) as fh:
+                data = json.load(fh)
+            ranges = {k: data[k] for k in ("vehicles", "cv_rate") if k in data}
+            sampling = self.config.scenario.replace(**ranges)
+            self.config.check_sampling(sampling)
+            self._sampling, self._schedule_mtime = sampling, mtime
+        return self._sampling
+
+    @property
+    def sampling_scenario(self) -> ScenarioConfig:
+        """The scenario the current episode was sampled from (curriculum-aware)."""
+        return self._sampling
 
     def _hold_plan(self, plan: np.ndarray) -> None:
         """Store the strategy / corridor lane chosen on a decision step (NaN keeps the old)."""

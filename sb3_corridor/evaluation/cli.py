@@ -18,6 +18,7 @@ from typing import Any
 
 from sb3_corridor.baselines import BASELINES
 from sb3_corridor.envs.config import EnvConfig
+from sb3_corridor.envs.options import load_preset, parse_env_kwargs
 from sb3_corridor.sim.config import ConfigError
 
 DEFAULT_POLICIES = ("nocontrol", "bluelight", "heuristic", "empty")
@@ -87,35 +88,6 @@ def config_from_args(args: argparse.Namespace) -> EnvConfig:
         if value is not None:
             kwargs[name] = value
     return EnvConfig.from_kwargs(**kwargs)
-
-
-def load_preset(path: str) -> dict[str, Any]:
-    """Flat env options from a YAML preset file (``zoo_configs/*.yml``)."""
-    import yaml
-
-    try:
-        with open(path) as fh:
-            data = yaml.safe_load(fh) or {}
-    except OSError as err:
-        raise ConfigError(f"config: cannot read {path!r}: {err.strerror}") from None
-    except yaml.YAMLError as err:
-        raise ConfigError(f"config: {path!r} is not valid YAML: {err}") from None
-    if not isinstance(data, dict):
-        raise ConfigError(f"config: {path!r} must hold a mapping of env options")
-    return data
-
-
-def parse_env_kwargs(items: list[str]) -> dict[str, Any]:
-    """``["lanes:3", "bluelight:true"]`` -> ``{"lanes": 3, "bluelight": True}``."""
-    import yaml
-
-    out: dict[str, Any] = {}
-    for item in items:
-        key, sep, value = item.partition(":")
-        if not sep or not key:
-            raise ConfigError(f"env-kwargs: expected KEY:VALUE, got {item!r}")
-        out[key] = yaml.safe_load(value)
-    return out
 
 
 def _fmt(stat: dict[str, Any] | None) -> str:

@@ -59,7 +59,7 @@ class _PolicyRunner:
     def env_config(self, config: EnvConfig) -> EnvConfig:
         if self.policy in BASELINES:
             return get_baseline(self.policy).env_config(config)
-        return config
+        return model_env_config(self._model, config)
 
     def actions(self, env: CorridorParallelEnv, obs: dict[str, np.ndarray]) -> dict:
         if self._act is None and self._model is None:
@@ -70,6 +70,23 @@ class _PolicyRunner:
         else:
             acts = self._act(batch, env.layout, env.config.scenario)
         return {a: acts[i] for i, a in enumerate(env.possible_agents) if a in env.agents}
+
+
+def model_env_config(model, config: EnvConfig) -> EnvConfig:
+    """``config`` adapted to what a trained model reads and writes.
+
+    The action mode follows the model's action space (4-d: hierarchical) and
+    ``max_vehicles`` its observation size; the number of agent slots may differ from
+    training (the policy is per agent).
+    """
+    from sb3_corridor.policies.corridor_policy import layout_from_space
+
+    mode = "hierarchical" if model.action_space.shape == (4,) else "control"
+    try:
+        m = layout_from_space(model.observation_space).max_vehicles
+    except ValueError:
+        raise ValueError("policy: the model was not trained on corridor observations") from None
+    return config.replace(action_mode=mode, max_vehicles=m)
 
 
 def run_episode(env: CorridorParallelEnv, runner: _PolicyRunner, seed: int) -> dict[str, Any]:
@@ -108,10 +125,13 @@ def evaluate_policies(
     seeds: list[int],
     n_jobs: int = 1,
     progress: bool = True,
+    isolate: bool = False,
 ) -> list[dict[str, Any]]:
     """Evaluate every policy on every seed; returns one summary per policy (input order).
 
-    :param n_jobs: worker processes (1: run in this process)
+    :param n_jobs: worker processes (1: run in this process unless ``isolate``)
+    :param isolate: always run episodes in worker processes (e.g. from a training process
+        that may hold libsumo itself)
     """
     for policy in policies:
         check_policy(policy)
@@ -120,7 +140,7 @@ def evaluate_policies(
     episodes: dict[str, list[dict[str, Any] | None]] = {p: [None] * len(seeds) for p in policies}
     bar = tqdm(total=len(tasks), desc="episodes", unit="ep", disable=not progress)
     try:
-        if n_jobs <= 1:
+        if n_jobs <= 1 and not isolate:
             for p, i, s in tasks:
                 episodes[p][i] = _worker_episode(p, config_json, s)
                 bar.update()
@@ -129,7 +149,7 @@ def evaluate_policies(
                 _WORKER.update(key=None, env=None, runner=None)
         else:
             ctx = mp.get_context("spawn")  # never fork a process that may hold libsumo
-            with ProcessPoolExecutor(max_workers=n_jobs, mp_context=ctx) as pool:
+            with ProcessPoolExecutor(max_workers=max(n_jobs, 1), mp_context=ctx) as pool:
                 futures = {
                     pool.submit(_worker_episode, p, config_json, s): (p, i) for p, i, s in tasks
                 }
@@ -143,8 +163,12 @@ def evaluate_policies(
 
 
 def runner_config(policy: str, config: EnvConfig) -> EnvConfig:
-    """The env config a policy actually runs on (baselines change it)."""
-    return get_baseline(policy).env_config(config) if policy in BASELINES else config
+    """The env config a policy actually runs on (baselines and models adapt it)."""
+    if policy in BASELINES:
+        return get_baseline(policy).env_config(config)
+    from stable_baselines3 import PPO
+
+    return model_env_config(PPO.load(policy, device="cpu"), config)
 
 
 def summarize_policy(

@@ -45,6 +45,7 @@ from sb3_corridor.envs.observation import (
 )
 from sb3_corridor.graph.builder import DenseGraph, GraphConfig, build_graph
 from sb3_corridor.nn import GraphEncoder
+from sb3_corridor.nn.value_norm import ValueNormalizer
 from sb3_corridor.policies.dedup import unique_rows
 from sb3_corridor.policies.distributions import HybridDistribution
 
@@ -105,6 +106,8 @@ class CorridorPolicy(ActorCriticPolicy):
     :param mlp_dims: encoder sizes of the ``mlp`` variant
     :param graph_config: graph construction constants
     :param deduplicate: run planner and critic once per distinct global graph
+    :param critic_lr_scale: critic learning rate / actor learning rate (optimizer param
+        group ``lr_scale``; MAPPO uses 1e-3 / 3e-4)
     """
 
     default_variant = "hier-gat"
@@ -127,6 +130,7 @@ class CorridorPolicy(ActorCriticPolicy):
         mlp_dims: tuple[int, ...] = (64, 128),
         graph_config: GraphConfig | None = None,
         deduplicate: bool = True,
+        critic_lr_scale: float = 1.0,
         **kwargs: Any,
     ) -> None:
         variant = variant or self.default_variant
@@ -150,6 +154,9 @@ class CorridorPolicy(ActorCriticPolicy):
         }
         self.graph_config = graph_config or GraphConfig()
         self.deduplicate = deduplicate
+        if not critic_lr_scale > 0:
+            raise ValueError(f"critic_lr_scale must be > 0, got {critic_lr_scale!r}")
+        self.critic_lr_scale = float(critic_lr_scale)
         self.layout = layout_from_space(observation_space)
         width = 4 if self.hierarchical else 2
         if action_space.shape != (width,):
@@ -203,9 +210,16 @@ class CorridorPolicy(ActorCriticPolicy):
         self.control_head = _mlp((head_in, *a["control_hidden"], 2), last_act=False)
         self.log_std = nn.Parameter(torch.full((2,), float(self.log_std_init)))
         self.register_buffer("control_scale", torch.tensor([4.0, 1.0]))
-        self.optimizer = self.optimizer_class(
-            self.parameters(), lr=lr_schedule(1), **self.optimizer_kwargs
-        )
+        self.value_norm = ValueNormalizer()  # identity until an algorithm updates it
+        critic = {id(p) for m in (self.critic_encoder, self.value_head) for p in m.parameters()}
+        groups = [
+            {"params": [p for p in self.parameters() if id(p) not in critic], "lr_scale": 1.0},
+            {"params": [p for p in self.parameters() if id(p) in critic],
+             "lr_scale": self.critic_lr_scale},
+        ]  # fmt: skip
+        self.optimizer = self.optimizer_class(groups, lr=lr_schedule(1), **self.optimizer_kwargs)
+        for group in self.optimizer.param_groups:
+            group["lr"] = lr_schedule(1) * group["lr_scale"]
 
     def _get_constructor_parameters(self) -> dict[str, Any]:
         data = super()._get_constructor_parameters()
@@ -213,6 +227,7 @@ class CorridorPolicy(ActorCriticPolicy):
             variant=self.variant,
             graph_config=self.graph_config,
             deduplicate=self.deduplicate,
+            critic_lr_scale=self.critic_lr_scale,
             **self.arch,
         )
         return data
@@ -248,11 +263,12 @@ class CorridorPolicy(ActorCriticPolicy):
             state = torch.cat([obs[:, lay.nodes], obs[:, lay.mask]], dim=1)
             state, inverse = unique_rows(state) if self.deduplicate else (state, None)
             v = self.value_head(self.critic_encoder(state.reshape(-1, m * (NODE_FEATURES + 1))))
+            v = self.value_norm.denormalize(v)
             return v if inverse is None else v[inverse]
         g, inverse, _ = graphs if graphs is not None else self._global_graphs(obs)
         h = self._encode(self.critic_encoder, g)
         pooled = torch.cat([_masked_mean(h, g.mask), _masked_max(h, g.mask)], dim=-1)
-        return self.value_head(pooled)[inverse]
+        return self.value_norm.denormalize(self.value_head(pooled))[inverse]
 
     def _actor(self, obs: torch.Tensor, graphs=None):
         """Build the distribution; returns (dist, controller_fn(plan) -> mean)."""

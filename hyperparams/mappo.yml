@@ -1,0 +1,47 @@
+# MAPPO hyperparameters, rl-baselines3-zoo style: `default`, then blocks that override it
+# (selected with --preset, or per scenario). Paper values: Appendix A / Sec. III-E.
+default:
+  policy: hier-gat
+  n_timesteps: 1.0e6          # agent-steps (one per active or inactive slot per env step)
+  n_envs: 2                   # simulations, one process each (libsumo)
+  learning_rate: 3.0e-4       # actor
+  critic_learning_rate: 1.0e-3
+  n_steps: 128
+  batch_size: 1152
+  n_epochs: 10
+  gamma: 0.99
+  gae_lambda: 0.95
+  clip_range: 0.2
+  clip_range_vf: 0.2
+  ent_coef: 0.01
+  vf_coef: 0.5
+  max_grad_norm: 0.5
+  env_kwargs:
+    max_vehicles: 26          # observation padding: fits the 20-25 vehicle generalization runs
+  curriculum: paper           # paper | none | a list of {start, vehicles, cv_rate}
+  eval:
+    freq: 50000               # timesteps between evaluations
+    episodes: 20
+    env_kwargs: {vehicles: 9-12, cv_rate: 0.67-1.0}
+  save_freq: 25000            # timesteps between checkpoints
+
+# --preset quick: a small model that trains in <= 15 min on 2 CPU cores, then is evaluated
+quick:
+  n_timesteps: 1.2e5
+  n_steps: 64
+  batch_size: 576
+  n_epochs: 5
+  curriculum:
+    - {start: 0.0, vehicles: 6-9, cv_rate: 0.67-1.0}
+    - {start: 0.4, vehicles: 9-12, cv_rate: 0.33-1.0}
+  eval:
+    freq: 40000
+    episodes: 10
+    env_kwargs: {vehicles: 9-12, cv_rate: 0.67-1.0}
+  save_freq: 20000
+
+# --preset paper: the paper's curriculum and budget (10,000 episodes of ~80 steps with
+# up to 9 agent slots; see `python -m sb3_corridor.benchmark train` for the projected time)
+paper:
+  n_timesteps: 7.2e6
+  curriculum: paper

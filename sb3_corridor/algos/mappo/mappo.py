@@ -1,0 +1,204 @@
+"""MAPPO: SB3's PPO with the MAPPO recipe (Yu et al. 2022) for parameter-shared agents.
+
+One vector entry per agent slot (``envs.vec``), a shared team reward and a centralized
+critic inside the policy (``CorridorPolicy``). On top of PPO this class adds, and only
+overrides ``_setup_model``, ``_update_learning_rate`` and ``train``:
+
+* **active masks**: slots whose observation ``active`` flag (column ``active_index``) is 0
+  hold no CV; they never enter advantage normalisation, the losses or the statistics
+  (their GAE terms are computed but masked out);
+* **value normalisation**: the critic predicts normalised values; the running mean / var
+  of the returns (``policy.value_norm``) is updated each iteration from the active
+  returns, and the value loss is taken in normalised units;
+* **value clipping** as in the MAPPO reference: ``max((V - R)^2, (V_clip - R)^2)`` with
+  ``V_clip = V_old + clip(V - V_old, ±clip_range_vf)``, in normalised units;
+* **separate learning rates**: actor ``learning_rate``, critic ``critic_learning_rate``
+  (optimizer param groups scaled by ``lr_scale``).
+
+Defaults are the paper's (Appendix A): GAE λ 0.95, γ 0.99, clip 0.2, value clip 0.2,
+entropy 0.01, grad-norm 0.5, 10 epochs, actor lr 3e-4, critic lr 1e-3. Log keys are SB3's.
+A MAPPO model is a PPO model: ``PPO.load`` reads it and ``predict`` works.
+"""
+
+from __future__ import annotations
+
+from typing import Any, ClassVar
+
+import numpy as np
+import torch as th
+from stable_baselines3 import PPO
+from stable_baselines3.common.policies import BasePolicy
+from stable_baselines3.common.utils import explained_variance
+
+from sb3_corridor.policies import POLICY_ALIASES
+
+
+class MAPPO(PPO):
+    """PPO + active masks, value normalisation, value clipping and a critic learning rate.
+
+    :param critic_learning_rate: critic learning rate (its ratio to ``learning_rate`` is
+        kept when ``learning_rate`` is a schedule)
+    :param active_index: observation column holding the slot's ``active`` flag
+    :param kwargs: everything ``PPO`` takes
+    """
+
+    policy_aliases: ClassVar[dict[str, type[BasePolicy]]] = {
+        **PPO.policy_aliases,
+        **POLICY_ALIASES,
+    }
+
+    def __init__(
+        self,
+        policy: str | type[BasePolicy],
+        env: Any,
+        learning_rate: float = 3e-4,
+        critic_learning_rate: float = 1e-3,
+        n_steps: int = 128,
+        batch_size: int = 512,
+        n_epochs: int = 10,
+        gamma: float = 0.99,
+        gae_lambda: float = 0.95,
+        clip_range: float = 0.2,
+        clip_range_vf: float | None = 0.2,
+        ent_coef: float = 0.01,
+        vf_coef: float = 0.5,
+        max_grad_norm: float = 0.5,
+        active_index: int = 0,
+        policy_kwargs: dict[str, Any] | None = None,
+        **kwargs: Any,
+    ) -> None:
+        lr0 = learning_rate if isinstance(learning_rate, float) else learning_rate(1.0)
+        policy_kwargs = dict(policy_kwargs or {})
+        policy_kwargs.setdefault("critic_lr_scale", critic_learning_rate / lr0)
+        self.critic_learning_rate = critic_learning_rate
+        self.active_index = active_index
+        super().__init__(
+            policy,
+            env,
+            learning_rate=learning_rate,
+            n_steps=n_steps,
+            batch_size=batch_size,
+            n_epochs=n_epochs,
+            gamma=gamma,
+            gae_lambda=gae_lambda,
+            clip_range=clip_range,
+            clip_range_vf=clip_range_vf,
+            ent_coef=ent_coef,
+            vf_coef=vf_coef,
+            max_grad_norm=max_grad_norm,
+            policy_kwargs=policy_kwargs,
+            **kwargs,
+        )
+
+    def _setup_model(self) -> None:
+        super()._setup_model()
+        if not hasattr(self.policy, "value_norm"):
+            raise TypeError(
+                "MAPPO needs a policy with a `value_norm` module (sb3_corridor.policies), "
+                f"got {type(self.policy).__name__}"
+            )
+
+    def _update_learning_rate(self, optimizers) -> None:
+        """Like SB3's, but each param group keeps its ``lr_scale`` (critic vs actor)."""
+        lr = self.lr_schedule(self._current_progress_remaining)
+        self.logger.record("train/learning_rate", lr)
+        for opt in optimizers if isinstance(optimizers, list) else [optimizers]:
+            for group in opt.param_groups:
+                group["lr"] = lr * group.get("lr_scale", 1.0)
+
+    def train(self) -> None:
+        """One PPO update on the rollout buffer, restricted to active agent slots."""
+        self.policy.set_training_mode(True)
+        self._update_learning_rate(self.policy.optimizer)
+        clip_range = self.clip_range(self._current_progress_remaining)
+        clip_vf = (
+            None if self.clip_range_vf is None
+            else self.clip_range_vf(self._current_progress_remaining)
+        )  # fmt: skip
+        buf = self.rollout_buffer
+        active_all = buf.observations[..., self.active_index] > 0.5  # (n_steps, n_envs)
+        norm = self.policy.value_norm
+        norm.update(th.as_tensor(buf.returns[active_all]))
+        # before buf.get(), which flattens the buffer's arrays in place
+        explained_var = explained_variance(buf.values[active_all], buf.returns[active_all])
+        active_fraction = float(active_all.mean())
+
+        entropy_losses, pg_losses, value_losses, clip_fractions = [], [], [], []
+        approx_kl_divs: list[float] = []
+        loss = th.zeros(())
+        continue_training = True
+        for epoch in range(self.n_epochs):
+            approx_kl_divs = []
+            for data in buf.get(self.batch_size):
+                active = data.observations[:, self.active_index] > 0.5
+                if not active.any():
+                    continue
+                values, log_prob, entropy = self.policy.evaluate_actions(
+                    data.observations, data.actions
+                )
+                values, log_prob, entropy = (
+                    values.flatten()[active],
+                    log_prob[active],
+                    (entropy[active] if entropy is not None else None),
+                )
+                adv = data.advantages[active]
+                if self.normalize_advantage and len(adv) > 1:
+                    adv = (adv - adv.mean()) / (adv.std() + 1e-8)
+                old_log_prob = data.old_log_prob[active]
+                ratio = th.exp(log_prob - old_log_prob)
+                policy_loss = -th.min(
+                    adv * ratio, adv * th.clamp(ratio, 1 - clip_range, 1 + clip_range)
+                ).mean()
+                pg_losses.append(policy_loss.item())
+                clip_fractions.append(th.mean((th.abs(ratio - 1) > clip_range).float()).item())
+
+                v_n = norm.normalize(values)
+                ret_n = norm.normalize(data.returns[active])
+                if clip_vf is None:
+                    value_loss = (v_n - ret_n).square().mean()
+                else:
+                    old_n = norm.normalize(data.old_values[active])
+                    v_clip = old_n + th.clamp(v_n - old_n, -clip_vf, clip_vf)
+                    value_loss = th.max((v_n - ret_n).square(), (v_clip - ret_n).square()).mean()
+                value_losses.append(value_loss.item())
+                entropy_loss = -th.mean(-log_prob) if entropy is None else -th.mean(entropy)
+                entropy_losses.append(entropy_loss.item())
+                loss = policy_loss + self.ent_coef * entropy_loss + self.vf_coef * value_loss
+
+                with th.no_grad():
+                    log_ratio = log_prob - old_log_prob
+                    approx_kl = th.mean((th.exp(log_ratio) - 1) - log_ratio).item()
+                    approx_kl_divs.append(approx_kl)
+                if self.target_kl is not None and approx_kl > 1.5 * self.target_kl:
+                    continue_training = False
+                    if self.verbose >= 1:
+                        print(
+                            f"Early stopping at step {epoch} due to reaching max kl: "
+                            f"{approx_kl:.2f}"
+                        )
+                    break
+
+                self.policy.optimizer.zero_grad()
+                loss.backward()
+                th.nn.utils.clip_grad_norm_(self.policy.parameters(), self.max_grad_norm)
+                self.policy.optimizer.step()
+            self._n_updates += 1
+            if not continue_training:
+                break
+
+        self.logger.record("train/entropy_loss", np.mean(entropy_losses or [np.nan]))
+        self.logger.record("train/policy_gradient_loss", np.mean(pg_losses or [np.nan]))
+        self.logger.record("train/value_loss", np.mean(value_losses or [np.nan]))
+        self.logger.record("train/approx_kl", np.mean(approx_kl_divs or [np.nan]))
+        self.logger.record("train/clip_fraction", np.mean(clip_fractions or [np.nan]))
+        self.logger.record("train/loss", loss.item())
+        self.logger.record("train/explained_variance", explained_var)
+        self.logger.record("train/active_fraction", active_fraction)
+        self.logger.record("train/value_norm_mean", float(norm.mean))
+        self.logger.record("train/value_norm_std", float(norm.var.sqrt()))
+        if hasattr(self.policy, "log_std"):
+            self.logger.record("train/std", th.exp(self.policy.log_std).mean().item())
+        self.logger.record("train/n_updates", self._n_updates, exclude="tensorboard")
+        self.logger.record("train/clip_range", clip_range)
+        if clip_vf is not None:
+            self.logger.record("train/clip_range_vf", clip_vf)

@@ -1,0 +1,147 @@
+"""Curriculum over traffic density and CV penetration (paper Sec. III-E).
+
+The paper's three stages, by share of the training budget (10,000 episodes there):
+
+====  ==============  ===========  ============
+stage  budget share   vehicles     CV rate
+====  ==============  ===========  ============
+1     0 - 30 %        6 - 9        0.67 - 1.0
+2     30 - 70 %       9 - 12       0.33 - 0.67
+3     70 - 100 %      12 - 18      0.0 - 0.33
+====  ==============  ===========  ============
+
+Stages are given as fractions of the run's timestep budget, so short runs scale them.
+The callback writes the active stage's ranges to the env's ``schedule_file`` (atomic
+rename), which every env re-reads at its next reset, in whatever process it lives.
+``--no-curriculum`` is one stage covering the whole range (the ablation).
+"""
+
+from __future__ import annotations
+
+import json
+import os
+from dataclasses import asdict, dataclass
+from typing import Any
+
+import numpy as np
+from stable_baselines3.common.callbacks import BaseCallback
+
+from sb3_corridor.sim.config import ConfigError, parse_range
+
+
+@dataclass(frozen=True)
+class Stage:
+    """One curriculum stage: it starts at ``start`` (fraction of the budget)."""
+
+    start: float
+    vehicles: tuple[int, int]
+    cv_rate: tuple[float, float]
+
+    @classmethod
+    def from_dict(cls, data: dict[str, Any]) -> Stage:
+        try:
+            start = float(data["start"])
+        except (KeyError, TypeError, ValueError):
+            raise ConfigError(f"curriculum stage needs a numeric 'start', got {data!r}") from None
+        if not 0.0 <= start < 1.0:
+            raise ConfigError(f"curriculum stage start must be in [0, 1), got {start}")
+        return cls(
+            start,
+            parse_range(data["vehicles"], "vehicles", int),
+            parse_range(data["cv_rate"], "cv_rate", float),
+        )
+
+
+PAPER_STAGES = (
+    Stage(0.0, (6, 9), (0.67, 1.0)),
+    Stage(0.3, (9, 12), (0.33, 0.67)),
+    Stage(0.7, (12, 18), (0.0, 0.33)),
+)
+
+
+def uniform_stage(stages: tuple[Stage, ...]) -> tuple[Stage, ...]:
+    """The no-curriculum ablation: one stage spanning every stage's ranges."""
+    return (
+        Stage(
+            0.0,
+            (min(s.vehicles[0] for s in stages), max(s.vehicles[1] for s in stages)),
+            (min(s.cv_rate[0] for s in stages), max(s.cv_rate[1] for s in stages)),
+        ),
+    )
+
+
+def parse_stages(raw: list[dict[str, Any]] | None) -> tuple[Stage, ...]:
+    """Stages from YAML (a list of {start, vehicles, cv_rate}); ``None``: the paper's."""
+    if not raw:
+        return PAPER_STAGES
+    stages = tuple(sorted((Stage.from_dict(d) for d in raw), key=lambda s: s.start))
+    if stages[0].start != 0.0:
+        raise ConfigError("the first curriculum stage must start at 0")
+    return stages
+
+
+def write_schedule(path: str, stage: Stage) -> None:
+    """Atomically write the stage's ranges where the envs read them."""
+    tmp = f"{path}.tmp{os.getpid()}"
+    with open(tmp, "w") as fh:
+        json.dump({"vehicles": list(stage.vehicles), "cv_rate": list(stage.cv_rate)}, fh)
+    os.replace(tmp, path)
+
+
+class CurriculumCallback(BaseCallback):
+    """Advance curriculum stages with training progress; count episodes.
+
+    :param stages: stages sorted by ``start``
+    :param schedule_file: the envs' ``schedule_file``
+    :param total_timesteps: the run's budget (progress = num_timesteps / total)
+    :param slots_per_env: agent slots of one env copy (vector entries per simulation)
+    :param episodes: episodes already completed (resume)
+    """
+
+    def __init__(
+        self,
+        stages: tuple[Stage, ...],
+        schedule_file: str,
+        total_timesteps: int,
+        slots_per_env: int,
+        episodes: int = 0,
+        verbose: int = 0,
+    ) -> None:
+        super().__init__(verbose)
+        self.slots_per_env = slots_per_env
+        self.stages = stages
+        self.schedule_file = schedule_file
+        self.total_timesteps = total_timesteps
+        self.episodes = episodes
+        self.stage_index = -1
+
+    def stage_at(self, timesteps: int) -> int:
+        progress = timesteps / max(self.total_timesteps, 1)
+        return max(i for i, s in enumerate(self.stages) if s.start <= progress)
+
+    def _set_stage(self) -> None:
+        index = self.stage_at(self.num_timesteps)
+        if index != self.stage_index:
+            self.stage_index = index
+            write_schedule(self.schedule_file, self.stages[index])
+            if self.verbose:
+                print(
+                    f"curriculum: stage {index + 1}/{len(self.stages)} {asdict(self.stages[index])}"
+                )
+
+    def _on_training_start(self) -> None:
+        self._set_stage()
+
+    def _on_step(self) -> bool:
+        dones = self.locals.get("dones")
+        if dones is not None:
+            # one env copy ends all its agent slots at once: count copies, not slots
+            self.episodes += int(np.sum(dones)) // self.slots_per_env
+        self._set_stage()
+        self.logger.record("curriculum/stage", self.stage_index + 1)
+        self.logger.record("curriculum/episodes", self.episodes)
+        return True
+
+    def state(self) -> dict[str, Any]:
+        """What a resumed run needs."""
+        return {"stage": self.stage_index + 1, "episodes": self.episodes}

@@ -1,0 +1,1 @@
+"""Training: the zoo-style train CLI, hyperparameter files, one resumable run."""

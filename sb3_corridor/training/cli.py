@@ -1,0 +1,169 @@
+"""``python -m sb3_corridor.train``: train a corridor policy, zoo style, resumable.
+
+Examples::
+
+    python -m sb3_corridor.train --algo mappo --preset quick
+    python -m sb3_corridor.train --algo mappo --policy flat-gat -n 200000 --seed 1 \\
+        --env-kwargs hv_sigma:0.3 --no-curriculum
+    python -m sb3_corridor.train --algo mappo --preset quick --resume     # after a crash
+
+Outputs go to ``<log-folder>/<algo>/<preset>_<N>/``: ``final_model.zip``,
+``best_model.zip`` (periodic evaluation on fixed seeds, in its own process),
+``checkpoints/``, ``run_state.json``, ``config.yml``, ``monitor.csv``, ``evaluations.json``
+and tensorboard logs (``tb/``).
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import sys
+from pathlib import Path
+from typing import Any
+
+import yaml
+
+from sb3_corridor.sim.config import ConfigError
+
+ALGOS = ("mappo",)
+NOT_YET = {
+    "maac": "MAAC (DQJL baseline)",
+    "qmix": "QMIX",
+    "trpo": "TRPO with the hierarchical policy",
+}
+
+
+def build_parser() -> argparse.ArgumentParser:
+    """The argument parser (rl-zoo3 flag names where they exist)."""
+    from sb3_corridor.policies import POLICY_ALIASES
+
+    p = argparse.ArgumentParser(
+        prog="python -m sb3_corridor.train",
+        description=__doc__,
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
+    p.add_argument("--algo", default="mappo", help=f"algorithm: {', '.join(ALGOS)}")
+    p.add_argument("--policy", choices=list(POLICY_ALIASES), help="policy (default: from yml)")
+    p.add_argument("-n", "--n-timesteps", type=float, help="budget in agent-steps")
+    p.add_argument("--seed", type=int, default=0, help="random seed (default 0)")
+    p.add_argument("-f", "--log-folder", default="logs", help="log folder (default logs)")
+    p.add_argument("--n-envs", type=int, help="simulations, one process each")
+    p.add_argument(
+        "-conf", "--conf-file", help="hyperparameter YAML (default hyperparams/<algo>.yml)"
+    )
+    p.add_argument("--preset", help="hyperparameter block to apply over 'default' (quick, paper)")
+    p.add_argument(
+        "--env-kwargs",
+        nargs="+",
+        default=[],
+        metavar="KEY:VALUE",
+        help="env options, e.g. hv_sigma:0.3 reward_weights:[5,2,1,0.5,0.2]",
+    )
+    p.add_argument("--eval-freq", type=int, help="timesteps between evaluations")
+    p.add_argument("--eval-episodes", type=int, help="episodes per evaluation")
+    p.add_argument("--save-freq", type=int, help="timesteps between checkpoints")
+    p.add_argument(
+        "--no-curriculum",
+        action="store_true",
+        help="sample uniformly over all curriculum stages (ablation)",
+    )
+    p.add_argument(
+        "--resume",
+        nargs="?",
+        const="latest",
+        metavar="RUN_DIR",
+        help="continue a killed run (default: the latest run of this algo/preset)",
+    )
+    p.add_argument("--no-progress", action="store_true", help="hide the progress bar")
+    p.add_argument("-v", "--verbose", type=int, default=1, help="verbosity (default 1)")
+    return p
+
+
+def _positive(parser: argparse.ArgumentParser, name: str, value: Any) -> None:
+    if value is not None and value <= 0:
+        parser.error(f"--{name} must be > 0, got {value}")
+
+
+def run_dir_for(log_folder: str, algo: str, name: str, resume: str | None) -> tuple[Path, bool]:
+    """(run folder, resuming?) following rl-zoo's ``<algo>/<name>_<N>`` numbering."""
+    base = Path(log_folder) / algo
+    ids = sorted(
+        int(p.name.rsplit("_", 1)[1]) for p in base.glob(f"{name}_*")
+        if p.name.rsplit("_", 1)[1].isdigit()
+    ) if base.exists() else []  # fmt: skip
+    if resume is None:
+        return base / f"{name}_{(ids[-1] if ids else 0) + 1}", False
+    if resume != "latest":
+        return Path(resume), True
+    if not ids:
+        raise ConfigError(f"resume: no run of {algo}/{name} in {base} to resume")
+    return base / f"{name}_{ids[-1]}", True
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Entry point; returns the exit code."""
+    from sb3_corridor.envs.options import parse_env_kwargs
+    from sb3_corridor.training.hyperparams import load_hyperparams, split_params
+    from sb3_corridor.training.run import TrainingRun
+
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    if args.algo in NOT_YET:
+        parser.error(
+            f"algo: {NOT_YET[args.algo]} is not implemented yet; available: {', '.join(ALGOS)}"
+        )
+    if args.algo not in ALGOS:
+        parser.error(f"algo: unknown {args.algo!r}; choose from {', '.join(ALGOS)}")
+    for name in ("n_timesteps", "n_envs", "eval_freq", "eval_episodes", "save_freq"):
+        _positive(parser, name.replace("_", "-"), getattr(args, name))
+    try:
+        params = load_hyperparams(args.algo, args.preset, args.conf_file)
+        run, algo_kwargs = split_params(params)
+        for key, flag in (
+            ("policy", "policy"),
+            ("n_timesteps", "n_timesteps"),
+            ("n_envs", "n_envs"),
+            ("save_freq", "save_freq"),
+        ):
+            if getattr(args, flag) is not None:
+                run[key] = getattr(args, flag)
+        run.setdefault("eval", {})
+        if args.eval_freq is not None:
+            run["eval"]["freq"] = args.eval_freq
+        if args.eval_episodes is not None:
+            run["eval"]["episodes"] = args.eval_episodes
+        run["env_kwargs"] = {**run.get("env_kwargs", {}), **parse_env_kwargs(args.env_kwargs)}
+        if args.no_curriculum:
+            run["curriculum"] = {"uniform": run.get("curriculum", "paper")}
+        run_dir, resuming = run_dir_for(
+            args.log_folder, args.algo, args.preset or "default", args.resume
+        )
+        training = TrainingRun(
+            args.algo,
+            run,
+            algo_kwargs,
+            run_dir,
+            seed=args.seed,
+            resume=resuming,
+            verbose=args.verbose,
+        )
+    except (ConfigError, ValueError) as err:
+        parser.error(str(err))
+    training.train(progress_bar=not args.no_progress)
+    best = run_dir / "best_model.zip"
+    print(
+        f"\nrun folder: {run_dir}\nbest model: {best}\nevaluate it with:\n"
+        f"  python -m sb3_corridor.evaluate --policy {best} nocontrol heuristic empty "
+        f"--vehicles 9-12 --cv-rate 0.67"
+    )
+    return 0
+
+
+def save_config(run_dir: Path, data: dict[str, Any]) -> None:
+    """Write ``config.yml`` (what the run was started with)."""
+    os.makedirs(run_dir, exist_ok=True)
+    (run_dir / "config.yml").write_text(yaml.safe_dump(data, sort_keys=False))
+
+
+if __name__ == "__main__":
+    sys.exit(main())

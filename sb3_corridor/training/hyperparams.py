@@ -1,0 +1,55 @@
+"""Read ``hyperparams/<algo>.yml`` (zoo style) and merge default <- preset <- overrides."""
+
+from __future__ import annotations
+
+import copy
+from pathlib import Path
+from typing import Any
+
+import yaml
+
+from sb3_corridor.sim.config import ConfigError
+
+HYPERPARAMS_DIR = Path(__file__).resolve().parents[2] / "hyperparams"
+RUN_KEYS = {"policy", "n_timesteps", "n_envs", "env_kwargs", "curriculum", "eval", "save_freq"}
+
+
+def _merge(base: dict[str, Any], over: dict[str, Any]) -> dict[str, Any]:
+    out = copy.deepcopy(base)
+    for key, value in over.items():
+        if isinstance(value, dict) and isinstance(out.get(key), dict):
+            out[key] = _merge(out[key], value)
+        else:
+            out[key] = copy.deepcopy(value)
+    return out
+
+
+def load_hyperparams(
+    algo: str, preset: str | None = None, conf_file: str | None = None
+) -> dict[str, Any]:
+    """The merged hyperparameters of ``algo`` for ``preset`` (``None``: ``default`` only)."""
+    path = Path(conf_file) if conf_file else HYPERPARAMS_DIR / f"{algo}.yml"
+    if not path.exists():
+        raise ConfigError(f"conf-file: {path} does not exist")
+    try:
+        blocks = yaml.safe_load(path.read_text()) or {}
+    except yaml.YAMLError as err:
+        raise ConfigError(f"conf-file: {path} is not valid YAML: {err}") from None
+    if "default" not in blocks:
+        raise ConfigError(f"conf-file: {path} has no 'default' block")
+    params = blocks["default"]
+    if preset:
+        if preset not in blocks:
+            raise ConfigError(
+                f"preset: {preset!r} is not a block of {path}; "
+                f"choose from {sorted(k for k in blocks if k != 'default')}"
+            )
+        params = _merge(params, blocks[preset])
+    return params
+
+
+def split_params(params: dict[str, Any]) -> tuple[dict[str, Any], dict[str, Any]]:
+    """(run settings, algorithm keyword arguments)."""
+    run = {k: v for k, v in params.items() if k in RUN_KEYS}
+    algo = {k: v for k, v in params.items() if k not in RUN_KEYS}
+    return run, algo

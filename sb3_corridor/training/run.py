@@ -1,0 +1,193 @@
+"""One training run: env, model, callbacks, resume. Used by ``python -m sb3_corridor.train``."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any
+
+from stable_baselines3.common.utils import set_random_seed
+from stable_baselines3.common.vec_env import VecMonitor
+
+from sb3_corridor.algos import MAPPO
+from sb3_corridor.callbacks import (
+    CurriculumCallback,
+    PeriodicEvaluation,
+    ResumableCheckpoint,
+    read_state,
+)
+from sb3_corridor.callbacks.curriculum import parse_stages, uniform_stage
+from sb3_corridor.envs.config import EnvConfig
+from sb3_corridor.envs.vec import make_vec_env
+from sb3_corridor.evaluation.stats import episode_seeds
+from sb3_corridor.policies import action_mode_for
+from sb3_corridor.sim.config import ConfigError
+
+ALGORITHMS = {"mappo": MAPPO}
+EVAL_SEED_ROOT = 10_000  # evaluation seeds never overlap training episodes' seeds
+
+
+def resolve_curriculum(spec: Any) -> tuple:
+    """Stages from the yml ``curriculum`` value (``paper``, ``none``, list, {uniform: ...})."""
+    if isinstance(spec, dict) and "uniform" in spec:
+        inner = spec["uniform"]
+        return uniform_stage(resolve_curriculum(inner if inner != "none" else "paper"))
+    if spec in (None, "paper"):
+        return parse_stages(None)
+    if spec == "none":
+        return ()
+    if isinstance(spec, list):
+        return parse_stages(spec)
+    raise ConfigError(f"curriculum must be 'paper', 'none' or a list of stages, got {spec!r}")
+
+
+class TrainingRun:
+    """Build (or resume) a run in ``run_dir`` from merged hyperparameters.
+
+    :param algo: algorithm name (``mappo``)
+    :param run: run settings (policy, n_timesteps, n_envs, env_kwargs, curriculum, eval,
+        save_freq)
+    :param algo_kwargs: keyword arguments of the algorithm class
+    :param run_dir: output folder
+    :param seed: random seed
+    :param resume: continue from ``run_dir``'s last checkpoint
+    """
+
+    def __init__(
+        self,
+        algo: str,
+        run: dict[str, Any],
+        algo_kwargs: dict[str, Any],
+        run_dir: Path,
+        seed: int = 0,
+        resume: bool = False,
+        verbose: int = 1,
+    ) -> None:
+        self.algo, self.run, self.algo_kwargs = algo, run, algo_kwargs
+        self.run_dir, self.seed, self.verbose = Path(run_dir), seed, verbose
+        self.total = int(float(run["n_timesteps"]))
+        self.stages = resolve_curriculum(run.get("curriculum", "paper"))
+        self.state = read_state(self.run_dir) if resume else None
+        if resume and self.state is None:
+            raise ConfigError(f"resume: {self.run_dir} has no checkpoint to resume from")
+        env_kwargs = dict(run.get("env_kwargs") or {})
+        env_kwargs.setdefault("action_mode", action_mode_for(run["policy"]))
+        if self.stages:
+            # slots and padding must hold every stage's largest episode
+            env_kwargs.setdefault(
+                "vehicles",
+                [min(s.vehicles[0] for s in self.stages), max(s.vehicles[1] for s in self.stages)],
+            )
+            env_kwargs.setdefault(
+                "n_agent_slots", max(round(s.vehicles[1] * s.cv_rate[1]) for s in self.stages)
+            )
+            env_kwargs["schedule_file"] = str(self.run_dir / "curriculum.json")
+        self.config = EnvConfig.from_kwargs(**env_kwargs)
+        for stage in self.stages:
+            self.config.check_sampling(
+                self.config.scenario.replace(vehicles=stage.vehicles, cv_rate=stage.cv_rate)
+            )
+        ev = run.get("eval") or {}
+        self.eval_freq = int(float(ev.get("freq", 50_000)))
+        self.eval_config = self.config.replace(
+            schedule_file=None, n_agent_slots=None, **(ev.get("env_kwargs") or {})
+        )
+        self.eval_seeds = episode_seeds(EVAL_SEED_ROOT + seed, int(ev.get("episodes", 20)))
+        self.save_freq = int(float(run.get("save_freq", 25_000)))
+        self.n_envs = int(run.get("n_envs", 1))
+
+    def _make_env(self):
+        vec = make_vec_env(
+            self.config, n_envs=self.n_envs, n_cpus=self.n_envs if self.n_envs > 1 else 0
+        )
+        # one file per (re)start: SB3's monitor writer truncates an existing file
+        name = (
+            "monitor.csv" if self.state is None else f"resume{self.state['timesteps']}.monitor.csv"
+        )
+        return VecMonitor(
+            vec, filename=str(self.run_dir / name), info_keywords=("t_emv", "collided")
+        )
+
+    def train(self, progress_bar: bool = True) -> Any:
+        """Train to the budget (continuing a resumed run); returns the model."""
+        from sb3_corridor.training.cli import save_config
+
+        self.run_dir.mkdir(parents=True, exist_ok=True)
+        if self.state is None:
+            save_config(
+                self.run_dir,
+                {
+                    "algo": self.algo,
+                    "seed": self.seed,
+                    **self.run,
+                    "algo_kwargs": self.algo_kwargs,
+                    "env": self.config.to_dict(),
+                    "eval_env": self.eval_config.to_dict(),
+                },
+            )
+        set_random_seed(self.seed)
+        env = self._make_env()
+        cls = ALGORITHMS[self.algo]
+        tb = str(self.run_dir / "tb")
+        if self.state is not None:
+            ckpt = self.run_dir / "checkpoints" / self.state["checkpoint"]
+            model = cls.load(ckpt, env=env, tensorboard_log=tb, device="cpu")
+            if self.verbose:
+                print(f"resuming {ckpt} at {model.num_timesteps} timesteps")
+        else:
+            model = cls(
+                self.run["policy"],
+                env,
+                seed=self.seed,
+                tensorboard_log=tb,
+                verbose=self.verbose,
+                device="cpu",
+                **self.algo_kwargs,
+            )
+        state = self.state or {}
+        callbacks = []
+        curriculum = None
+        if self.stages:
+            curriculum = CurriculumCallback(
+                self.stages,
+                self.config.schedule_file,
+                self.total,
+                slots_per_env=self.config.agent_slots,
+                episodes=state.get("episodes", 0),
+                verbose=self.verbose,
+            )
+            callbacks.append(curriculum)
+        evaluation = PeriodicEvaluation(
+            self.eval_config,
+            self.eval_seeds,
+            self.eval_freq,
+            str(self.run_dir),
+            n_jobs=1,
+            best_score=state.get("best_score", float("inf")),
+            verbose=self.verbose,
+        )
+        callbacks.append(evaluation)
+
+        def extra_state() -> dict[str, Any]:
+            out: dict[str, Any] = {"best_score": evaluation.best_score}
+            if curriculum is not None:
+                out.update(curriculum.state())
+            return out
+
+        callbacks.append(ResumableCheckpoint(self.run_dir, self.save_freq, extra_state))
+        remaining = self.total - model.num_timesteps
+        try:
+            if remaining > 0:
+                model.learn(
+                    total_timesteps=remaining,
+                    callback=callbacks,
+                    reset_num_timesteps=self.state is None,
+                    tb_log_name=self.algo,
+                    progress_bar=progress_bar,
+                )
+            if not (self.run_dir / "best_model.zip").exists():
+                evaluation.init_callback(model)
+                evaluation.evaluate()
+            model.save(self.run_dir / "final_model.zip")
+        finally:
+            env.close()
+        return model
