@@ -2,7 +2,7 @@
 
 One vector entry per agent slot (``envs.vec``), a shared team reward and a centralized
 critic inside the policy (``CorridorPolicy``). On top of PPO this class adds, and only
-overrides ``_setup_model``, ``_update_learning_rate`` and ``train``:
+overrides ``_update_learning_rate`` and ``train``:
 
 * **active masks**: slots whose observation ``active`` flag (column ``active_index``) is 0
   hold no CV; they never enter advantage normalisation, the losses or the statistics
@@ -30,7 +30,7 @@ from stable_baselines3 import PPO
 from stable_baselines3.common.policies import BasePolicy
 from stable_baselines3.common.utils import explained_variance
 
-from sb3_corridor.policies import POLICY_ALIASES
+from sb3_corridor.policies import POLICY_ALIASES, CorridorPolicy
 
 
 class MAPPO(PPO):
@@ -67,6 +67,12 @@ class MAPPO(PPO):
         policy_kwargs: dict[str, Any] | None = None,
         **kwargs: Any,
     ) -> None:
+        cls = self.policy_aliases.get(policy, policy) if isinstance(policy, str) else policy
+        if not (isinstance(cls, type) and issubclass(cls, CorridorPolicy)):
+            raise TypeError(
+                "MAPPO needs a CorridorPolicy (value_norm, critic param group); choose from "
+                f"{list(POLICY_ALIASES)}, got {policy!r}"
+            )
         lr0 = learning_rate if isinstance(learning_rate, float) else learning_rate(1.0)
         policy_kwargs = dict(policy_kwargs or {})
         policy_kwargs.setdefault("critic_lr_scale", critic_learning_rate / lr0)
@@ -89,14 +95,6 @@ class MAPPO(PPO):
             policy_kwargs=policy_kwargs,
             **kwargs,
         )
-
-    def _setup_model(self) -> None:
-        super()._setup_model()
-        if not hasattr(self.policy, "value_norm"):
-            raise TypeError(
-                "MAPPO needs a policy with a `value_norm` module (sb3_corridor.policies), "
-                f"got {type(self.policy).__name__}"
-            )
 
     def _update_learning_rate(self, optimizers) -> None:
         """Like SB3's, but each param group keeps its ``lr_scale`` (critic vs actor)."""

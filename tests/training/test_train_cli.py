@@ -1,0 +1,96 @@
+"""The train CLI as a user runs it: a tiny real run, bad arguments, kill -9 and resume."""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+
+import pytest
+
+TINY = ["--algo", "mappo", "--preset", "quick", "--eval-episodes", "2", "--no-progress", "-v", "1"]
+
+
+def _train(*args, **kw):
+    return subprocess.run(
+        [sys.executable, "-m", "sb3_corridor.train", *args],
+        capture_output=True,
+        text=True,
+        timeout=600,
+        **kw,
+    )
+
+
+@pytest.mark.parametrize(
+    ("args", "needle"),
+    [
+        (["--algo", "qmix"], "QMIX is not implemented yet"),
+        (["--algo", "dqn"], "algo: unknown 'dqn'"),
+        (["--preset", "huge"], "preset: 'huge' is not a block"),
+        (["-n", "-5"], "--n-timesteps must be > 0"),
+        (["--env-kwargs", "lanes:0"], "lanes must be"),
+        (["--policy", "transformer"], "invalid choice"),
+        (["--resume", "/nonexistent/run"], "no checkpoint to resume"),
+    ],
+)
+def test_bad_arguments(args, needle, tmp_path):
+    res = _train(*args, "-f", str(tmp_path))
+    assert res.returncode == 2, res.stderr[-500:]
+    assert needle in res.stderr and "Traceback" not in res.stderr
+
+
+def test_kill_and_resume(tmp_path):
+    args = [
+        *TINY,
+        "-n",
+        "9000",
+        "--save-freq",
+        "1536",
+        "--eval-freq",
+        "100000",
+        "-f",
+        str(tmp_path),
+    ]
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "sb3_corridor.train", *args],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.STDOUT,
+        text=True,
+        start_new_session=True,
+    )
+    run = tmp_path / "mappo" / "quick_1"
+    state_file = run / "run_state.json"
+    deadline = time.monotonic() + 300
+    try:
+        while time.monotonic() < deadline:
+            if state_file.exists() and json.loads(state_file.read_text())["timesteps"] >= 3000:
+                break
+            assert proc.poll() is None, proc.stdout.read()[-2000:]
+            time.sleep(0.5)
+        else:
+            pytest.fail("no checkpoint within 300 s")
+    finally:
+        os.killpg(proc.pid, signal.SIGKILL)  # the trainer and its env processes
+        proc.wait()
+    killed_at = json.loads(state_file.read_text())
+    assert not (run / "final_model.zip").exists()
+    res = _train(*args, "--resume")
+    assert res.returncode == 0, res.stdout[-2000:] + res.stderr[-2000:]
+    assert f"at {killed_at['timesteps']} timesteps" in res.stdout
+    final = json.loads(state_file.read_text())
+    assert final["timesteps"] >= 9000
+    for name in (
+        "final_model.zip",
+        "best_model.zip",
+        "config.yml",
+        "monitor.csv",
+        "evaluations.json",
+        "curriculum.json",
+    ):
+        assert (run / name).exists(), name
+    assert any(run.glob("*.monitor.csv"))  # the resumed part's monitor file
+    assert any((run / "tb").iterdir())
+    assert final["stage"] == 2 and final["episodes"] > killed_at["episodes"]
