@@ -41,7 +41,7 @@ def test_env_follows_the_schedule_file(tmp_path):
             env.reset(seed=seed)
             assert env.episode_spec.n_vehicles == 4 and env.episode_spec.n_cvs == 4
         write_schedule(path, parse_stages([{"start": 0, "vehicles": 30, "cv_rate": 1.0}])[0])
-        with pytest.raises(ConfigError, match="max_vehicles|agent slots"):
+        with pytest.raises(ConfigError, match=r"max_vehicles|agent slots"):
             env.reset(seed=0)
     finally:
         env.close()
