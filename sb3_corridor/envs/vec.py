@@ -30,9 +30,10 @@ from sb3_corridor.sim.config import ConfigError
 class CorridorVecEnv(SB3VecEnvWrapper):
     """SuperSuit's SB3 wrapper with working ``seed`` and ``TimeLimit.truncated``."""
 
-    def __init__(self, venv) -> None:
+    def __init__(self, venv, slots_per_env: int = 1) -> None:  # noqa: ANN001 - SuperSuit env
         super().__init__(venv)
         self._pending_seed: int | None = None
+        self.slots_per_env = slots_per_env  # consecutive vector entries of one simulation
 
     def seed(self, seed: int | None = None) -> list[int | None]:
         """Seed the next ``reset`` (entry i of copy c is seeded through copy c's env)."""
@@ -76,4 +77,4 @@ def make_vec_env(
         )
     vec = ss.pettingzoo_env_to_vec_env_v1(env)
     vec = ss.concat_vec_envs_v1(vec, n_envs, num_cpus=n_cpus, base_class="gymnasium")
-    return CorridorVecEnv(vec)
+    return CorridorVecEnv(vec, slots_per_env=env.config.agent_slots)

@@ -13,7 +13,9 @@ overrides ``_update_learning_rate`` and ``train``:
 * **value clipping** as in the MAPPO reference: ``max((V - R)^2, (V_clip - R)^2)`` with
   ``V_clip = V_old + clip(V - V_old, ±clip_range_vf)``, in normalised units;
 * **separate learning rates**: actor ``learning_rate``, critic ``critic_learning_rate``
-  (optimizer param groups scaled by ``lr_scale``).
+  (optimizer param groups scaled by ``lr_scale``);
+* **grouped minibatches** (``rollout_buffer_class``): the slots of one env step stay in
+  one minibatch, so the planner and the critic run once per env step in the update too.
 
 Defaults are the paper's (Appendix A): GAE λ 0.95, γ 0.99, clip 0.2, value clip 0.2,
 entropy 0.01, grad-norm 0.5, 10 epochs, actor lr 3e-4, critic lr 1e-3. Log keys are SB3's.
@@ -30,7 +32,17 @@ from stable_baselines3 import PPO
 from stable_baselines3.common.policies import BasePolicy
 from stable_baselines3.common.utils import explained_variance
 
+from sb3_corridor.algos.mappo.buffers import GroupedRolloutBuffer
 from sb3_corridor.policies import POLICY_ALIASES, CorridorPolicy
+
+
+def slots_per_env(env: Any) -> int:
+    """Agent slots per env copy of a (possibly wrapped) ``CorridorVecEnv``; 1 if unknown."""
+    while env is not None:
+        if hasattr(env, "slots_per_env"):
+            return int(env.slots_per_env)
+        env = getattr(env, "venv", None)
+    return 1
 
 
 class MAPPO(PPO):
@@ -39,6 +51,9 @@ class MAPPO(PPO):
     :param critic_learning_rate: critic learning rate (its ratio to ``learning_rate`` is
         kept when ``learning_rate`` is a schedule)
     :param active_index: observation column holding the slot's ``active`` flag
+    :param group_size: agent slots per env copy; minibatches keep them together
+        (``GroupedRolloutBuffer``) so the planner and critic run once per env step.
+        ``None``: read from the env (``CorridorVecEnv.slots_per_env``), else 1
     :param kwargs: everything ``PPO`` takes
     """
 
@@ -64,6 +79,7 @@ class MAPPO(PPO):
         vf_coef: float = 0.5,
         max_grad_norm: float = 0.5,
         active_index: int = 0,
+        group_size: int | None = None,
         policy_kwargs: dict[str, Any] | None = None,
         **kwargs: Any,
     ) -> None:
@@ -73,6 +89,10 @@ class MAPPO(PPO):
                 "MAPPO needs a CorridorPolicy (value_norm, critic param group); choose from "
                 f"{list(POLICY_ALIASES)}, got {policy!r}"
             )
+        group = group_size if group_size is not None else slots_per_env(env)
+        if group > 1 and "rollout_buffer_class" not in kwargs:
+            kwargs["rollout_buffer_class"] = GroupedRolloutBuffer
+            kwargs["rollout_buffer_kwargs"] = {"group_size": group}
         lr0 = learning_rate if isinstance(learning_rate, float) else learning_rate(1.0)
         policy_kwargs = dict(policy_kwargs or {})
         policy_kwargs.setdefault("critic_lr_scale", critic_learning_rate / lr0)

@@ -1,0 +1,50 @@
+"""A rollout buffer whose minibatches keep the agent slots of one env step together.
+
+All slots of one env step share their global graph, and the policy runs the planner and
+the critic once per distinct graph in a batch (``policies.dedup``). SB3's buffer shuffles
+single rows, so a minibatch rarely holds two slots of the same step; this buffer shuffles
+*groups* (one env copy at one step = ``group_size`` consecutive vector entries) instead.
+Minibatches hold whole groups (``batch_size`` is rounded to a multiple of ``group_size``).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Generator
+from typing import Any
+
+import numpy as np
+from stable_baselines3.common.buffers import RolloutBuffer
+from stable_baselines3.common.type_aliases import RolloutBufferSamples
+
+
+class GroupedRolloutBuffer(RolloutBuffer):
+    """:class:`RolloutBuffer` with group-preserving minibatches.
+
+    :param group_size: vector entries per env copy (agent slots); 1 behaves like SB3's
+    """
+
+    def __init__(self, *args: Any, group_size: int = 1, **kwargs: Any) -> None:
+        super().__init__(*args, **kwargs)
+        if self.n_envs % group_size:
+            raise ValueError(f"n_envs={self.n_envs} is not a multiple of group_size={group_size}")
+        self.group_size = group_size
+
+    def get(self, batch_size: int | None = None) -> Generator[RolloutBufferSamples, None, None]:
+        assert self.full, ""
+        if not self.generator_ready:  # SB3's flattening: (steps, envs, ...) -> (envs * steps, ...)
+            for name in ("observations", "actions", "values", "log_probs", "advantages", "returns"):
+                self.__dict__[name] = self.swap_and_flatten(self.__dict__[name])
+            self.generator_ready = True
+        g, steps = self.group_size, self.buffer_size
+        copies = self.n_envs // g
+        # flattened row of (entry e, step t) is e * steps + t; group (copy c, step t)
+        # holds entries c * g .. c * g + g - 1
+        groups = np.random.permutation(copies * steps)
+        c, t = np.divmod(groups, steps)
+        rows = ((c[:, None] * g + np.arange(g)[None, :]) * steps + t[:, None]).reshape(-1)
+        total = rows.shape[0]
+        if batch_size is None:
+            batch_size = total
+        batch_size = max(g, batch_size // g * g)
+        for start in range(0, total, batch_size):
+            yield self._get_samples(rows[start : start + batch_size])
