@@ -5,7 +5,7 @@ PYTHON ?= python3
 PY := $(VENV)/bin/python
 STAMP := $(VENV)/.sb3_corridor-installed
 
-.PHONY: install run test lint format bench
+.PHONY: install run baselines test lint format bench
 
 $(STAMP): setup.cfg pyproject.toml
 	$(PYTHON) -m venv $(VENV)
@@ -14,8 +14,20 @@ $(STAMP): setup.cfg pyproject.toml
 
 install: $(STAMP)
 
-# the main job: evaluate the baselines on the default scenario and print the table
+# the main job: train a small hierarchical GAT policy with MAPPO (--preset quick, about
+# 10 min on 2 cores), then evaluate its best checkpoint against the baselines on held-out
+# seeds at 67 % and 100 % CVs
+RUN_DIR = $$(ls -td logs/mappo/quick_*/ | head -n 1)
 run: $(STAMP)
+	$(PY) -m sb3_corridor.train --algo mappo --preset quick
+	for rate in 0.67 1.0; do \
+	  $(PY) -m sb3_corridor.evaluate --policy $(RUN_DIR)best_model.zip nocontrol bluelight \
+	    heuristic empty --vehicles 9-12 --cv-rate $$rate --episodes 100 --seed 1 \
+	    --json $(RUN_DIR)eval_cv$$rate.json || exit 1; \
+	done
+
+# the baselines alone (no training), on the default scenario
+baselines: $(STAMP)
 	$(PY) -m sb3_corridor.evaluate
 
 test: $(STAMP)

@@ -7,7 +7,7 @@ default:
   learning_rate: 3.0e-4       # actor
   critic_learning_rate: 1.0e-3
   n_steps: 128
-  batch_size: 1152
+  batch_size: 1152            # 2 env copies x 9 slots x 128 steps = 2304 rows: 2 minibatches
   n_epochs: 10
   gamma: 0.99
   gae_lambda: 0.95
@@ -18,6 +18,10 @@ default:
   max_grad_norm: 0.5
   env_kwargs:
     max_vehicles: 26          # observation padding: fits the 20-25 vehicle generalization runs
+    # The paper's reward is >= 0 every step and the episode ends when the EMV leaves, so it
+    # pays to delay the EMV; a per-step cost above the largest step reward (~8.5) fixes
+    # that (see EnvConfig.time_penalty). Set 0 for the paper's reward exactly.
+    time_penalty: 9.0
   curriculum: paper           # paper | none | a list of {start, vehicles, cv_rate}
   eval:
     freq: 50000               # timesteps between evaluations
@@ -27,18 +31,18 @@ default:
 
 # --preset quick: a small model that trains in <= 15 min on 2 CPU cores, then is evaluated
 quick:
-  n_timesteps: 1.2e5
+  n_timesteps: 4.0e5
   n_steps: 64
-  batch_size: 576
+  batch_size: 768             # 2 env copies x 12 slots x 64 steps = 1536 rows: 2 minibatches
   n_epochs: 5
   curriculum:
     - {start: 0.0, vehicles: 6-9, cv_rate: 0.67-1.0}
     - {start: 0.4, vehicles: 9-12, cv_rate: 0.33-1.0}
   eval:
-    freq: 40000
+    freq: 100000
     episodes: 10
     env_kwargs: {vehicles: 9-12, cv_rate: 0.67-1.0}
-  save_freq: 20000
+  save_freq: 50000
 
 # --preset paper: the paper's curriculum and budget (10,000 episodes of ~80 steps with
 # up to 9 agent slots; see `python -m sb3_corridor.benchmark train` for the projected time)

@@ -29,6 +29,12 @@ class EnvConfig:
     :param action_mode: ``"control"`` ([accel, lane]) or ``"hierarchical"`` ([strategy,
         corridor lane, accel, lane]); see ``envs.actions``
     :param planner_interval: env steps between the hierarchical planner's decisions
+    :param time_penalty: constant subtracted from the team reward every step (default 0,
+        the paper's reward). Every paper term is >= 0 outside collisions and the episode
+        ends when the EMV leaves the segment, so without a penalty a slower EMV earns
+        *more* return (more steps of positive reward): a learner is paid to delay it. A
+        penalty above the largest per-step reward (about 8.5 with the paper's weights)
+        makes every step cost and a quicker EMV exit pay. Training presets set it.
     :param schedule_file: optional JSON file ``{"vehicles": [lo, hi], "cv_rate": [lo, hi]}``
         re-read at each reset when it changes: how a curriculum reaches envs that live in
         other processes (``callbacks.curriculum``); its ranges must fit ``max_vehicles``
@@ -45,6 +51,7 @@ class EnvConfig:
     action_mode: str = "control"
     planner_interval: int = 5
     schedule_file: str | None = None
+    time_penalty: float = 0.0
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "reward_weights", RewardWeights.from_any(self.reward_weights))
@@ -60,6 +67,8 @@ class EnvConfig:
             raise ConfigError(
                 f"planner_interval must be an int >= 1, got {self.planner_interval!r}"
             )
+        if not (isinstance(self.time_penalty, (int, float)) and self.time_penalty >= 0):
+            raise ConfigError(f"time_penalty must be a number >= 0, got {self.time_penalty!r}")
         if self.backend not in BACKENDS:
             raise ConfigError(f"backend must be one of {BACKENDS}, got {self.backend!r}")
         need = self.scenario.vehicles[1] + 1
@@ -142,5 +151,6 @@ class EnvConfig:
             action_mode=self.action_mode,
             planner_interval=self.planner_interval,
             schedule_file=self.schedule_file,
+            time_penalty=self.time_penalty,
         )
         return out

@@ -158,7 +158,7 @@ class CorridorParallelEnv(ParallelEnv):
         cfg = self.config
         stats = step_statistics(snap, cfg.scenario, rows, cfg.reward_constants.corridor_length)
         terms = reward_terms(snap, cfg.scenario, cfg.reward_constants, stats)
-        reward = team_reward(terms, cfg.reward_weights)
+        reward = team_reward(terms, cfg.reward_weights) - cfg.time_penalty
         self._metrics.update(snap, stats, has_cvs=k > 0)
         terminated = bool(snap.x[0] >= cfg.scenario.road_length or not snap.present[0])
         truncated = (not terminated) and snap.time >= cfg.scenario.time_limit - 1e-9

@@ -30,7 +30,7 @@ from sb3_corridor.sim.config import ConfigError
 class CorridorVecEnv(SB3VecEnvWrapper):
     """SuperSuit's SB3 wrapper with working ``seed`` and ``TimeLimit.truncated``."""
 
-    def __init__(self, venv, slots_per_env: int = 1) -> None:  # noqa: ANN001 - SuperSuit env
+    def __init__(self, venv, slots_per_env: int = 1) -> None:
         super().__init__(venv)
         self._pending_seed: int | None = None
         self.slots_per_env = slots_per_env  # consecutive vector entries of one simulation

@@ -100,6 +100,10 @@ class ScenarioConfig:
     hv_sigma: float = 0.5  # Krauss driver imperfection of human-driven vehicles
     cv_accel: float = 4.0  # [m/s^2] CV max acceleration (the command range is [-4, 4])
     cv_decel: float = 4.5  # [m/s^2] CV comfortable deceleration (SUMO decel)
+    # [m/s] top speed a controlled CV may be commanded to; None: the speed limit. With the
+    # limit (13.89) above the EMV's 12 m/s, CVs can clear the corridor by outrunning the
+    # EMV; a cap below emv_speed forces them to open a gap instead.
+    cv_max_speed: float | None = None
     # --- emergency vehicle ---
     emv_depart_pos: float = -50.0  # [m] front position at t=0, relative to segment start
     emv_depart_speed: float = 8.0  # [m/s]
@@ -165,6 +169,13 @@ class ScenarioConfig:
         _check(self.step_length <= 2.0, "step_length", "in (0, 2] s", self.step_length)
         _check(self.time_limit >= self.step_length, "time_limit", ">= step_length", self.time_limit)
         _check(0.0 <= self.hv_sigma <= 1.0, "hv_sigma", "in [0, 1]", self.hv_sigma)
+        if self.cv_max_speed is not None:
+            _check(
+                isinstance(self.cv_max_speed, (int, float)) and 0 < self.cv_max_speed
+                <= self.speed_limit,
+                "cv_max_speed", f"None or in (0, speed_limit={self.speed_limit}] m/s",
+                self.cv_max_speed,
+            )  # fmt: skip
         lo, hi = self.cv_rate
         _check(lo >= 0.0 and hi <= 1.0, "cv_rate", "within [0, 1]", self.cv_rate)
         slo, shi = self.speed_range
@@ -217,6 +228,11 @@ class ScenarioConfig:
         """Most background vehicles that always fit: every lane packed with the longest ones."""
         per_lane = math.floor(self.road_length / (self.length_range[1] + self.min_gap))
         return per_lane * self.lanes
+
+    @property
+    def cv_speed_cap(self) -> float:
+        """[m/s] The controlled CVs' top speed (``cv_max_speed`` or the speed limit)."""
+        return self.speed_limit if self.cv_max_speed is None else float(self.cv_max_speed)
 
     @property
     def max_cvs(self) -> int:

@@ -200,6 +200,7 @@ class CorridorSimulation:
         vt.setMinGap("hv", cfg.min_gap)
         vt.copy("hv", "cv")
         vt.setAccel("cv", cfg.cv_accel)
+        vt.setMaxSpeed("cv", cfg.cv_speed_cap)
         vt.setDecel("cv", cfg.cv_decel)
         vt.setColor("cv", (0, 120, 255, 255))
         vt.copy("DEFAULT_VEHTYPE", "emv")
@@ -256,7 +257,9 @@ class CorridorSimulation:
                 veh.setSpeedFactor(ids[row], 1.0)
         self._t0 = api.simulation.getTime()
         length = np.concatenate([[cfg.emv_length], spec.length])
-        max_speed = np.concatenate([[cfg.emv_speed], np.full(spec.n_vehicles, cfg.speed_limit)])
+        max_speed = np.concatenate(
+            [[cfg.emv_speed], np.where(spec.is_cv, cfg.cv_speed_cap, cfg.speed_limit)]
+        )
         is_emv = np.zeros(n, dtype=bool)
         is_emv[0] = True
         self._snap = Snapshot(

@@ -108,3 +108,30 @@ def test_second_libsumo_simulation_in_one_process_is_refused(make_env, small_con
     make_env(small_config).reset(seed=0)
     with pytest.raises(BackendBusyError, match="one simulation per process"):
         make_env(small_config).reset(seed=0)
+
+
+def test_hierarchical_mode_holds_the_plan_between_decisions(make_env):
+    env = make_env(vehicles=6, cv_rate=1.0, action_mode="hierarchical", planner_interval=5)
+    obs, _ = env.reset(seed=0)
+    lay = env.layout
+    a = env.possible_agents[0]
+    assert env.action_space(a).shape == (4,)
+    flags, held = [], []
+    for t in range(11):
+        flags.append(float(obs[a][lay.decision][0]))
+        plan = 3.0 if t == 0 else 1.0  # only decision steps (t = 0, 5, 10) are read
+        obs, _, _, _, infos = env.step(
+            {x: np.array([plan, 1.0, 0.0, 0.0], np.float32) for x in env.agents}
+        )
+        held.append((infos[a]["strategy"], float(obs[a][lay.strategy][0])))
+    assert flags == [1, 0, 0, 0, 0, 1, 0, 0, 0, 0, 1]
+    assert [h[0] for h in held] == [3, 3, 3, 3, 3, 1, 1, 1, 1, 1, 1]
+    assert all(h[0] == h[1] for h in held)  # the observation carries the held strategy
+
+
+def test_time_penalty_is_subtracted_every_step(make_env):
+    env = make_env(vehicles=6, reward_weights=[1, 0, 0, 0, 0], time_penalty=9.0)
+    env.reset(seed=0)
+    _, rew, _, _, infos = env.step({})
+    a = env.possible_agents[0]
+    assert rew[a] == pytest.approx(infos[a]["reward_terms"]["emv_progress"] - 9.0)

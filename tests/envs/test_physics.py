@@ -124,3 +124,14 @@ def test_sumo_death_raises_and_reset_recovers(make_env, small_config):
     _obs, _ = env.reset(seed=1)
     assert env.agents and env.simulation.snapshot.present.all()
     env.step({})
+
+
+def test_cv_max_speed_caps_controlled_cvs(make_env):
+    env = make_env(vehicles=6, cv_rate=1.0, cv_max_speed=8.0, time_limit=30.0)
+    top = 0.0
+    env.reset(seed=0)
+    while env.agents:
+        env.step(_full_throttle(env, None))
+        snap = env.simulation.snapshot
+        top = max(top, float(snap.speed[snap.is_cv & snap.present].max(initial=0.0)))
+    assert 7.0 < top <= 8.0 + 1e-6

@@ -90,3 +90,13 @@ def test_replace_keeps_validation_and_derived_slots():
     assert bigger.agent_slots == 18
     with pytest.raises(ConfigError):
         cfg.replace(lanes=0)
+
+
+def test_bad_time_penalty():
+    with pytest.raises(ConfigError, match="time_penalty"):
+        EnvConfig.from_kwargs(time_penalty=-1)
+
+
+def test_bad_cv_max_speed():
+    with pytest.raises(ConfigError, match="cv_max_speed"):
+        ScenarioConfig(cv_max_speed=20.0)
