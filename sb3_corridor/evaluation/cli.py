@@ -49,8 +49,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument(
         "--max-vehicles",
         type=int,
-        help="padded vehicle rows of the observation (default 32; a trained "
-        "model needs the value it was trained with)",
+        help="padded vehicle rows of the observation for baselines (default 32); a "
+        "saved model always runs with the value it was trained with",
     )
     p.add_argument(
         "--config",

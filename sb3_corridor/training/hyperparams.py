@@ -10,7 +10,9 @@ import yaml
 
 from sb3_corridor.sim.config import ConfigError
 
-HYPERPARAMS_DIR = Path(__file__).resolve().parents[2] / "hyperparams"
+# the repository's hyperparams/ (editable install), else ./hyperparams
+_REPO_HYPERPARAMS = Path(__file__).resolve().parents[2] / "hyperparams"
+HYPERPARAMS_DIR = _REPO_HYPERPARAMS if _REPO_HYPERPARAMS.is_dir() else Path("hyperparams")
 RUN_KEYS = {"policy", "n_timesteps", "n_envs", "env_kwargs", "curriculum", "eval", "save_freq"}
 
 
