@@ -3,11 +3,11 @@
 default:
   policy: hier-gat
   n_timesteps: 1.0e6          # agent-steps (one per active or inactive slot per env step)
-  n_envs: 2                   # simulations, one process each (libsumo)
+  n_envs: 4                   # simulations, one process each (libsumo); 4 keep 2 cores busy
   learning_rate: 3.0e-4       # actor
   critic_learning_rate: 1.0e-3
   n_steps: 128
-  batch_size: 1152            # 2 env copies x 9 slots x 128 steps = 2304 rows: 2 minibatches
+  batch_size: 2304            # 4 env copies x 9 slots x 128 steps = 4608 rows: 2 minibatches
   n_epochs: 10
   gamma: 0.99
   gae_lambda: 0.95
@@ -32,6 +32,7 @@ default:
 # --preset quick: a small model that trains in <= 15 min on 2 CPU cores, then is evaluated
 quick:
   n_timesteps: 4.0e5
+  n_envs: 2
   n_steps: 64
   batch_size: 768             # 2 env copies x 12 slots x 64 steps = 1536 rows: 2 minibatches
   n_epochs: 5

@@ -1,7 +1,7 @@
 """MAPPO training throughput and the projected time of the paper's curriculum.
 
 Runs MAPPO with ``hyperparams/mappo.yml``'s ``default`` block (hierarchical GAT policy,
-2 simulations in 2 processes, 10 epochs) for ``iterations`` rollout + update cycles on the
+4 simulations in 4 processes, 10 epochs) for ``iterations`` rollout + update cycles on the
 paper's middle curriculum stage (9-12 vehicles, 33-67 % CVs, 9 agent slots), and splits
 the wall time into
 
