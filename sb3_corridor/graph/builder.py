@@ -141,6 +141,15 @@ def graph_from_observation(
     return build_graph(nodes, raw, obs[:, layout.mask] > 0.5, config)
 
 
+def within_radius(raw: torch.Tensor, mask: torch.Tensor, radius: float) -> torch.Tensor:
+    """(B, M, M) bool: real vehicles i, j closer than ``radius`` in the road plane (i == j too).
+
+    Row i of the result is the node set of i's local subgraph.
+    """
+    xy = raw[..., [RAW_X, RAW_Y]]
+    return (torch.cdist(xy, xy) < radius) & mask[:, :, None] & mask[:, None, :]
+
+
 def local_subgraph(
     graph: DenseGraph, raw: torch.Tensor, ego: torch.Tensor, config: GraphConfig | None = None
 ) -> DenseGraph:
@@ -151,10 +160,7 @@ def local_subgraph(
     """
     cfg = config or GraphConfig()
     idx = torch.arange(raw.shape[0], device=raw.device)
-    ex, ey = raw[idx, ego, RAW_X], raw[idx, ego, RAW_Y]
-    dist2 = (raw[..., RAW_X] - ex[:, None]).square() + (raw[..., RAW_Y] - ey[:, None]).square()
-    keep = (dist2 < cfg.local_radius**2) & graph.mask
-    keep[idx, ego] = graph.mask[idx, ego]
+    keep = within_radius(raw, graph.mask, cfg.local_radius)[idx, ego]
     return graph.masked_nodes(keep)
 
 

@@ -43,7 +43,7 @@ from sb3_corridor.envs.observation import (
     RAW_FEATURES,
     ObservationLayout,
 )
-from sb3_corridor.graph.builder import DenseGraph, GraphConfig, build_graph
+from sb3_corridor.graph.builder import DenseGraph, GraphConfig, build_graph, within_radius
 from sb3_corridor.nn import GraphEncoder
 from sb3_corridor.nn.value_norm import ValueNormalizer
 from sb3_corridor.policies.dedup import unique_rows
@@ -320,9 +320,8 @@ class CorridorPolicy(ActorCriticPolicy):
         """Controller embedding of each agent's ego node on its 30 m local subgraph."""
         idx = torch.arange(ego.shape[0], device=ego.device)
         # "within r_local" once per distinct graph, then one row per agent
-        xy = raw[..., :2]
-        near = torch.cdist(xy, xy) < self.graph_config.local_radius  # (U, M, M)
-        keep = near[inverse, ego] & g.mask[inverse]  # (B, M)
+        near = within_radius(raw, g.mask, self.graph_config.local_radius)  # (U, M, M)
+        keep = near[inverse, ego]  # (B, M)
         # gather each agent's local nodes to the front and crop to the largest local graph
         k = max(int(keep.sum(1).max()), 1)
         order = torch.argsort((~keep).to(torch.int8), dim=1, stable=True)[:, :k]  # (B, K)
