@@ -38,3 +38,29 @@ def test_layers_benchmark_json(tmp_path):
             r["sparse_us_per_graph"] / r["dense_us_per_graph"], abs=0.02
         )
     assert "sparse_wins_from_nodes" in result
+
+
+def test_policy_benchmark_json(tmp_path):
+    out = tmp_path / "policy.json"
+    assert main(["policy", "--calls", "5", "--json", str(out)]) == 0
+    result = json.loads(out.read_text())
+    names = [r["policy"] for r in result["rows"]]
+    assert names == ["hier-gat", "flat-gat", "gcn", "no-edge", "mlp"]
+    for r in result["rows"]:
+        assert r["median_ms"] > 0 and r["params"] == r["actor_params"] + r["critic_params"]
+    assert all(r["ratio"] > 0 for r in result["dedup"])
+
+
+def test_train_benchmark_json(tmp_path):
+    out = tmp_path / "train.json"
+    assert main(["train", "--iterations", "1", "--json", str(out)]) == 0
+    r = json.loads(out.read_text())
+    assert {
+        "agent_steps_per_s",
+        "env_s",
+        "forward_s",
+        "update_s",
+        "projected_paper_curriculum_h",
+    } <= set(r)
+    assert r["timesteps"] > 0 and r["update_s"] > 0
+    assert r["env_s"] + r["forward_s"] + r["update_s"] == pytest.approx(r["total_s"], abs=0.05)
