@@ -43,6 +43,7 @@ from torch_geometric.nn import GATConv
 from torch_geometric.utils import scatter
 
 BACKENDS = ("dense", "sparse")
+SMALL_SOFTMAX = 1 << 14  # logits elements below which torch.softmax is the faster path
 
 
 class GraphAttentionLayer(nn.Module):
@@ -132,11 +133,17 @@ class GraphAttentionLayer(nn.Module):
             # ~10x slower on CPU than these element-wise ops, and exp() of -inf or of large
             # negatives takes a slow path, so masked entries are set to the row max
             # (exp(0) = 1) and zeroed afterwards. Rows without neighbours get alpha = 0.
+            # Small inputs (one env step at inference) are bound by per-op overhead instead,
+            # where torch.softmax's 3 ops beat these 8.
             mask4 = adj[:, None]
-            row_max = logits.masked_fill(~mask4, float("-inf")).amax(dim=-1, keepdim=True)
-            row_max = row_max.clamp_min(-1e30).detach()  # any constant works; no gradient
-            e = torch.exp(torch.where(mask4, logits, row_max) - row_max) * mask4
-            alpha = e / e.sum(dim=-1, keepdim=True).clamp_min(1e-30)
+            if logits.numel() <= SMALL_SOFTMAX:
+                alpha = torch.softmax(logits.masked_fill(~mask4, float("-inf")), dim=-1)
+                alpha = alpha.nan_to_num(0.0)  # rows without neighbours
+            else:
+                row_max = logits.masked_fill(~mask4, float("-inf")).amax(dim=-1, keepdim=True)
+                row_max = row_max.clamp_min(-1e30).detach()  # any constant works; no gradient
+                e = torch.exp(torch.where(mask4, logits, row_max) - row_max) * mask4
+                alpha = e / e.sum(dim=-1, keepdim=True).clamp_min(1e-30)
             out = (alpha @ wh).transpose(1, 2).reshape(b, m, self.out_dim)
             if return_attention:
                 alpha = alpha.permute(0, 2, 3, 1)  # (B, i, j, H) for inspection

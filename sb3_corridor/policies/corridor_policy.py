@@ -341,15 +341,15 @@ class CorridorPolicy(ActorCriticPolicy):
         actions, log_prob = self._act(obs, deterministic, graphs)
         return actions, self._values(obs, graphs), log_prob
 
-    def _act(self, obs: torch.Tensor, deterministic: bool, graphs=None):
+    def _act(self, obs: torch.Tensor, deterministic: bool, graphs=None, log_prob: bool = True):
         dist, controller = self._actor(obs, graphs)
         if controller is None:
             actions = dist.control(deterministic)
-            return actions, dist.log_prob(actions)
-        plan = dist.plan(deterministic)
-        dist.set_control(controller(plan), self.log_std)
-        actions = torch.cat([plan.to(obs.dtype), dist.control(deterministic)], dim=1)
-        return actions, dist.log_prob(actions)
+        else:
+            plan = dist.plan(deterministic)
+            dist.set_control(controller(plan), self.log_std)
+            actions = torch.cat([plan.to(obs.dtype), dist.control(deterministic)], dim=1)
+        return actions, (dist.log_prob(actions) if log_prob else None)
 
     def evaluate_actions(self, obs: torch.Tensor, actions: torch.Tensor):
         graphs = None if self.encoder_kind == "mlp" else self._global_graphs(obs)
@@ -362,7 +362,7 @@ class CorridorPolicy(ActorCriticPolicy):
         return self._values(obs)
 
     def _predict(self, observation: torch.Tensor, deterministic: bool = False) -> torch.Tensor:
-        return self._act(observation, deterministic)[0]
+        return self._act(observation, deterministic, log_prob=False)[0]
 
     def get_distribution(self, obs: torch.Tensor):
         raise NotImplementedError(

@@ -42,8 +42,9 @@ class HybridDistribution:
     ) -> None:
         self.discrete = strategy_logits is not None
         if self.discrete:
-            self.strategy = Categorical(logits=strategy_logits)
-            self.corridor = Categorical(logits=corridor_logits)
+            # argument validation off: on small batches it costs more than the sampling
+            self.strategy = Categorical(logits=strategy_logits, validate_args=False)
+            self.corridor = Categorical(logits=corridor_logits, validate_args=False)
             self.decision = decision.bool()
             self.held = held.round().long()
         self.gaussian: Normal | None = None
@@ -64,7 +65,7 @@ class HybridDistribution:
     # -- stage 2: the continuous part ----------------------------------------------------
     def set_control(self, mean: torch.Tensor, log_std: torch.Tensor) -> HybridDistribution:
         """Attach the controller's Gaussian (mean (B, 2), log_std (2,))."""
-        self.gaussian = Normal(mean, log_std.exp().expand_as(mean))
+        self.gaussian = Normal(mean, log_std.exp().expand_as(mean), validate_args=False)
         return self
 
     def control(self, deterministic: bool) -> torch.Tensor:

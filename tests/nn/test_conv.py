@@ -101,3 +101,20 @@ def test_encoder_stack_and_gradients():
 def test_bad_head_count():
     with pytest.raises(ValueError, match="divisible"):
         GraphAttentionLayer(8, 10, heads=4)
+
+
+def test_large_and_small_batch_softmax_paths_agree():
+    """Big batches use the hand-written masked softmax, small ones torch.softmax."""
+    from sb3_corridor.nn.conv import SMALL_SOFTMAX
+
+    torch.manual_seed(2)
+    sizes = [7, 1, 12, 3, 9] * 60  # 300 graphs x 4 heads x 12 x 12 > SMALL_SOFTMAX
+    g = _random_graphs(sizes)
+    layer = GraphAttentionLayer(8, 16, heads=4, edge_dim=4)
+    assert len(sizes) * 4 * 12 * 12 > SMALL_SOFTMAX
+    big = layer.forward_dense(g.x, g.union, g.edge_attr, g.mask)
+    for b in (0, 1, 150, 299):  # one graph at a time: the small path
+        one = layer.forward_dense(
+            g.x[b : b + 1], g.union[b : b + 1], g.edge_attr[b : b + 1], g.mask[b : b + 1]
+        )
+        assert (one[0] - big[b]).abs().max() <= 1e-5
