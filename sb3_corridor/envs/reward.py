@@ -18,7 +18,7 @@ when its front is ahead of the EMV's front and its rear is inside the stretch.
 
 from __future__ import annotations
 
-from dataclasses import asdict, dataclass, fields
+from dataclasses import asdict, dataclass
 from typing import Any, NamedTuple
 
 import numpy as np
@@ -65,9 +65,6 @@ class RewardWeights:
                 f"reward_weights: expected {len(TERMS)} weights {list(TERMS)}, got {len(values)}"
             )
         return cls(*values)
-
-    def as_array(self) -> np.ndarray:
-        return np.array([getattr(self, f.name) for f in fields(self)])
 
     def to_dict(self) -> dict[str, float]:
         return asdict(self)

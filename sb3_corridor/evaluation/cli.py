@@ -36,7 +36,9 @@ def build_parser() -> argparse.ArgumentParser:
         nargs="+",
         default=list(DEFAULT_POLICIES),
         metavar="POLICY",
-        help=f"baseline name(s) ({', '.join(BASELINES)}) and/or saved model .zip "
+        help="baseline name(s) ("
+        + "; ".join(f"{b.name}: {b.description}" for b in BASELINES.values())
+        + ") and/or saved model .zip "
         f"path(s); default: {' '.join(DEFAULT_POLICIES)}",
     )
     p.add_argument("--episodes", type=int, default=100, help="episodes per policy (default 100)")

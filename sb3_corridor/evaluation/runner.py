@@ -57,9 +57,7 @@ class _PolicyRunner:
             self._model = PPO.load(policy, device="cpu")
 
     def env_config(self, config: EnvConfig) -> EnvConfig:
-        if self.policy in BASELINES:
-            return get_baseline(self.policy).env_config(config)
-        return model_env_config(self._model, config)
+        return runner_config(self.policy, config, self._model)
 
     def actions(self, env: CorridorParallelEnv, obs: dict[str, np.ndarray]) -> dict:
         if self._act is None and self._model is None:
@@ -162,13 +160,18 @@ def evaluate_policies(
     return [summarize_policy(p, runner_config(p, config), episodes[p]) for p in policies]
 
 
-def runner_config(policy: str, config: EnvConfig) -> EnvConfig:
-    """The env config a policy actually runs on (baselines and models adapt it)."""
+def runner_config(policy: str, config: EnvConfig, model=None) -> EnvConfig:
+    """The env config a policy actually runs on (baselines and models adapt it).
+
+    :param model: the already loaded model of ``policy`` (loaded here if ``None``)
+    """
     if policy in BASELINES:
         return get_baseline(policy).env_config(config)
-    from stable_baselines3 import PPO
+    if model is None:
+        from stable_baselines3 import PPO
 
-    return model_env_config(PPO.load(policy, device="cpu"), config)
+        model = PPO.load(policy, device="cpu")
+    return model_env_config(model, config)
 
 
 def summarize_policy(

@@ -42,7 +42,6 @@ from sb3_corridor.envs.observation import (
 )
 
 EDGE_FEATURES = 4
-EDGE_TYPES = ("proximity", "lane", "emv")
 EDGE_TYPE_VALUES = (0.0, 0.5, 1.0)
 SELF_LOOP_FEATURES = (0.0, 0.0, 1.0, 0.5)
 NODE_IS_EMV = 6  # column of the node features
