@@ -3,7 +3,8 @@
 Every ``save_freq`` timesteps: ``checkpoints/model_<steps>_steps.zip`` (policy, optimizer
 state, value-normalisation statistics and timestep counter, via ``model.save``) and
 ``run_state.json`` (latest checkpoint, curriculum stage, episode counter, best eval
-score). Both are written to a temporary name and renamed, so a SIGKILL at any moment
+score), and for off-policy algorithms ``checkpoints/replay_buffer.pkl`` (one file,
+overwritten). All are written to a temporary name and renamed, so a SIGKILL at any moment
 leaves the previous checkpoint intact; at most one interval of training is lost.
 """
 
@@ -18,6 +19,7 @@ from typing import Any
 from stable_baselines3.common.callbacks import BaseCallback
 
 STATE_FILE = "run_state.json"
+REPLAY_FILE = "replay_buffer.pkl"  # off-policy replay, in checkpoints/
 
 
 def read_state(run_dir: str | Path) -> dict[str, Any] | None:
@@ -67,6 +69,10 @@ class ResumableCheckpoint(BaseCallback):
         tmp = ckpt_dir / f".tmp_{self.num_timesteps}.zip"
         self.model.save(tmp)
         os.replace(tmp, path)
+        if getattr(self.model, "replay_buffer", None) is not None:
+            replay_tmp = ckpt_dir / ".tmp_replay_buffer.pkl"
+            self.model.save_replay_buffer(replay_tmp)
+            os.replace(replay_tmp, ckpt_dir / REPLAY_FILE)
         state = {
             "timesteps": self.num_timesteps,
             "checkpoint": str(path.name),

@@ -7,8 +7,9 @@ the network, is *inactive*: zero observation, zero reward, actions ignored (see
 ``envs.observation`` for the ``active`` flag). All slots stay in ``agents`` until the
 episode ends, and every slot receives the shared team reward.
 
-Actions: ``Box([-4, -1], [4, 1])`` = [acceleration m/s^2, lane command]; see
-``sim.simulation`` for how they reach SUMO.
+Actions: ``Box([-4, -1], [4, 1])`` = [acceleration m/s^2, lane command] by default;
+the other action modes (hierarchical plan + control, binary yield, a discrete grid) are
+described in ``envs.actions``. See ``sim.simulation`` for how commands reach SUMO.
 
 An episode terminates when the EMV's front leaves the segment and is truncated at
 ``time_limit``. The final ``info`` of every slot carries the episode metrics
@@ -26,8 +27,15 @@ import gymnasium
 import numpy as np
 from pettingzoo import ParallelEnv
 
-from sb3_corridor.envs.actions import ACCEL_LIMIT, STRATEGIES, make_action_space
+from sb3_corridor.envs.actions import (
+    ACCEL_LIMIT,
+    DISCRETE_MODES,
+    STRATEGIES,
+    discrete_commands,
+    make_action_space,
+)
 from sb3_corridor.envs.config import EnvConfig
+from sb3_corridor.envs.maneuvers import LocalView, Maneuvers
 from sb3_corridor.envs.metrics import EpisodeMetrics
 from sb3_corridor.envs.observation import ObservationEncoder
 from sb3_corridor.envs.reward import reward_terms, step_statistics, team_reward
@@ -73,6 +81,9 @@ class CorridorParallelEnv(ParallelEnv):
         self.last_episode_metrics: dict[str, Any] | None = None
         self._action_space = make_action_space(self.config.action_mode, self.config.scenario.lanes)
         self._hierarchical = self.config.action_mode == "hierarchical"
+        self._discrete = self.config.action_mode in DISCRETE_MODES
+        self._maneuvers = Maneuvers(normal_speed=self.config.reward_constants.normal_speed)
+        self._last_obs = np.zeros((n, self._encoder.layout.size), dtype=np.float32)
         self._t = 0  # env steps taken in this episode
         self._sampling = self.config.scenario
         self._schedule_mtime: int | None = None
@@ -143,8 +154,11 @@ class CorridorParallelEnv(ParallelEnv):
         sim = self._sim
         rows = sim.cv_rows
         k = len(rows)
-        width = self._action_space.shape[0]
-        if k:  # a missing action means "no command" (NaN is ignored downstream)
+        if k and self._discrete:
+            cmd = self._discrete_commands(actions, k)
+            snap = sim.step(cmd[:, 0], cmd[:, 1])
+        elif k:  # a missing action means "no command" (NaN is ignored downstream)
+            width = self._action_space.shape[0]
             cmd = np.array(
                 [actions.get(a, _NO_ACTION[:width]) for a in self.possible_agents[:k]],
                 dtype=float,
@@ -236,6 +250,20 @@ class CorridorParallelEnv(ParallelEnv):
             ok = np.isfinite(value)
             held[:k][ok] = np.clip(np.rint(value[ok]), 0, top[col])
 
+    def _discrete_commands(self, actions: dict[str, Any], k: int) -> np.ndarray:
+        """[accel, lane] (k, 2) of discrete actions; a missing action sends no command."""
+        idx = np.array(
+            [np.asarray(actions.get(a, -1)).reshape(()) for a in self.possible_agents[:k]],
+            dtype=int,
+        )
+        if self.config.action_mode == "yield":
+            view = LocalView.decode(self._last_obs[:k], self.layout, self.config.scenario)
+            cmd = self._maneuvers.commands(view, idx == 1, self.config.scenario).astype(float)
+        else:
+            cmd = discrete_commands(np.clip(idx, 0, self._action_space.n - 1))
+        cmd[idx < 0] = np.nan
+        return cmd
+
     def _observe(self, snap: Snapshot, active: np.ndarray | None = None) -> dict[str, np.ndarray]:
         if active is None:
             active = self._active(snap)
@@ -245,4 +273,5 @@ class CorridorParallelEnv(ParallelEnv):
             snap, rows, active[: len(rows)], len(self.possible_agents),
             plan=(decision, self._strategy, self._corridor),
         )  # fmt: skip
+        self._last_obs = obs
         return {a: obs[i] for i, a in enumerate(self.possible_agents)}

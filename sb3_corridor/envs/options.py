@@ -23,7 +23,7 @@ def load_preset(path: str) -> dict[str, Any]:
     return data
 
 
-def parse_env_kwargs(items: list[str]) -> dict[str, Any]:
+def parse_env_kwargs(items: list[str], flag: str = "env-kwargs") -> dict[str, Any]:
     """``["lanes:3", "bluelight:true"]`` -> ``{"lanes": 3, "bluelight": True}``."""
     import yaml
 
@@ -31,6 +31,6 @@ def parse_env_kwargs(items: list[str]) -> dict[str, Any]:
     for item in items:
         key, sep, value = item.partition(":")
         if not sep or not key:
-            raise ConfigError(f"env-kwargs: expected KEY:VALUE, got {item!r}")
+            raise ConfigError(f"{flag}: expected KEY:VALUE, got {item!r}")
         out[key] = yaml.safe_load(value)
     return out

@@ -6,7 +6,8 @@ episodes) for every episode it is handed. Results do not depend on the number of
 workers: episode i always runs on seed ``episode_seeds(seed, n)[i]``.
 
 A policy is a baseline name (``sb3_corridor.baselines``) or the path of a saved SB3
-model (``.zip``), run deterministically through ``model.predict``.
+model (``.zip``, any algorithm of ``sb3_corridor.algos``), run deterministically through
+``model.predict``; a recurrent model's LSTM state is carried through the episode.
 """
 
 from __future__ import annotations
@@ -49,12 +50,20 @@ class _PolicyRunner:
         self.policy = policy
         self._model = None
         self._act = None
+        self._recurrent = False
+        self._state = None
+        self._start = None
         if policy in BASELINES:
             self._act = get_baseline(policy).act
-        else:
-            from stable_baselines3 import PPO  # trained models: loaded lazily, per worker
+        else:  # trained models: loaded lazily, per worker
+            from sb3_corridor.algos.registry import is_recurrent, load_model
 
-            self._model = PPO.load(policy, device="cpu")
+            self._model = load_model(policy)
+            self._recurrent = is_recurrent(self._model)
+
+    def reset(self) -> None:
+        """Start of an episode: forget any recurrent state."""
+        self._state, self._start = None, None
 
     def env_config(self, config: EnvConfig) -> EnvConfig:
         return runner_config(self.policy, config, self._model)
@@ -63,7 +72,14 @@ class _PolicyRunner:
         if self._act is None and self._model is None:
             return {}
         batch = np.stack([obs[a] for a in env.possible_agents])
-        if self._model is not None:
+        if self._recurrent:
+            if self._start is None:
+                self._start = np.ones(len(batch), dtype=bool)
+            acts, self._state = self._model.predict(
+                batch, state=self._state, episode_start=self._start, deterministic=True
+            )
+            self._start = np.zeros(len(batch), dtype=bool)
+        elif self._model is not None:
             acts, _ = self._model.predict(batch, deterministic=True)
         else:
             acts = self._act(batch, env.layout, env.config.scenario)
@@ -73,13 +89,17 @@ class _PolicyRunner:
 def model_env_config(model, config: EnvConfig) -> EnvConfig:
     """``config`` adapted to what a trained model reads and writes.
 
-    The action mode follows the model's action space (4-d: hierarchical) and
+    The action mode follows the model's action space (``envs.actions``) and
     ``max_vehicles`` its observation size; the number of agent slots may differ from
     training (the policy is per agent).
     """
+    from sb3_corridor.envs.actions import action_mode_of_space
     from sb3_corridor.policies.corridor_policy import layout_from_space
 
-    mode = "hierarchical" if model.action_space.shape == (4,) else "control"
+    try:
+        mode = action_mode_of_space(model.action_space)
+    except ValueError:
+        raise ValueError("policy: the model was not trained on the corridor env") from None
     try:
         m = layout_from_space(model.observation_space).max_vehicles
     except ValueError:
@@ -90,6 +110,7 @@ def model_env_config(model, config: EnvConfig) -> EnvConfig:
 def run_episode(env: CorridorParallelEnv, runner: _PolicyRunner, seed: int) -> dict[str, Any]:
     """Play one episode on ``seed``; returns its final metrics plus scenario facts."""
     obs, _ = env.reset(seed=seed)
+    runner.reset()
     while env.agents:
         obs, *_ = env.step(runner.actions(env, obs))
     spec = env.episode_spec
@@ -168,9 +189,9 @@ def runner_config(policy: str, config: EnvConfig, model=None) -> EnvConfig:
     if policy in BASELINES:
         return get_baseline(policy).env_config(config)
     if model is None:
-        from stable_baselines3 import PPO
+        from sb3_corridor.algos.registry import load_model
 
-        model = PPO.load(policy, device="cpu")
+        model = load_model(policy)
     return model_env_config(model, config)
 
 

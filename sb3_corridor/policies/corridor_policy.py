@@ -47,7 +47,11 @@ from sb3_corridor.graph.builder import DenseGraph, GraphConfig, build_graph, wit
 from sb3_corridor.nn import GraphEncoder
 from sb3_corridor.nn.value_norm import ValueNormalizer
 from sb3_corridor.policies.dedup import unique_rows
-from sb3_corridor.policies.distributions import HybridDistribution
+from sb3_corridor.policies.distributions import (
+    IMPOSSIBLE,
+    HybridDistribution,
+    JointPlanDistribution,
+)
 
 VARIANTS: dict[str, dict[str, Any]] = {
     "hier-gat": {"encoder": "gat", "hierarchical": True, "edge_features": True},
@@ -299,7 +303,8 @@ class CorridorPolicy(ActorCriticPolicy):
             torch.cat([obs[:, lay.strategy], obs[:, lay.corridor]], dim=1),
         )
 
-        def controller(plan: torch.Tensor) -> torch.Tensor:
+        def controller(plan: torch.Tensor, rows: torch.Tensor | None = None) -> torch.Tensor:
+            """Control mean of each row's ``plan`` (rows of the batch: ``rows``, else all)."""
             onehot = torch.cat(
                 [
                     nn.functional.one_hot(
@@ -309,7 +314,7 @@ class CorridorPolicy(ActorCriticPolicy):
                 ],
                 dim=1,
             ).to(z.dtype)
-            f = torch.cat([z, self.plan_embed(onehot)], dim=1)
+            f = torch.cat([z if rows is None else z[rows], self.plan_embed(onehot)], dim=1)
             return torch.tanh(self.control_head(f)) * self.control_scale
 
         return dist, controller
@@ -364,11 +369,33 @@ class CorridorPolicy(ActorCriticPolicy):
     def _predict(self, observation: torch.Tensor, deterministic: bool = False) -> torch.Tensor:
         return self._act(observation, deterministic, log_prob=False)[0]
 
-    def get_distribution(self, obs: torch.Tensor):
-        raise NotImplementedError(
-            "CorridorPolicy's distribution depends on the sampled plan; use forward(), "
-            "evaluate_actions() or predict()"
+    def get_distribution(self, obs: torch.Tensor) -> JointPlanDistribution:
+        """The action distribution from observations alone (sb3-contrib's TRPO needs it).
+
+        The controller is evaluated for every plan (strategy x corridor lane), so
+        log-probabilities, entropy and the old / new KL are exact
+        (:class:`~sb3_corridor.policies.distributions.JointPlanDistribution`). Sampling
+        goes through ``forward`` / ``predict``, which run the controller once.
+        """
+        dist, controller = self._actor(obs)
+        batch = obs.shape[0]
+        if controller is None:
+            mean = dist.gaussian.mean[:, None]
+            return JointPlanDistribution(mean.new_zeros(batch, 1), mean, self.log_std)
+        n_s, n_l = len(STRATEGIES), self.n_lanes
+        s_idx = torch.arange(n_s, device=obs.device).repeat_interleave(n_l)
+        c_idx = torch.arange(n_l, device=obs.device).repeat(n_s)
+        plans = torch.stack([s_idx, c_idx], 1).repeat(batch, 1)
+        rows = torch.arange(batch, device=obs.device).repeat_interleave(n_s * n_l)
+        means = controller(plans, rows).view(batch, n_s * n_l, 2)
+        logp = (
+            dist.strategy.logits.log_softmax(-1)[:, s_idx]
+            + dist.corridor.logits.log_softmax(-1)[:, c_idx]
         )
+        held = dist.held[:, 0].clamp(0, n_s - 1) * n_l + dist.held[:, 1].clamp(0, n_l - 1)
+        held_logp = torch.full_like(logp, IMPOSSIBLE).scatter(1, held[:, None], 0.0)
+        plan_logp = torch.where(dist.decision[:, None], logp, held_logp)
+        return JointPlanDistribution(plan_logp, means, self.log_std, n_l, held, dist.decision)
 
     # ------------------------------------------------------------------ inspection
     def parameter_counts(self) -> dict[str, int]:

@@ -20,8 +20,10 @@ stored value back to an index.
 
 from __future__ import annotations
 
+from typing import ClassVar
+
 import torch
-from torch.distributions import Categorical, Normal
+from torch.distributions import Categorical, Distribution, Normal, kl_divergence, register_kl
 
 
 class HybridDistribution:
@@ -90,3 +92,105 @@ class HybridDistribution:
             cat = self.strategy.entropy() + self.corridor.entropy()
             ent = ent + torch.where(self.decision, cat, torch.zeros_like(cat))
         return ent
+
+
+IMPOSSIBLE = -1e9  # log-probability of a plan that cannot be taken (exp() == 0 exactly)
+
+
+class _JointPlanGaussian(Distribution):
+    """torch ``Distribution`` of (plan index p, control u): pi(p) N(u; mu_p, sigma).
+
+    ``plan_logp`` (B, P) are log-probabilities over the P plans (on non-decision steps 0 at
+    the held plan and ``IMPOSSIBLE`` elsewhere, finite so that no NaN reaches a gradient);
+    ``means`` (B, P, 2) the controller's mean for every plan; ``std`` (2,) the
+    state-independent standard deviation. P = 1 for flat policies.
+    """
+
+    arg_constraints: ClassVar[dict] = {}
+
+    def __init__(self, plan_logp: torch.Tensor, means: torch.Tensor, std: torch.Tensor) -> None:
+        self.plan_logp, self.means, self.std = plan_logp, means, std
+        super().__init__(batch_shape=plan_logp.shape[:1], validate_args=False)
+
+    def gaussian(self) -> Normal:
+        return Normal(self.means, self.std.expand_as(self.means), validate_args=False)
+
+
+@register_kl(_JointPlanGaussian, _JointPlanGaussian)
+def _kl_joint(p: _JointPlanGaussian, q: _JointPlanGaussian) -> torch.Tensor:
+    """Exact KL: KL(pi_p || pi_q) + sum_plan pi_p(plan) KL(N_p(plan) || N_q(plan))."""
+    prob = p.plan_logp.exp()
+    plan_kl = (prob * (p.plan_logp - q.plan_logp)).sum(-1)
+    gauss_kl = kl_divergence(p.gaussian(), q.gaussian()).sum(-1)  # (B, P)
+    return plan_kl + (prob * gauss_kl).sum(-1)
+
+
+class JointPlanDistribution:
+    """The hierarchical policy's action distribution in closed form, for TRPO.
+
+    :class:`HybridDistribution` samples the plan first and runs the controller on the
+    sample, so its Gaussian exists only after sampling. sb3-contrib's TRPO needs a
+    distribution from observations alone, for log-probabilities of stored actions and the
+    KL between the old and the new policy. This one evaluates the controller for *every*
+    plan (strategies x corridor lanes; the controller's graph embedding is computed once,
+    only its small head runs per plan), which makes the KL exact:
+    ``KL = KL(plan) + E_plan[KL(control | plan)]``. On non-decision steps the plan is the
+    held one with probability 1, as in :class:`HybridDistribution`, whose log-probability
+    and entropy it reproduces.
+
+    :param plan_logp: (B, P) log-probabilities of the P = S x L plans (index s * L + c)
+    :param means: (B, P, 2) controller means per plan
+    :param log_std: (2,) log standard deviation
+    :param n_lanes: L (0 for a flat policy: P = 1, no plan in the action)
+    :param held_index: (B,) plan index held on non-decision steps (``None``: flat policy)
+    :param decision: (B,) bool, True on the planner's decision steps
+    """
+
+    def __init__(
+        self,
+        plan_logp: torch.Tensor,
+        means: torch.Tensor,
+        log_std: torch.Tensor,
+        n_lanes: int = 0,
+        held_index: torch.Tensor | None = None,
+        decision: torch.Tensor | None = None,
+    ) -> None:
+        self.distribution = _JointPlanGaussian(plan_logp, means, log_std.exp())
+        self.n_lanes, self.held_index, self.decision = n_lanes, held_index, decision
+
+    def _plan_index(self, actions: torch.Tensor) -> torch.Tensor:
+        if not self.n_lanes:
+            return torch.zeros(actions.shape[0], dtype=torch.long, device=actions.device)
+        plan = actions[:, :2].round().long()
+        idx = plan[:, 0] * self.n_lanes + plan[:, 1]
+        # off decision steps the plan is the held one whatever the action says
+        return torch.where(self.decision, idx, self.held_index)
+
+    def log_prob(self, actions: torch.Tensor) -> torch.Tensor:
+        """(B,) log-probability of full actions."""
+        d = self.distribution
+        idx = self._plan_index(actions).clamp(0, d.plan_logp.shape[1] - 1)
+        mean = d.means[torch.arange(actions.shape[0]), idx]
+        logp = Normal(mean, d.std.expand_as(mean), validate_args=False).log_prob(actions[:, -2:])
+        return d.plan_logp.gather(1, idx[:, None])[:, 0] + logp.sum(-1)
+
+    def entropy(self) -> torch.Tensor:
+        """(B,) exact entropy: H(plan) + H(Gaussian) (its std does not depend on the plan)."""
+        d = self.distribution
+        plan_h = -(d.plan_logp.exp() * d.plan_logp).sum(-1)
+        gauss_h = Normal(d.means[:, 0], d.std.expand_as(d.means[:, 0])).entropy().sum(-1)
+        return plan_h + gauss_h
+
+    def get_actions(self, deterministic: bool = False) -> torch.Tensor:
+        """Sample (or take the mode of) plan then control, as full actions."""
+        d = self.distribution
+        if deterministic:
+            idx = d.plan_logp.argmax(-1)
+        else:
+            idx = Categorical(logits=d.plan_logp, validate_args=False).sample()
+        mean = d.means[torch.arange(idx.shape[0]), idx]
+        control = mean if deterministic else mean + d.std * torch.randn_like(mean)
+        if not self.n_lanes:
+            return control
+        plan = torch.stack([idx // self.n_lanes, idx % self.n_lanes], 1).to(control.dtype)
+        return torch.cat([plan, control], 1)

@@ -2,11 +2,14 @@
 
 from __future__ import annotations
 
+import itertools
+
 import gymnasium
 import torch
 from stable_baselines3.common.torch_layers import BaseFeaturesExtractor
+from torch import nn
 
-from sb3_corridor.envs.observation import LOCAL_FEATURES, ObservationLayout
+from sb3_corridor.envs.observation import LOCAL_FEATURES, NODE_FEATURES, ObservationLayout
 
 
 class LocalObservationExtractor(BaseFeaturesExtractor):
@@ -24,3 +27,58 @@ class LocalObservationExtractor(BaseFeaturesExtractor):
 
     def forward(self, observations: torch.Tensor) -> torch.Tensor:
         return observations[:, self._slice]
+
+
+def _mlp_layers(sizes: tuple[int, ...]) -> nn.Sequential:
+    """Linear + ReLU for every consecutive pair of ``sizes``."""
+    layers: list[nn.Module] = []
+    for a, b in itertools.pairwise(sizes):
+        layers += [nn.Linear(a, b), nn.ReLU()]
+    return nn.Sequential(*layers)
+
+
+class LocalMLPExtractor(BaseFeaturesExtractor):
+    """An MLP on the 19-d local observation (the MAAC actor's layers before its LSTM).
+
+    :param observation_space: the flat corridor observation ``Box``
+    :param hidden: hidden layer sizes (ReLU); the last one is ``features_dim``
+    """
+
+    def __init__(
+        self, observation_space: gymnasium.spaces.Box, hidden: tuple[int, ...] = (64, 128)
+    ) -> None:
+        super().__init__(observation_space, features_dim=hidden[-1])
+        self._slice = ObservationLayout(1).local
+        self.net = _mlp_layers((LOCAL_FEATURES, *hidden))
+
+    def forward(self, observations: torch.Tensor) -> torch.Tensor:
+        return self.net(observations[:, self._slice])
+
+
+class GlobalStateExtractor(BaseFeaturesExtractor):
+    """The global state every slot's observation carries: node features ‖ vehicle mask.
+
+    A fixed-size view of all vehicles (the "concatenated observations of all agents" of
+    a centralized critic, for any number of agents), then an MLP.
+
+    :param observation_space: the flat corridor observation ``Box``
+    :param hidden: hidden layer sizes (ReLU); the last one is ``features_dim``
+    """
+
+    def __init__(
+        self, observation_space: gymnasium.spaces.Box, hidden: tuple[int, ...] = (256, 256, 512)
+    ) -> None:
+        from sb3_corridor.policies.corridor_policy import layout_from_space
+
+        super().__init__(observation_space, features_dim=hidden[-1])
+        self.layout = layout_from_space(observation_space)
+        m = self.layout.max_vehicles
+        self.net = _mlp_layers((m * (NODE_FEATURES + 1), *hidden))
+
+    def state(self, observations: torch.Tensor) -> torch.Tensor:
+        """(B, M * 9) global state rows of a batch of observations."""
+        lay = self.layout
+        return torch.cat([observations[:, lay.nodes], observations[:, lay.mask]], dim=1)
+
+    def forward(self, observations: torch.Tensor) -> torch.Tensor:
+        return self.net(self.state(observations))

@@ -6,6 +6,10 @@ Examples::
     python -m sb3_corridor.train --algo mappo --policy flat-gat -n 200000 --seed 1 \\
         --env-kwargs hv_sigma:0.3 --no-curriculum
     python -m sb3_corridor.train --algo mappo --preset quick --resume     # after a crash
+    python -m sb3_corridor.train --algo maac --preset quick               # baselines:
+    python -m sb3_corridor.train --algo qmix --preset quick               #   same budget,
+    python -m sb3_corridor.train --algo trpo --preset quick               #   curriculum
+    python -m sb3_corridor.train --algo mappo --preset quick -params gae_lambda:0  # w/o GAE
 
 Outputs go to ``<log-folder>/<algo>/<preset>_<N>/``: ``final_model.zip``,
 ``best_model.zip`` (periodic evaluation on fixed seeds, in its own process),
@@ -25,12 +29,9 @@ import yaml
 
 from sb3_corridor.sim.config import ConfigError
 
-ALGOS = ("mappo",)
-NOT_YET = {
-    "maac": "MAAC (DQJL baseline)",
-    "qmix": "QMIX",
-    "trpo": "TRPO with the hierarchical policy",
-}
+ALGOS = ("mappo", "maac", "qmix", "trpo")
+# policies each algorithm can train (CorridorPolicy short names, or its own network)
+ALGO_POLICIES = {"mappo": None, "trpo": None, "maac": ("maac",), "qmix": ("qmix",)}
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -43,7 +44,11 @@ def build_parser() -> argparse.ArgumentParser:
         formatter_class=argparse.RawDescriptionHelpFormatter,
     )
     p.add_argument("--algo", default="mappo", help=f"algorithm: {', '.join(ALGOS)}")
-    p.add_argument("--policy", choices=list(POLICY_ALIASES), help="policy (default: from yml)")
+    p.add_argument(
+        "--policy",
+        choices=[*POLICY_ALIASES, "maac", "qmix"],
+        help="policy (default: from yml); maac / qmix are those algorithms' own networks",
+    )
     p.add_argument("-n", "--n-timesteps", type=float, help="budget in agent-steps")
     p.add_argument("--seed", type=int, default=0, help="random seed (default 0)")
     p.add_argument("-f", "--log-folder", default="logs", help="log folder (default logs)")
@@ -58,6 +63,14 @@ def build_parser() -> argparse.ArgumentParser:
         default=[],
         metavar="KEY:VALUE",
         help="env options, e.g. hv_sigma:0.3 reward_weights:[5,2,1,0.5,0.2]",
+    )
+    p.add_argument(
+        "-params",
+        "--hyperparams",
+        nargs="+",
+        default=[],
+        metavar="KEY:VALUE",
+        help="override algorithm hyperparameters, e.g. gae_lambda:0 n_epochs:5",
     )
     p.add_argument("--eval-freq", type=int, help="timesteps between evaluations")
     p.add_argument("--eval-episodes", type=int, help="episodes per evaluation")
@@ -84,6 +97,15 @@ def _positive(parser: argparse.ArgumentParser, name: str, value: Any) -> None:
         parser.error(f"--{name} must be > 0, got {value}")
 
 
+def check_policy(parser: argparse.ArgumentParser, algo: str, policy: str) -> None:
+    """Exit with a clear message when ``algo`` cannot train ``policy``."""
+    from sb3_corridor.policies import POLICY_ALIASES
+
+    allowed = ALGO_POLICIES[algo] or tuple(POLICY_ALIASES)
+    if policy not in allowed:
+        parser.error(f"policy: {algo} trains {', '.join(allowed)}, not {policy!r}")
+
+
 def run_dir_for(log_folder: str, algo: str, name: str, resume: str | None) -> tuple[Path, bool]:
     """(run folder, resuming?) following rl-zoo's ``<algo>/<name>_<N>`` numbering."""
     base = Path(log_folder) / algo
@@ -108,10 +130,6 @@ def main(argv: list[str] | None = None) -> int:
 
     parser = build_parser()
     args = parser.parse_args(argv)
-    if args.algo in NOT_YET:
-        parser.error(
-            f"algo: {NOT_YET[args.algo]} is not implemented yet; available: {', '.join(ALGOS)}"
-        )
     if args.algo not in ALGOS:
         parser.error(f"algo: unknown {args.algo!r}; choose from {', '.join(ALGOS)}")
     for name in ("n_timesteps", "n_envs", "eval_freq", "eval_episodes", "save_freq"):
@@ -119,6 +137,10 @@ def main(argv: list[str] | None = None) -> int:
     try:
         params = load_hyperparams(args.algo, args.preset, args.conf_file)
         run, algo_kwargs = split_params(params)
+        for key, value in parse_env_kwargs(args.hyperparams, "hyperparams").items():
+            if key in run:
+                parser.error(f"hyperparams: {key!r} is a run setting; use its own flag")
+            algo_kwargs[key] = value
         for key, flag in (
             ("policy", "policy"),
             ("n_timesteps", "n_timesteps"),
@@ -132,6 +154,7 @@ def main(argv: list[str] | None = None) -> int:
             run["eval"]["freq"] = args.eval_freq
         if args.eval_episodes is not None:
             run["eval"]["episodes"] = args.eval_episodes
+        check_policy(parser, args.algo, run["policy"])
         run["env_kwargs"] = {**run.get("env_kwargs", {}), **parse_env_kwargs(args.env_kwargs)}
         if args.no_curriculum:
             run["curriculum"] = {"uniform": run.get("curriculum", "paper")}

@@ -1,4 +1,10 @@
-"""Read ``hyperparams/<algo>.yml`` (zoo style) and merge default <- preset <- overrides."""
+"""Read ``hyperparams/<algo>.yml`` (zoo style) and merge default <- preset <- overrides.
+
+A file with ``shared_with: <other>`` takes its run settings (``RUN_KEYS``: budget,
+simulations, curriculum, evaluation, env options, checkpoints) from ``<other>.yml``'s
+block of the same name, then applies its own blocks on top: baselines train under the
+same conditions as the method without copying them.
+"""
 
 from __future__ import annotations
 
@@ -31,6 +37,17 @@ def load_hyperparams(
 ) -> dict[str, Any]:
     """The merged hyperparameters of ``algo`` for ``preset`` (``None``: ``default`` only)."""
     path = Path(conf_file) if conf_file else HYPERPARAMS_DIR / f"{algo}.yml"
+    blocks = _read(path)
+    params = _block(blocks, preset, path)
+    shared = blocks.get("shared_with")
+    if shared:
+        base_path = path.with_name(f"{shared}.yml")
+        base = _block(_read(base_path), preset, base_path)
+        params = _merge({k: v for k, v in base.items() if k in RUN_KEYS}, params)
+    return params
+
+
+def _read(path: Path) -> dict[str, Any]:
     if not path.exists():
         raise ConfigError(f"conf-file: {path} does not exist")
     try:
@@ -39,12 +56,16 @@ def load_hyperparams(
         raise ConfigError(f"conf-file: {path} is not valid YAML: {err}") from None
     if "default" not in blocks:
         raise ConfigError(f"conf-file: {path} has no 'default' block")
+    return blocks
+
+
+def _block(blocks: dict[str, Any], preset: str | None, path: Path) -> dict[str, Any]:
     params = blocks["default"]
     if preset:
         if preset not in blocks:
             raise ConfigError(
                 f"preset: {preset!r} is not a block of {path}; "
-                f"choose from {sorted(k for k in blocks if k != 'default')}"
+                f"choose from {sorted(k for k in blocks if k not in ('default', 'shared_with'))}"
             )
         params = _merge(params, blocks[preset])
     return params

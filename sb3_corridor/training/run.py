@@ -8,21 +8,23 @@ from typing import Any
 from stable_baselines3.common.utils import set_random_seed
 from stable_baselines3.common.vec_env import VecMonitor
 
-from sb3_corridor.algos import MAPPO
+from sb3_corridor.algos.registry import ALGORITHMS
 from sb3_corridor.callbacks import (
     CurriculumCallback,
     PeriodicEvaluation,
     ResumableCheckpoint,
     read_state,
 )
+from sb3_corridor.callbacks.checkpoint import REPLAY_FILE
 from sb3_corridor.callbacks.curriculum import parse_stages, uniform_stage
 from sb3_corridor.envs.config import EnvConfig
 from sb3_corridor.envs.vec import make_vec_env
 from sb3_corridor.evaluation.stats import episode_seeds
-from sb3_corridor.policies import action_mode_for
+from sb3_corridor.policies import POLICY_ALIASES, action_mode_for
 from sb3_corridor.sim.config import ConfigError
 
-ALGORITHMS = {"mappo": MAPPO}
+# env action mode of the algorithms that bring their own network (not a CorridorPolicy)
+OWN_ACTION_MODE = {"maac": "yield", "qmix": "discrete"}
 EVAL_SEED_ROOT = 10_000  # evaluation seeds never overlap training episodes' seeds
 
 
@@ -43,7 +45,7 @@ def resolve_curriculum(spec: Any) -> tuple:
 class TrainingRun:
     """Build (or resume) a run in ``run_dir`` from merged hyperparameters.
 
-    :param algo: algorithm name (``mappo``)
+    :param algo: algorithm name (``mappo``, ``maac``, ``qmix``, ``trpo``)
     :param run: run settings (policy, n_timesteps, n_envs, env_kwargs, curriculum, eval,
         save_freq)
     :param algo_kwargs: keyword arguments of the algorithm class
@@ -70,13 +72,16 @@ class TrainingRun:
         if resume and self.state is None:
             raise ConfigError(f"resume: {self.run_dir} has no checkpoint to resume from")
         env_kwargs = dict(run.get("env_kwargs") or {})
-        env_kwargs.setdefault("action_mode", action_mode_for(run["policy"]))
+        policy = run["policy"]
+        env_kwargs.setdefault(
+            "action_mode",
+            action_mode_for(policy) if policy in POLICY_ALIASES else OWN_ACTION_MODE[algo],
+        )
         if self.stages:
-            # slots and padding must hold every stage's largest episode
-            env_kwargs.setdefault(
-                "vehicles",
-                [min(s.vehicles[0] for s in self.stages), max(s.vehicles[1] for s in self.stages)],
-            )
+            # the first stage samples until the schedule file exists; slots must hold every
+            # stage's largest episode (each stage is checked against them below)
+            env_kwargs.setdefault("vehicles", list(self.stages[0].vehicles))
+            env_kwargs.setdefault("cv_rate", list(self.stages[0].cv_rate))
             env_kwargs.setdefault(
                 "n_agent_slots", max(round(s.vehicles[1] * s.cv_rate[1]) for s in self.stages)
             )
@@ -131,6 +136,9 @@ class TrainingRun:
         if self.state is not None:
             ckpt = self.run_dir / "checkpoints" / self.state["checkpoint"]
             model = cls.load(ckpt, env=env, tensorboard_log=tb, device="cpu")
+            replay = self.run_dir / "checkpoints" / REPLAY_FILE
+            if hasattr(model, "load_replay_buffer") and replay.exists():
+                model.load_replay_buffer(replay)
             if self.verbose:
                 print(f"resuming {ckpt} at {model.num_timesteps} timesteps")
         else:

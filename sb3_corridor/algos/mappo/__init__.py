@@ -1,4 +1,4 @@
-from sb3_corridor.algos.mappo.buffers import GroupedRolloutBuffer
+from sb3_corridor.algos.buffers import GroupedRolloutBuffer
 from sb3_corridor.algos.mappo.mappo import MAPPO
 
 __all__ = ["MAPPO", "GroupedRolloutBuffer"]

@@ -32,7 +32,7 @@ from stable_baselines3 import PPO
 from stable_baselines3.common.policies import BasePolicy
 from stable_baselines3.common.utils import explained_variance
 
-from sb3_corridor.algos.mappo.buffers import GroupedRolloutBuffer
+from sb3_corridor.algos.buffers import GroupedRolloutBuffer
 from sb3_corridor.policies import POLICY_ALIASES, CorridorPolicy
 
 

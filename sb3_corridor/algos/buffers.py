@@ -5,6 +5,9 @@ the critic once per distinct graph in a batch (``policies.dedup``). SB3's buffer
 single rows, so a minibatch rarely holds two slots of the same step; this buffer shuffles
 *groups* (one env copy at one step = ``group_size`` consecutive vector entries) instead.
 Minibatches hold whole groups (``batch_size`` is rounded to a multiple of ``group_size``).
+
+With ``active_index`` set, rows of inactive agent slots are dropped from the minibatches
+altogether (for algorithms whose loss has no mask of its own, e.g. sb3-contrib's TRPO).
 """
 
 from __future__ import annotations
@@ -21,13 +24,18 @@ class GroupedRolloutBuffer(RolloutBuffer):
     """:class:`RolloutBuffer` with group-preserving minibatches.
 
     :param group_size: vector entries per env copy (agent slots); 1 behaves like SB3's
+    :param active_index: observation column of the ``active`` flag; drop inactive rows
+        (``None``: keep every row)
     """
 
-    def __init__(self, *args: Any, group_size: int = 1, **kwargs: Any) -> None:
+    def __init__(
+        self, *args: Any, group_size: int = 1, active_index: int | None = None, **kwargs: Any
+    ) -> None:
         super().__init__(*args, **kwargs)
         if self.n_envs % group_size:
             raise ValueError(f"n_envs={self.n_envs} is not a multiple of group_size={group_size}")
         self.group_size = group_size
+        self.active_index = active_index
 
     def get(self, batch_size: int | None = None) -> Generator[RolloutBufferSamples, None, None]:
         assert self.full, ""
@@ -42,6 +50,8 @@ class GroupedRolloutBuffer(RolloutBuffer):
         groups = np.random.permutation(copies * steps)
         c, t = np.divmod(groups, steps)
         rows = ((c[:, None] * g + np.arange(g)[None, :]) * steps + t[:, None]).reshape(-1)
+        if self.active_index is not None:
+            rows = rows[self.observations[rows, self.active_index] > 0.5]
         total = rows.shape[0]
         if batch_size is None:
             batch_size = total

@@ -1,0 +1,111 @@
+"""Rule-level maneuvers that turn a discrete decision into [acceleration, lane command].
+
+Used by the discrete action modes (``envs.actions``: ``yield`` for the MAAC / DQJL
+baseline, ``discrete`` for QMIX) and by the rule heuristic (``baselines.heuristic``), so
+that "yield" means the same maneuver everywhere. Everything reads only each CV's own
+19-d local observation (``envs.observation``).
+
+**Yield** (:meth:`Maneuvers.commands` with ``yielding`` True):
+
+* a CV **in the EMV's lane, ahead of it** moves one lane over (left if it can, otherwise
+  right) as soon as the adjacent-lane gap is safe: front gap >= ``min_front_gap`` and
+  back gap >= ``min_back_gap`` + ``back_headway`` x speed of the follower there. Until
+  then it slows (``slow_accel``) down to ``hold_speed`` and holds, letting the adjacent
+  lane slide past to open a gap;
+* any other CV slows down to ``hold_speed`` (it opens gaps for vehicles leaving the EMV's
+  lane and lets the EMV by).
+
+**Keep going** (``yielding`` False): track the normal traffic speed with a proportional
+speed controller (``cruise_gain``), never change lane.
+
+SUMO's safety checks stay on underneath (``sim.simulation``), so an optimistic gap rule
+cannot cause a collision by itself.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from sb3_corridor.envs.observation import ObservationLayout
+from sb3_corridor.sim.config import ScenarioConfig
+
+# columns of the 19-d local observation
+DX_EMV, DV_EMV, DLANE_EMV, X, V, LANE, A = range(7)
+FRONT_ADJ, BACK_ADJ = 13, 16  # each (gap/50 m, dv/v_lim, exists)
+
+
+@dataclass(frozen=True)
+class LocalView:
+    """The decoded local observation of a batch of CVs (all arrays of shape (n,))."""
+
+    active: np.ndarray
+    speed: np.ndarray  # [m/s]
+    lane: np.ndarray  # index, 0 = rightmost
+    emv_behind: np.ndarray  # [m] > 0: the EMV is behind the ego
+    in_emv_lane: np.ndarray
+    local: np.ndarray  # (n, 19) raw local observation
+
+    @classmethod
+    def decode(
+        cls, obs: np.ndarray, layout: ObservationLayout, scenario: ScenarioConfig
+    ) -> LocalView:
+        """Decode flat observations (n, size)."""
+        local = obs[:, layout.local].astype(float)
+        return cls(
+            active=obs[:, layout.active][:, 0] > 0.5,
+            speed=local[:, V] * scenario.speed_limit,
+            lane=np.rint(local[:, LANE] * scenario.lanes),
+            emv_behind=-local[:, DX_EMV] * scenario.road_length,
+            in_emv_lane=np.abs(local[:, DLANE_EMV]) < 0.5,
+            local=local,
+        )
+
+
+@dataclass(frozen=True)
+class Maneuvers:
+    """Gap acceptance and speed rules of the yield / keep-going maneuvers.
+
+    :param min_front_gap: [m] required gap to the new leader in the target lane
+    :param min_back_gap: [m] required gap to the new follower, plus ``back_headway``
+    :param back_headway: [s] extra back gap per m/s of the new follower's speed
+    :param slow_accel: [m/s^2] deceleration while yielding without a gap
+    :param hold_speed: [m/s] do not slow below this while yielding
+    :param cruise_gain: [1/s] gain of the speed controller when keeping going
+    :param normal_speed: [m/s] speed tracked when keeping going
+    :param neighbour_range: [m] gap scale of the observation (``envs.observation``)
+    """
+
+    min_front_gap: float = 3.0
+    min_back_gap: float = 4.0
+    back_headway: float = 0.6
+    slow_accel: float = -2.0
+    hold_speed: float = 1.0
+    cruise_gain: float = 0.5
+    normal_speed: float = 4.5
+    neighbour_range: float = 50.0
+
+    def commands(
+        self, view: LocalView, yielding: np.ndarray, scenario: ScenarioConfig
+    ) -> np.ndarray:
+        """Actions (n, 2) = [accel, lane command]; inactive rows get zeros."""
+        local, speed = view.local, view.speed
+        ahead_in_lane = view.in_emv_lane & (view.emv_behind > 0)
+        move_over = yielding & ahead_in_lane & (scenario.lanes > 1)
+        direction = np.where(view.lane < scenario.lanes - 1, 1.0, -1.0)  # left if possible
+        nb = self.neighbour_range
+        f_gap = np.where(local[:, FRONT_ADJ + 2] > 0.5, local[:, FRONT_ADJ] * nb, np.inf)
+        b_exists = local[:, BACK_ADJ + 2] > 0.5
+        b_gap = np.where(b_exists, local[:, BACK_ADJ] * nb, np.inf)
+        b_speed = speed + local[:, BACK_ADJ + 1] * scenario.speed_limit
+        safe = (f_gap >= self.min_front_gap) & (
+            b_gap >= self.min_back_gap + self.back_headway * np.maximum(b_speed, 0.0)
+        )
+        cruise = np.clip(self.cruise_gain * (self.normal_speed - speed), -2.0, 2.0)
+        hold = np.where(speed > self.hold_speed, self.slow_accel, 0.0)
+        accel = np.where(yielding, np.where(move_over & safe, 0.0, hold), cruise)
+        lane_cmd = np.where(move_over & safe, direction, 0.0)
+        out = np.stack([accel, lane_cmd], axis=1).astype(np.float32)
+        out[~view.active] = 0.0
+        return out
