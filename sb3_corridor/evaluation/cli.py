@@ -14,6 +14,7 @@ import argparse
 import json
 import os
 import sys
+from pathlib import Path
 from typing import Any
 
 from sb3_corridor.baselines import BASELINES
@@ -128,10 +129,16 @@ def format_table(results: list[dict[str, Any]]) -> str:
         eff = "n/a" if r["traffic_efficiency"] is None else f"{r['traffic_efficiency']:.3f}"
         rem = f"{100 * share[r['policy']]:.0f} %" if r["policy"] in share else "n/a"
         lines.append(
-            f"| {os.path.basename(r['policy'])} | {_fmt(r['t_emv'])} | {_fmt(r['t_corridor'])} | "
+            f"| {policy_label(r['policy'])} | {_fmt(r['t_emv'])} | {_fmt(r['t_corridor'])} | "
             f"{100 * r['collision_rate']:.1f} % | {eff} | {rem} | {r['unfinished']} |"
         )
     return "\n".join(lines)
+
+
+def policy_label(policy: str) -> str:
+    """Short table label: a baseline's name, or a model's ``<algo>/<run>/<file>``."""
+    parts = Path(policy).parts
+    return policy if len(parts) == 1 else "/".join(parts[-3:])
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -111,3 +111,55 @@ def test_summarize_statistics():
 def test_seed_list_is_prefix_stable_and_seed_dependent():
     assert episode_seeds(0, 5) == episode_seeds(0, 8)[:5]
     assert not set(episode_seeds(0, 20)) & set(episode_seeds(1, 20))
+
+
+def test_a_recurrent_model_is_evaluated_with_its_state(tmp_path):
+    """MAAC carries its LSTM state through an episode, as a manual rollout does."""
+    import numpy as np
+
+    from sb3_corridor.algos import MAAC
+    from sb3_corridor.envs import CorridorParallelEnv
+    from sb3_corridor.envs.config import EnvConfig
+    from sb3_corridor.envs.vec import make_vec_env
+    from sb3_corridor.evaluation.runner import evaluate_policies
+
+    config = EnvConfig.from_kwargs(vehicles=6, cv_rate=1.0, action_mode="yield")
+    vec = make_vec_env(config)
+    try:
+        model = MAAC("maac", vec, n_steps=8, seed=0)
+    finally:
+        vec.close()
+    path = str(tmp_path / "maac.zip")
+    model.save(path)
+    base = EnvConfig.from_kwargs(vehicles=6, cv_rate=1.0)  # the runner adapts the action mode
+    result = evaluate_policies([path], base, [1], progress=False, isolate=True)[0]
+
+    env = CorridorParallelEnv(config)
+    try:
+        obs, _ = env.reset(seed=1)
+        state, start = None, np.ones(env.config.agent_slots, dtype=bool)
+        while env.agents:
+            batch = np.stack([obs[a] for a in env.possible_agents])
+            acts, state = model.predict(batch, state, start, deterministic=True)
+            start[:] = False
+            obs, *_ = env.step(dict(zip(env.possible_agents, acts, strict=True)))
+        manual = env.last_episode_metrics
+    finally:
+        env.close()
+    assert result["per_episode"][0]["t_emv"] == manual["t_emv"]
+    # the runner hands the LSTM state of one step to the next (and drops it at reset)
+    from sb3_corridor.evaluation.runner import _PolicyRunner
+
+    runner = _PolicyRunner(path)
+    env = CorridorParallelEnv(config)
+    try:
+        obs, _ = env.reset(seed=1)
+        runner.reset()
+        runner.actions(env, obs)
+        batch = np.stack([obs[a] for a in env.possible_agents])
+        _, first = model.predict(batch, None, np.ones(len(batch), bool), deterministic=True)
+        np.testing.assert_allclose(runner._state[0], first[0], atol=1e-6)
+        runner.reset()
+        assert runner._state is None
+    finally:
+        env.close()

@@ -27,7 +27,10 @@ def _train(*args, **kw):
 @pytest.mark.parametrize(
     ("args", "needle"),
     [
-        (["--algo", "qmix"], "QMIX is not implemented yet"),
+        (["--algo", "qmix", "--policy", "hier-gat"], "policy: qmix trains qmix, not 'hier-gat'"),
+        (["--algo", "mappo", "--policy", "maac"], "policy: mappo trains hier-gat"),
+        (["-params", "n_timesteps:5"], "'n_timesteps' is a run setting"),
+        (["-params", "gae_lambda"], "hyperparams: expected KEY:VALUE"),
         (["--algo", "dqn"], "algo: unknown 'dqn'"),
         (["--preset", "huge"], "preset: 'huge' is not a block"),
         (["-n", "-5"], "--n-timesteps must be > 0"),
@@ -94,3 +97,16 @@ def test_kill_and_resume(tmp_path):
     assert any(run.glob("*.monitor.csv"))  # the resumed part's monitor file
     assert any((run / "tb").iterdir())
     assert final["stage"] == 2 and final["episodes"] > killed_at["episodes"]
+
+
+@pytest.mark.parametrize("algo", ["maac", "qmix", "trpo"])
+def test_baselines_share_the_method_s_budget_and_curriculum(algo):
+    from sb3_corridor.training.hyperparams import RUN_KEYS, load_hyperparams
+
+    for preset in (None, "quick", "paper"):
+        ours, method = load_hyperparams(algo, preset), load_hyperparams("mappo", preset)
+        for key in RUN_KEYS - {"policy"}:
+            assert ours.get(key) == method.get(key), (algo, preset, key)
+    assert load_hyperparams(algo)["policy"] == {"maac": "maac", "qmix": "qmix"}.get(
+        algo, "hier-gat"
+    )
