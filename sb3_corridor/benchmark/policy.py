@@ -24,10 +24,12 @@ from sb3_corridor.policies import POLICY_ALIASES, action_mode_for
 
 
 def record_observations(
-    action_mode: str, steps: int = 40, vehicles: int = 18, cvs: int = 12
+    action_mode: str, steps: int = 40, vehicles: int = 18, cvs: int = 12, **env_kwargs: Any
 ) -> tuple[np.ndarray, Any, Any]:
     """(steps, slots, size) observations of one real episode with zero actions."""
-    env = CorridorParallelEnv(vehicles=vehicles, cv_rate=cvs / vehicles, action_mode=action_mode)
+    env = CorridorParallelEnv(
+        vehicles=vehicles, cv_rate=cvs / vehicles, action_mode=action_mode, **env_kwargs
+    )
     try:
         obs, _ = env.reset(seed=0)
         out = []

@@ -1,0 +1,168 @@
+"""``python -m sb3_corridor.experiments``: regenerate the paper's tables from our own runs.
+
+Examples::
+
+    python -m sb3_corridor.experiments penetration --models logs --episodes 100
+    python -m sb3_corridor.experiments all --models logs/compare --jobs 2
+    python -m sb3_corridor.experiments compute --models logs
+
+``--models`` is searched for run folders (``config.yml`` + ``best_model.zip``, as
+``python -m sb3_corridor.train`` writes them); each is recognised as a table row
+(``experiments.methods``) and runs of one method (seeds) are pooled. Cells are cached
+under ``<out>/cells``: rerunning after an interruption evaluates only what is missing.
+Reports: ``<out>/<table>.md`` + ``.json`` and the index ``<out>/README.md``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from sb3_corridor.envs.config import EnvConfig
+from sb3_corridor.evaluation.stats import episode_seeds
+from sb3_corridor.experiments.grid import CellCache, delay_removed, evaluate_cell, pooled
+from sb3_corridor.experiments.methods import METHODS, discover
+from sb3_corridor.experiments.report import provenance, write
+from sb3_corridor.experiments.tables import BASELINE_ROWS, COMPUTE, EXPERIMENTS, TABLES, TableSpec
+from sb3_corridor.experiments.training_logs import run_facts
+from sb3_corridor.sim.config import ConfigError
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(
+        prog="python -m sb3_corridor.experiments",
+        description=__doc__,
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
+    p.add_argument("experiment", choices=[*EXPERIMENTS, "all"], help="which table(s)")
+    p.add_argument("--models", default="logs", help="folder searched for trained runs")
+    p.add_argument("--episodes", type=int, default=100, help="episodes per cell (default 100)")
+    p.add_argument("--seed", type=int, default=1, help="root of the evaluation seed list")
+    p.add_argument("--jobs", type=int, default=2, help="worker processes (default 2)")
+    p.add_argument("--out", default="reports", help="report folder (default reports)")
+    return p
+
+
+def run_table(
+    spec: TableSpec, found: dict[str, list[Path]], args: argparse.Namespace, argv: list[str]
+) -> dict[str, Any]:
+    """Evaluate every cell of ``spec`` (cached) and return the table result."""
+    cache = CellCache(args.out)
+    seeds = episode_seeds(args.seed + spec.seed_offset, args.episodes)
+    keys = [*BASELINE_ROWS, *(k for k in spec.rows if k in found)]
+    cells = [(c, k, p) for c in spec.columns for k in keys for p in _policies(k, found)]
+    rows: dict[str, dict[str, Any]] = {k: {} for k in keys}
+    for column in spec.columns:
+        config = EnvConfig.from_kwargs(**column.env)
+        for key in keys:
+            results = []
+            for policy in _policies(key, found):
+                n = cells.index((column, key, policy)) + 1
+                print(f"[{spec.name} {n}/{len(cells)}] {key} @ {column.label}", flush=True)
+                result, cached = evaluate_cell(cache, policy, config, seeds, args.jobs)
+                if cached:
+                    print("  cached", flush=True)
+                results.append(result)
+            rows[key][column.key] = pooled(results)
+        floor = rows["empty"][column.key]["t_emv"]["mean"]
+        base = rows["nocontrol"][column.key]["t_emv"]["mean"]
+        for key in keys:
+            cell = rows[key][column.key]
+            cell["delay_removed"] = delay_removed(cell["t_emv"]["mean"], base, floor)
+
+    if "sample_episodes" in spec.metrics:
+        for key in keys:
+            if key in found:
+                facts = [run_facts(p)["sample_episodes"] for p in found[key]]
+                facts = [f for f in facts if f is not None]
+                rows[key][spec.columns[0].key]["sample_episodes"] = (
+                    float(np.mean(facts)) if facts else None
+                )
+    return {
+        "name": spec.name,
+        "title": spec.title,
+        "paper": spec.paper,
+        "episodes": args.episodes,
+        "seed": args.seed + spec.seed_offset,
+        "columns": [{"key": c.key, "label": c.label, "env": c.env} for c in spec.columns],
+        "metrics": list(spec.metrics),
+        "rows": rows,
+        "models": {k: [str(p) for p in v] for k, v in found.items()},
+        "meta": provenance(argv),
+    }
+
+
+def _policies(key: str, found: dict[str, list[Path]]) -> list[str]:
+    base = METHODS[key].baseline
+    return [base] if base else [str(p) for p in found[key]]
+
+
+def run_compute(found: dict[str, list[Path]], argv: list[str]) -> dict[str, Any]:
+    """Table VIII: inference time, training time and parameters of each trained method."""
+    from sb3_corridor.experiments.compute import inference_ms, parameter_count
+
+    rows: dict[str, dict[str, Any]] = {}
+    for key, models in found.items():
+        facts = [run_facts(p) for p in models]
+        hours = [f["train_h"] for f in facts if f["train_h"] is not None]
+        print(f"[compute] {key}: timing inference", flush=True)
+        rows[key] = {
+            "runs": len(models),
+            "inference_ms": inference_ms(models[0]),
+            "train_h": float(np.mean(hours)) if hours else None,
+            "train_episodes": float(np.mean([f["train_episodes"] for f in facts])),
+            "params": parameter_count(models[0]),
+        }
+    return {
+        "name": COMPUTE,
+        "title": "Computational performance",
+        "paper": "Table VIII",
+        "columns": [{"key": "all", "label": "", "env": {}}],
+        "metrics": ["inference_ms", "train_h", "train_episodes", "params"],
+        "rows": rows,
+        "notes": [
+            "Inference: median ms of `model.predict` for the 12 observations of one control "
+            "step (18 vehicles, 12 CVs), 1 CPU thread. Training: wall time of the run folder's "
+            "monitor files (periodic evaluations included), on the machine above. Parameters: "
+            "trainable parameters of the saved policy (actor + critic / mixer)."
+        ],
+        "models": {k: [str(p) for p in v] for k, v in found.items()},
+        "meta": provenance(argv),
+    }
+
+
+def main(argv: list[str] | None = None) -> int:
+    argv = sys.argv[1:] if argv is None else argv
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    for name in ("episodes", "jobs"):
+        if getattr(args, name) < 1:
+            parser.error(f"--{name} must be >= 1, got {getattr(args, name)}")
+    try:
+        found = discover(args.models)
+    except FileNotFoundError as err:
+        parser.error(str(err))
+    if not found:
+        print(f"warning: no trained runs under {args.models}; only baselines are evaluated")
+    else:
+        summary = ", ".join(f"{k} x{len(v)}" for k, v in sorted(found.items()))
+        print(f"runs found under {args.models}: {summary}")
+    names = EXPERIMENTS if args.experiment == "all" else (args.experiment,)
+    try:
+        for name in names:
+            table = run_compute(found, argv) if name == COMPUTE else None
+            if table is None:
+                table = run_table(TABLES[name], found, args, argv)
+            md, _ = write(table, args.out)
+            print(f"wrote {md}")
+    except ConfigError as err:
+        parser.error(str(err))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,85 @@
+"""Evaluate table cells with a result cache, so an interrupted grid resumes where it stopped.
+
+A cell is (policy, scenario, seed list). Its result (the evaluation runner's summary with
+per-episode data) is written to ``<out>/cells/<sha1>.json`` as soon as it finishes; the
+key covers the policy (a baseline name, or a model path with its size and mtime), the
+full env configuration and the seeds, so a retrained model or a changed scenario is
+evaluated again and nothing else is.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import os
+from pathlib import Path
+from typing import Any
+
+from sb3_corridor.envs.config import EnvConfig
+from sb3_corridor.evaluation.runner import evaluate_policies
+from sb3_corridor.evaluation.stats import summarize
+
+METRICS = ("t_emv", "t_corridor", "emv_blocked_time", "traffic_efficiency")
+
+
+def _policy_id(policy: str) -> str:
+    if not policy.endswith(".zip"):
+        return policy
+    st = os.stat(policy)
+    return f"{os.path.abspath(policy)}:{st.st_size}:{st.st_mtime_ns}"
+
+
+def cell_key(policy: str, config: EnvConfig, seeds: list[int]) -> str:
+    """Cache key of one cell."""
+    blob = json.dumps([_policy_id(policy), config.to_dict(), seeds], sort_keys=True)
+    return hashlib.sha1(blob.encode()).hexdigest()
+
+
+class CellCache:
+    """Cell results under ``root/cells`` (one JSON file per cell, written atomically)."""
+
+    def __init__(self, root: str | Path) -> None:
+        self.dir = Path(root) / "cells"
+        self.dir.mkdir(parents=True, exist_ok=True)
+
+    def get(self, key: str) -> dict[str, Any] | None:
+        path = self.dir / f"{key}.json"
+        return json.loads(path.read_text()) if path.exists() else None
+
+    def put(self, key: str, result: dict[str, Any]) -> None:
+        tmp = self.dir / f".{key}.tmp"
+        tmp.write_text(json.dumps(result))
+        os.replace(tmp, self.dir / f"{key}.json")
+
+
+def evaluate_cell(
+    cache: CellCache, policy: str, config: EnvConfig, seeds: list[int], jobs: int
+) -> tuple[dict[str, Any], bool]:
+    """(result, was cached) of one policy on one scenario."""
+    key = cell_key(policy, config, seeds)
+    hit = cache.get(key)
+    if hit is not None:
+        return hit, True
+    result = evaluate_policies([policy], config, seeds, n_jobs=jobs, isolate=True)[0]
+    cache.put(key, result)
+    return result, False
+
+
+def pooled(results: list[dict[str, Any]]) -> dict[str, Any]:
+    """Summary of several runs of one method (seeds) on the same episodes, pooled."""
+    episodes = [ep for r in results for ep in r["per_episode"]]
+    out: dict[str, Any] = {key: summarize(ep[key] for ep in episodes) for key in METRICS}
+    out["traffic_efficiency"] = out["traffic_efficiency"]["mean"]
+    out["collision_pct"] = 100.0 * sum(bool(ep["collided"]) for ep in episodes) / len(episodes)
+    out["unfinished"] = sum(not ep["emv_finished"] for ep in episodes)
+    out["episodes"] = len(episodes)
+    out["runs"] = len(results)
+    out["run_means"] = [r["t_emv"]["mean"] for r in results]
+    return out
+
+
+def delay_removed(t: float | None, t_nocontrol: float | None, t_floor: float | None):
+    """(T_nocontrol - T) / (T_nocontrol - T_floor), or ``None`` when undefined."""
+    if None in (t, t_nocontrol, t_floor) or t_nocontrol - t_floor <= 1e-9:
+        return None
+    return (t_nocontrol - t) / (t_nocontrol - t_floor)

@@ -1,0 +1,111 @@
+"""Which method a trained run is, read from its ``config.yml``; discovery under a folder.
+
+A *method* is a row of the paper's tables: a baseline (no training) or a family of runs
+that differ only in their seed. Runs are recognised by what ``python -m sb3_corridor.train``
+wrote into ``config.yml`` (algorithm, policy, curriculum, GAE lambda, reward weights), so
+a models folder can hold any mix of runs; several seeds of one method are pooled.
+"""
+
+from __future__ import annotations
+
+import warnings
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import yaml
+
+from sb3_corridor.envs.reward import RewardWeights
+
+
+@dataclass(frozen=True)
+class Method:
+    """A table row.
+
+    :param key: identifier used in reports and ``paper_claims.yml``
+    :param label: row label
+    :param baseline: name of a non-learning baseline (``None``: trained runs)
+    """
+
+    key: str
+    label: str
+    baseline: str | None = None
+
+
+METHODS: dict[str, Method] = {
+    m.key: m
+    for m in (
+        Method("empty", "physical floor (EMV alone)", "empty"),
+        Method("nocontrol", "No Control", "nocontrol"),
+        Method("bluelight", "SUMO bluelight", "bluelight"),
+        Method("heuristic", "rule heuristic", "heuristic"),
+        Method("maac", "MAAC"),
+        Method("qmix", "QMIX"),
+        Method("gnn-flat", "GNN-Flat (w/o hierarchy)"),
+        Method("gnn-mappo", "GNN-MAPPO (ours)"),
+        Method("no-edge", "w/o edge features"),
+        Method("gcn", "w/o attention (GCN)"),
+        Method("mlp", "w/o graph (MLP)"),
+        Method("no-curriculum", "w/o curriculum"),
+        Method("no-gae", "w/o GAE (lambda = 0)"),
+        Method("trpo", "PPO -> TRPO"),
+        Method("no-smoothness", "w/o smoothness term"),
+        Method("no-efficiency", "w/o efficiency term"),
+        Method("high-safety", "higher safety weight"),
+    )
+}
+_POLICY_METHOD = {"flat-gat": "gnn-flat", "gcn": "gcn", "no-edge": "no-edge", "mlp": "mlp"}
+
+
+def method_of(config: dict[str, Any]) -> str | None:
+    """The method key of a run's ``config.yml`` contents (``None``: not a table row)."""
+    algo, policy = config.get("algo"), config.get("policy")
+    if algo in ("maac", "qmix"):
+        return algo
+    variations = []
+    if algo == "trpo":
+        variations.append("trpo")
+    if policy in _POLICY_METHOD:
+        variations.append(_POLICY_METHOD[policy])
+    curriculum = config.get("curriculum")
+    if isinstance(curriculum, dict) and "uniform" in curriculum:
+        variations.append("no-curriculum")
+    if float((config.get("algo_kwargs") or {}).get("gae_lambda", 0.95)) == 0.0:
+        variations.append("no-gae")
+    weights = (config.get("env_kwargs") or {}).get("reward_weights")
+    if weights is not None:
+        w, default = RewardWeights.from_any(weights), RewardWeights()
+        if w.smoothness == 0 and default.smoothness:
+            variations.append("no-smoothness")
+        if w.traffic_efficiency == 0 and default.traffic_efficiency:
+            variations.append("no-efficiency")
+        if w.collision > default.collision:
+            variations.append("high-safety")
+    if len(variations) > 1:
+        return None  # a combination of ablations is no row of the paper's tables
+    return variations[0] if variations else "gnn-mappo"
+
+
+def discover(models_dir: str | Path) -> dict[str, list[Path]]:
+    """``{method key: [best_model.zip of each run]}`` for every finished run under a folder.
+
+    A run counts when its folder has ``config.yml`` and ``best_model.zip``; runs of the
+    same method (different seeds) are listed in a stable order.
+    """
+    root = Path(models_dir)
+    if not root.is_dir():
+        raise FileNotFoundError(f"models: {root} is not a folder")
+    found: dict[str, list[Path]] = {}
+    for cfg in sorted(root.rglob("config.yml")):
+        model = cfg.parent / "best_model.zip"
+        if not model.exists():
+            continue
+        data = yaml.safe_load(cfg.read_text()) or {}
+        key = method_of(data)
+        if key is None:
+            warnings.warn(
+                f"{cfg.parent}: combines several ablations; not a table row", stacklevel=2
+            )
+            continue
+        found.setdefault(key, []).append(model)
+    return found

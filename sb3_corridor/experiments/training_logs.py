@@ -1,0 +1,103 @@
+"""Facts read from training run folders: learning curves, sample efficiency, wall time.
+
+Nothing here reruns anything: it reads ``evaluations.json`` (periodic evaluation on fixed
+seeds), the ``*monitor.csv`` files (one row per finished episode of one agent slot, with
+its length and the wall time since the run (re)started) and ``config.yml``.
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import yaml
+
+SAMPLE_EFFICIENCY_LEVEL = 0.9
+
+
+def _monitor_rows(run_dir: Path) -> list[tuple[float, int]]:
+    """(absolute end time, episode length) of every slot-episode, in time order."""
+    rows = []
+    for path in sorted(run_dir.glob("*monitor.csv")):
+        with path.open() as fh:
+            header = json.loads(fh.readline().lstrip("#"))
+            for row in csv.DictReader(fh):
+                rows.append((header["t_start"] + float(row["t"]), int(row["l"])))
+    return sorted(rows)
+
+
+def slots_per_env(run_dir: Path) -> int:
+    """Agent slots per simulation of a run (from its ``config.yml``)."""
+    cfg = yaml.safe_load((run_dir / "config.yml").read_text()) or {}
+    return int((cfg.get("env") or {}).get("n_agent_slots") or 1)
+
+
+def learning_curve(run_dir: str | Path) -> dict[str, list[float]]:
+    """``{"timesteps", "episodes", "t_emv", "collision_rate"}`` of the periodic evaluations.
+
+    ``episodes`` is the number of training episodes (simulations) finished by each
+    evaluation, from the monitor files.
+    """
+    run_dir = Path(run_dir)
+    evals = json.loads((run_dir / "evaluations.json").read_text())
+    rows = _monitor_rows(run_dir)
+    cum_steps = np.cumsum([length for _, length in rows]) if rows else np.zeros(0)
+    slots = slots_per_env(run_dir)
+    curve: dict[str, list[float]] = {
+        "timesteps": [],
+        "episodes": [],
+        "t_emv": [],
+        "collision_rate": [],
+    }
+    for e in evals:
+        # slot-episodes finished before this many agent-steps, per simulation
+        done = int(np.searchsorted(cum_steps, e["timesteps"], side="right"))
+        curve["timesteps"].append(e["timesteps"])
+        curve["episodes"].append(done / slots)
+        curve["t_emv"].append(e["t_emv"]["mean"])
+        curve["collision_rate"].append(e["collision_rate"])
+    return curve
+
+
+def sample_episodes(run_dir: str | Path, level: float = SAMPLE_EFFICIENCY_LEVEL) -> float | None:
+    """Training episodes until the evaluation first reached ``level`` of the final one.
+
+    Performance is 1 / T_EMV (higher is better), so "90 % of final performance" is the
+    first evaluation with T_EMV <= T_final / 0.9. ``None`` without evaluations.
+    """
+    curve = learning_curve(run_dir)
+    if not curve["t_emv"]:
+        return None
+    target = curve["t_emv"][-1] / level
+    for episodes, t in zip(curve["episodes"], curve["t_emv"], strict=True):
+        if t <= target:
+            return episodes
+    return curve["episodes"][-1]
+
+
+def training_hours(run_dir: str | Path) -> float | None:
+    """Wall-clock training time (evaluations included) summed over (re)starts, in hours."""
+    total = 0.0
+    for path in Path(run_dir).glob("*monitor.csv"):
+        with path.open() as fh:
+            fh.readline()
+            ts = [float(row["t"]) for row in csv.DictReader(fh)]
+        total += max(ts, default=0.0)
+    return total / 3600.0 if total else None
+
+
+def run_facts(model_path: str | Path) -> dict[str, Any]:
+    """Sample efficiency, hours and episodes of the run a ``best_model.zip`` belongs to."""
+    run_dir = Path(model_path).parent
+    curve = learning_curve(run_dir) if (run_dir / "evaluations.json").exists() else None
+    rows = _monitor_rows(run_dir)
+    return {
+        "run": str(run_dir),
+        "sample_episodes": sample_episodes(run_dir) if curve else None,
+        "train_h": training_hours(run_dir),
+        "train_episodes": len(rows) / slots_per_env(run_dir),
+        "curve": curve,
+    }

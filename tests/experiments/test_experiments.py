@@ -1,0 +1,117 @@
+"""Experiment suite: run recognition, cached resumable cells, reports, training-log facts."""
+
+from __future__ import annotations
+
+import argparse
+import json
+
+import pytest
+
+from sb3_corridor.experiments.grid import delay_removed, pooled
+from sb3_corridor.experiments.methods import discover, method_of
+from sb3_corridor.experiments.report import render, write
+from sb3_corridor.experiments.tables import Column, TableSpec
+
+
+@pytest.mark.parametrize(
+    ("config", "method"),
+    [
+        ({"algo": "mappo", "policy": "hier-gat"}, "gnn-mappo"),
+        ({"algo": "mappo", "policy": "flat-gat"}, "gnn-flat"),
+        ({"algo": "mappo", "policy": "gcn"}, "gcn"),
+        ({"algo": "maac", "policy": "maac"}, "maac"),
+        ({"algo": "qmix", "policy": "qmix"}, "qmix"),
+        ({"algo": "trpo", "policy": "hier-gat"}, "trpo"),
+        (
+            {"algo": "mappo", "policy": "hier-gat", "curriculum": {"uniform": "paper"}},
+            "no-curriculum",
+        ),
+        ({"algo": "mappo", "policy": "hier-gat", "algo_kwargs": {"gae_lambda": 0}}, "no-gae"),
+        (
+            {
+                "algo": "mappo",
+                "policy": "hier-gat",
+                "env_kwargs": {"reward_weights": [5, 2, 1, 0.5, 0]},
+            },
+            "no-smoothness",
+        ),
+        (
+            {
+                "algo": "mappo",
+                "policy": "hier-gat",
+                "env_kwargs": {"reward_weights": [5, 2, 4, 0.5, 0.2]},
+            },
+            "high-safety",
+        ),
+        ({"algo": "trpo", "policy": "gcn"}, None),  # two ablations at once: no table row
+    ],
+)
+def test_runs_are_recognised_from_their_config(config, method):
+    assert method_of(config) == method
+
+
+def test_delay_removed_and_pooling():
+    assert delay_removed(20.0, 30.0, 16.0) == pytest.approx(10 / 14)
+    assert delay_removed(20.0, 16.0, 16.0) is None
+    ep = {"t_emv": 20.0, "t_corridor": 1.0, "emv_blocked_time": 0.0, "traffic_efficiency": 1.0,
+          "collided": False, "emv_finished": True}  # fmt: skip
+    a = {"per_episode": [ep, {**ep, "t_emv": 22.0, "collided": True}], "t_emv": {"mean": 21.0}}
+    b = {"per_episode": [{**ep, "t_emv": 30.0}], "t_emv": {"mean": 30.0}}
+    out = pooled([a, b])
+    assert out["t_emv"]["mean"] == pytest.approx(24.0) and out["episodes"] == 3
+    assert out["collision_pct"] == pytest.approx(100 / 3) and out["run_means"] == [21.0, 30.0]
+
+
+def test_cells_are_cached_and_the_report_regenerates(tmp_path, capsys):
+    from sb3_corridor.experiments.cli import run_table
+
+    spec = TableSpec(
+        "scalability",  # borrows Table III's paper values for the rendering check
+        "tiny",
+        "Table III",
+        (Column("light", "6 vehicles", {"vehicles": 6, "cv_rate": 1.0}),),
+        rows=("gnn-mappo",),
+    )
+    args = argparse.Namespace(episodes=2, seed=3, jobs=2, out=str(tmp_path))
+    first = run_table(spec, {}, args, ["tiny"])
+    assert "cached" not in capsys.readouterr().out
+    assert len(list((tmp_path / "cells").glob("*.json"))) == 4  # the 4 baseline rows
+    second = run_table(spec, {}, args, ["tiny"])
+    assert capsys.readouterr().out.count("cached") == 4  # nothing evaluated again
+    assert first["rows"] == second["rows"]
+    rows = first["rows"]
+    floor = rows["empty"]["light"]["t_emv"]["mean"]
+    assert floor == pytest.approx(200 / 12, rel=1e-3)
+    assert rows["nocontrol"]["light"]["delay_removed"] == pytest.approx(0.0)
+    md, js = write(first, tmp_path)
+    text = md.read_text()
+    assert "| No Control | - |" in text and "24.2±2.1" in text  # ours next to the paper's
+    assert json.loads(js.read_text())["rows"]["empty"]["light"]["episodes"] == 2
+    assert "tiny" in (tmp_path / "README.md").read_text()
+    assert render(first) == text
+
+
+def test_discover_and_training_logs(tmp_path):
+    import yaml
+
+    from sb3_corridor.experiments.training_logs import learning_curve, sample_episodes
+
+    run = tmp_path / "mappo" / "quick_1"
+    run.mkdir(parents=True)
+    (run / "config.yml").write_text(
+        yaml.safe_dump({"algo": "mappo", "policy": "hier-gat", "env": {"n_agent_slots": 2}})
+    )
+    (run / "best_model.zip").write_bytes(b"")
+    # 2 slots: each simulation episode = 2 monitor rows of 10 agent-steps
+    rows = "\n".join(f"-1.0,10,{t}.0,20.0,False" for t in range(1, 13))
+    (run / "monitor.csv").write_text(
+        '#{"t_start": 100.0, "env_id": "None"}\nr,l,t,t_emv,collided\n' + rows
+    )
+    evals = [{"timesteps": s, "t_emv": {"mean": t}, "collision_rate": 0.0}
+             for s, t in ((40, 30.0), (80, 21.0), (120, 20.0))]  # fmt: skip
+    (run / "evaluations.json").write_text(json.dumps(evals))
+    assert discover(tmp_path) == {"gnn-mappo": [run / "best_model.zip"]}
+    curve = learning_curve(run)
+    assert curve["episodes"] == [2.0, 4.0, 6.0]
+    # 90 % of final performance: T <= 20 / 0.9 = 22.2 s, first reached at 4 episodes
+    assert sample_episodes(run) == 4.0
