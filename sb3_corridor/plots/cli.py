@@ -1,0 +1,149 @@
+"""``python -m sb3_corridor.plot``: figures from saved runs, reports and one recorded episode.
+
+Examples::
+
+    python -m sb3_corridor.plot curves --models logs/compare          # learning curves
+    python -m sb3_corridor.plot sweeps --reports reports              # T_EMV vs CV %, density
+    python -m sb3_corridor.plot episode --policy logs/.../best_model.zip --cv-rate 0.67
+    python -m sb3_corridor.plot all --models logs/compare --reports reports \\
+        --policy logs/compare/mappo/quick_1/best_model.zip
+
+``episode`` plays one evaluation episode (no training) and draws its time-space diagram,
+the strategy timeline and the planner's attention (hierarchical GAT models) and a
+bird's-eye GIF; the recorded episode is kept as ``episode.npz`` next to the figures.
+PNG / GIF files go to ``--out`` (default ``plots``).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+
+import numpy as np
+
+from sb3_corridor.envs.config import EnvConfig
+from sb3_corridor.envs.observation import NODE_FEATURES
+from sb3_corridor.sim.config import ConfigError
+
+KINDS = ("curves", "sweeps", "episode", "all")
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(
+        prog="python -m sb3_corridor.plot",
+        description=__doc__,
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
+    p.add_argument("kind", choices=KINDS)
+    p.add_argument("--models", default="logs", help="folder of training runs (curves)")
+    p.add_argument("--reports", default="reports", help="experiment reports (sweeps)")
+    p.add_argument("--policy", help="baseline name or model zip (episode)")
+    p.add_argument("--vehicles", default="9-12", help="episode: background vehicles")
+    p.add_argument("--cv-rate", default="0.67", help="episode: CV penetration")
+    p.add_argument("--seed", type=int, default=1, help="episode seed (default 1)")
+    p.add_argument("--out", default="plots", help="output folder (default plots)")
+    return p
+
+
+def plot_curves(models: str, out: Path) -> list[Path]:
+    from sb3_corridor.experiments.methods import METHODS, discover
+    from sb3_corridor.experiments.training_logs import learning_curve
+    from sb3_corridor.plots.figures import learning_curves
+
+    found = discover(models)
+    curves = {
+        METHODS[k].label: [learning_curve(p.parent) for p in paths]
+        for k, paths in found.items()
+        if all((p.parent / "evaluations.json").exists() for p in paths)
+    }
+    if not curves:
+        raise ConfigError(f"curves: no run with evaluations.json under {models}")
+    floor = EnvConfig().scenario.emv_floor_time
+    return [learning_curves(curves, out / "learning_curves.png", floor=floor)]
+
+
+def plot_sweeps(reports: str, out: Path) -> list[Path]:
+    from sb3_corridor.plots.figures import sweep
+
+    made = []
+    for name, xlabel in (("penetration", "CV penetration"), ("scalability", "traffic density")):
+        path = Path(reports) / f"{name}.json"
+        if path.exists():
+            made.append(sweep(json.loads(path.read_text()), out / f"t_emv_vs_{name}.png", xlabel))
+    if not made:
+        raise ConfigError(f"sweeps: no penetration.json / scalability.json in {reports}")
+    return made
+
+
+def planner_attention(model_path: str, obs: np.ndarray) -> tuple[np.ndarray, list[str]]:
+    """First planner layer's attention (mean over heads) on one step's global graph."""
+    import torch
+
+    from sb3_corridor.algos.registry import load_model
+    from sb3_corridor.policies import CorridorPolicy
+
+    policy = load_model(model_path).policy
+    if not isinstance(policy, CorridorPolicy) or policy.encoder_kind != "gat":
+        raise ValueError("attention: needs a GAT policy (hier-gat, flat-gat, no-edge)")
+    active = obs[obs[:, 0] > 0.5]  # an inactive slot's observation is all zeros
+    if not len(active):
+        raise ValueError("attention: no CV is active at this step")
+    with torch.no_grad():
+        g, _, _ = policy._global_graphs(torch.as_tensor(active[:1]))
+        layer = policy.planner_encoder.layers[0]
+        _, alpha = layer.forward_dense(g.x, g.union, g.edge_attr, g.mask, return_attention=True)
+    n = int(g.mask[0].sum())
+    is_cv = g.x[0, :n, 5].numpy() > 0.5
+    labels = ["EMV"] + [f"{'CV' if c else 'HV'} {j}" for j, c in enumerate(is_cv[1:], 1)]
+    assert g.x.shape[-1] == NODE_FEATURES
+    return alpha[0, :n, :n].mean(-1).numpy(), labels
+
+
+def plot_episode(args: argparse.Namespace, out: Path) -> list[Path]:
+    from sb3_corridor.plots import figures
+    from sb3_corridor.plots.recording import record_episode, save_episode
+
+    if not args.policy:
+        raise ConfigError("episode: --policy (a baseline name or a model zip) is required")
+    config = EnvConfig.from_kwargs(vehicles=args.vehicles, cv_rate=args.cv_rate)
+    traj = record_episode(args.policy, config, args.seed)
+    save_episode(traj, out / "episode.npz")
+    name = Path(args.policy).stem if args.policy.endswith(".zip") else args.policy
+    title = f"{name}: T_EMV {float(traj['metric_t_emv']):.1f} s (seed {args.seed})"
+    made = [figures.time_space(traj, out / "time_space.png", title)]
+    if (traj["strategy"] >= 0).any():
+        made.append(figures.strategy_timeline(traj, out / "strategies.png"))
+    if args.policy.endswith(".zip"):
+        try:
+            # the first decision step (every step of the episode start is one)
+            alpha, labels = planner_attention(args.policy, traj["obs"][0])
+            made.append(figures.attention_map(alpha, labels, out / "attention.png"))
+        except ValueError as err:
+            print(f"skipping the attention map: {err}")
+    made.append(figures.birds_eye_gif(traj, out / "episode.gif"))
+    return made
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    out = Path(args.out)
+    try:
+        made = []
+        if args.kind in ("curves", "all"):
+            made += plot_curves(args.models, out)
+        if args.kind in ("sweeps", "all"):
+            made += plot_sweeps(args.reports, out)
+        if args.kind in ("episode", "all"):
+            made += plot_episode(args, out)
+    except (ConfigError, FileNotFoundError, ValueError) as err:
+        parser.error(str(err))
+    for path in made:
+        print(f"wrote {path}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,163 @@
+"""The figures. Each takes data already on disk (curves, reports, a recorded episode)."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt
+import numpy as np
+from matplotlib import animation, patches
+from scipy import stats
+
+from sb3_corridor.envs.actions import STRATEGIES
+
+EMV, CV, HV = "tab:red", "tab:green", "tab:gray"
+
+
+def _save(fig, path: str | Path) -> Path:
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+    return path
+
+
+def learning_curves(
+    curves: dict[str, list[dict[str, list[float]]]], path: str | Path, floor: float | None = None
+) -> Path:
+    """Evaluation T_EMV vs training episodes: mean across runs (seeds) and a 95 % t-band."""
+    fig, ax = plt.subplots(figsize=(7, 4))
+    for label, runs in sorted(curves.items()):
+        n = min(len(r["t_emv"]) for r in runs)
+        if n == 0:
+            continue
+        x = np.mean([r["episodes"][:n] for r in runs], axis=0)
+        y = np.array([r["t_emv"][:n] for r in runs])
+        mean = y.mean(0)
+        (line,) = ax.plot(
+            x, mean, marker="o", label=f"{label} ({len(runs)} run{'s' * (len(runs) > 1)})"
+        )
+        if len(runs) > 1:
+            half = stats.t.ppf(0.975, len(runs) - 1) * y.std(0, ddof=1) / np.sqrt(len(runs))
+            ax.fill_between(x, mean - half, mean + half, color=line.get_color(), alpha=0.2)
+    if floor is not None:
+        ax.axhline(floor, color="k", ls=":", label="physical floor")
+    ax.set(xlabel="training episodes", ylabel="evaluation T_EMV [s]", title="Learning curves")
+    ax.legend(fontsize=8)
+    return _save(fig, path)
+
+
+def time_space(traj: dict[str, np.ndarray], path: str | Path, title: str = "") -> Path:
+    """x vs t, one panel per lane; EMV red, CVs green, HVs grey."""
+    lanes = int(traj["lanes"])
+    fig, axes = plt.subplots(lanes, 1, figsize=(8, 2.6 * lanes), sharex=True, squeeze=False)
+    t, x, lane, present = traj["t"], traj["x"], traj["lane"], traj["present"]
+    order = [*range(1, x.shape[1]), 0]  # EMV drawn last, on top
+    for k in range(lanes):
+        ax = axes[lanes - 1 - k, 0]  # leftmost lane on top
+        for j in order:
+            on = present[:, j] & (lane[:, j] == k)
+            if not on.any():
+                continue
+            xs = np.where(on, x[:, j], np.nan)
+            color = EMV if j == 0 else (CV if traj["is_cv"][j] else HV)
+            ax.plot(t, xs, color=color, lw=2.5 if j == 0 else 1.0)
+        ax.set_ylim(0, float(traj["road_length"]))
+        ax.set_ylabel(f"lane {k}\nx [m]")
+    axes[-1, 0].set_xlabel("t [s]")
+    handles = [patches.Patch(color=c, label=n) for c, n in ((EMV, "EMV"), (CV, "CV"), (HV, "HV"))]
+    axes[0, 0].legend(handles=handles, loc="upper left", fontsize=8)
+    axes[0, 0].set_title(title or "Time-space diagram")
+    return _save(fig, path)
+
+
+def strategy_timeline(traj: dict[str, np.ndarray], path: str | Path, title: str = "") -> Path:
+    """The strategy each CV holds over time (hierarchical policies); blank when inactive."""
+    strategy = traj["strategy"].astype(float)
+    k = len(traj["cv_rows"])
+    if k == 0 or (strategy[:, :k] < 0).all():
+        raise ValueError("strategy timeline: the episode has no hierarchical plan to show")
+    rows = traj["cv_rows"]
+    shown = np.where(traj["present"][:, rows], strategy[:, :k], np.nan).T
+    fig, ax = plt.subplots(figsize=(8, 0.35 * k + 1.5))
+    cmap = plt.get_cmap("viridis", len(STRATEGIES))
+    im = ax.imshow(
+        shown, aspect="auto", cmap=cmap, vmin=-0.5, vmax=len(STRATEGIES) - 0.5,
+        extent=(traj["t"][0], traj["t"][-1], k - 0.5, -0.5), interpolation="nearest",
+    )  # fmt: skip
+    bar = fig.colorbar(im, ax=ax, ticks=range(len(STRATEGIES)))
+    bar.ax.set_yticklabels(STRATEGIES)
+    ax.set(xlabel="t [s]", ylabel="CV slot", title=title or "Strategy timeline per CV")
+    return _save(fig, path)
+
+
+def attention_map(alpha: np.ndarray, labels: list[str], path: str | Path, title: str = "") -> Path:
+    """Heat map of attention weights alpha[i, j] (row i attends to column j)."""
+    n = len(labels)
+    fig, ax = plt.subplots(figsize=(0.32 * n + 2.5, 0.32 * n + 2))
+    im = ax.imshow(alpha[:n, :n], cmap="magma", vmin=0.0)
+    ax.set_xticks(range(n), labels, rotation=90, fontsize=7)
+    ax.set_yticks(range(n), labels, fontsize=7)
+    fig.colorbar(im, ax=ax, label="attention (mean over heads)")
+    ax.set(xlabel="neighbour j", ylabel="vehicle i", title=title or "Planner attention")
+    return _save(fig, path)
+
+
+def sweep(table: dict[str, Any], path: str | Path, xlabel: str) -> Path:
+    """T_EMV per column of a report (penetration / scalability) with 95 % CIs, floor and
+    bluelight as dashed references."""
+    cols = table["columns"]
+    xs = np.arange(len(cols))
+    fig, ax = plt.subplots(figsize=(7, 4))
+    for key, row in table["rows"].items():
+        means = [row[c["key"]]["t_emv"]["mean"] for c in cols]
+        if key in ("empty", "bluelight"):
+            style = {"color": "k" if key == "empty" else "tab:blue", "ls": "--"}
+            ax.plot(
+                xs,
+                means,
+                label={"empty": "physical floor", "bluelight": "SUMO bluelight"}[key],
+                **style,
+            )
+            continue
+        ci = [row[c["key"]]["t_emv"]["ci95"] or [m, m] for c, m in zip(cols, means, strict=True)]
+        err = np.abs(np.array(ci).T - np.array(means))
+        ax.errorbar(xs, means, yerr=err, marker="o", capsize=3, label=key)
+    ax.set_xticks(xs, [c["label"] for c in cols])
+    ax.set(xlabel=xlabel, ylabel="T_EMV [s]", title=table["title"])
+    ax.legend(fontsize=8)
+    return _save(fig, path)
+
+
+def birds_eye_gif(traj: dict[str, np.ndarray], path: str | Path, every: int = 2) -> Path:
+    """Animated top view of the episode (GIF): EMV red, CVs green, HVs grey."""
+    length, lanes = float(traj["road_length"]), int(traj["lanes"])
+    width = float(traj["lane_width"])
+    fig, ax = plt.subplots(figsize=(10, 0.6 * lanes + 1))
+    ax.set(xlim=(-10, length + 10), ylim=(0, lanes * width), yticks=[], xlabel="x [m]")
+    for k in range(1, lanes):
+        ax.axhline(k * width, color="k", lw=0.5, ls="--")
+    n = traj["x"].shape[1]
+    colors = [EMV if j == 0 else (CV if traj["is_cv"][j] else HV) for j in range(n)]
+    boxes = [ax.add_patch(patches.Rectangle((0, 0), 5.0, 1.8, color=c)) for c in colors]
+    clock = ax.text(0.01, 0.9, "", transform=ax.transAxes)
+    frames = range(0, len(traj["t"]), every)
+
+    def draw(i: int):
+        for j, box in enumerate(boxes):
+            box.set_visible(bool(traj["present"][i, j]))
+            box.set_xy((traj["x"][i, j] - 5.0, traj["y"][i, j] - 0.9))
+        clock.set_text(f"t = {traj['t'][i]:.1f} s")
+        return [*boxes, clock]
+
+    anim = animation.FuncAnimation(fig, draw, frames=frames, blit=True)
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    anim.save(path, writer=animation.PillowWriter(fps=10))
+    plt.close(fig)
+    return path

@@ -1,0 +1,66 @@
+"""Record one evaluation episode of a policy: every vehicle's trajectory and the plans."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from sb3_corridor.envs.config import EnvConfig
+from sb3_corridor.envs.corridor_env import CorridorParallelEnv
+from sb3_corridor.evaluation.runner import _PolicyRunner, check_policy
+
+
+def record_episode(policy: str, config: EnvConfig, seed: int) -> dict[str, np.ndarray]:
+    """Play ``policy`` (baseline name or model zip) on ``seed``; returns arrays over steps.
+
+    Keys: ``t`` (T,), ``x``, ``y``, ``speed``, ``lane``, ``present`` (T, N + 1; row 0 the
+    EMV), ``is_cv`` (N + 1,), ``cv_rows`` (K,), ``strategy`` / ``corridor`` (T, slots; -1
+    without a hierarchical policy), ``obs`` (T, slots, size) and the episode metrics under
+    ``metric_<name>``.
+    """
+    runner = _PolicyRunner(check_policy(policy))
+    env = CorridorParallelEnv(runner.env_config(config))
+    frames: dict[str, list[Any]] = {k: [] for k in ("t", "x", "y", "speed", "lane", "present")}
+    plans: dict[str, list[np.ndarray]] = {"strategy": [], "corridor": [], "obs": []}
+    try:
+        obs, _ = env.reset(seed=seed)
+        runner.reset()
+        slots = env.possible_agents
+        while env.agents:
+            plans["obs"].append(np.stack([obs[a] for a in slots]))
+            obs, _, _, _, infos = env.step(runner.actions(env, obs))
+            snap = env.simulation.snapshot
+            for key in ("x", "y", "speed", "lane", "present"):
+                frames[key].append(np.array(getattr(snap, key)))
+            frames["t"].append(snap.time)
+            for key in ("strategy", "corridor"):
+                plans[key].append(np.array([infos[a].get(key, -1) for a in slots]))
+        out = {k: np.asarray(v) for k, v in frames.items()}
+        out.update({k: np.asarray(v) for k, v in plans.items()})
+        out["is_cv"] = np.array(env.simulation.snapshot.is_cv)
+        out["cv_rows"] = np.array(env.simulation.cv_rows)
+        for key, value in (env.last_episode_metrics or {}).items():
+            if isinstance(value, (int, float, bool)) and value is not None:
+                out[f"metric_{key}"] = np.asarray(value)
+        out["road_length"] = np.asarray(env.config.scenario.road_length)
+        out["lanes"] = np.asarray(env.config.scenario.lanes)
+        out["lane_width"] = np.asarray(env.config.scenario.lane_width)
+        return out
+    finally:
+        env.close()
+
+
+def save_episode(trajectory: dict[str, np.ndarray], path: str | Path) -> Path:
+    """Write a recorded episode as ``.npz``."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    np.savez_compressed(path, **trajectory)
+    return path
+
+
+def load_episode(path: str | Path) -> dict[str, np.ndarray]:
+    """Read an episode written by :func:`save_episode`."""
+    with np.load(path) as data:
+        return {k: data[k] for k in data.files}

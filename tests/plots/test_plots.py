@@ -1,0 +1,65 @@
+"""Plots from a recorded episode, run folders and reports; bad arguments."""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+
+def _plot(*args):
+    return subprocess.run(
+        [sys.executable, "-m", "sb3_corridor.plot", *args],
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
+
+
+def test_episode_figures_from_a_baseline(tmp_path):
+    res = _plot("episode", "--policy", "heuristic", "--vehicles", "6", "--cv-rate", "0.5",
+                "--out", str(tmp_path))  # fmt: skip
+    assert res.returncode == 0, res.stderr[-800:]
+    for name in ("time_space.png", "episode.gif", "episode.npz"):
+        assert (tmp_path / name).stat().st_size > 1000, name
+    assert not (tmp_path / "strategies.png").exists()  # no plan without a hierarchical policy
+    from sb3_corridor.plots.recording import load_episode
+
+    traj = load_episode(tmp_path / "episode.npz")
+    assert traj["x"].shape == traj["present"].shape and traj["x"].shape[1] == 7
+    # the EMV (row 0) moves forward and the clock is the simulation's
+    assert np.all(np.diff(traj["x"][traj["present"][:, 0], 0]) >= 0)
+    assert float(traj["metric_t_emv"]) >= 200 / 12 - 1e-9
+
+
+@pytest.mark.parametrize(
+    ("args", "needle"),
+    [
+        (["episode"], "--policy"),
+        (["episode", "--policy", "nope"], "unknown 'nope'"),
+        (["curves", "--models", "/nonexistent"], "is not a folder"),
+        (["sweeps", "--reports", "/tmp"], "no penetration.json"),
+    ],
+)
+def test_bad_arguments(args, needle, tmp_path):
+    res = _plot(*args, "--out", str(tmp_path))
+    assert res.returncode == 2 and needle in res.stderr and "Traceback" not in res.stderr
+
+
+def test_strategy_timeline_and_attention_figures(tmp_path):
+    from sb3_corridor.plots.figures import attention_map, strategy_timeline
+
+    t = np.arange(1, 11) * 0.5
+    traj = {
+        "t": t,
+        "strategy": np.tile([0, 1, 3], (10, 1)),
+        "cv_rows": np.array([1, 2, 3]),
+        "present": np.ones((10, 4), bool),
+    }
+    assert strategy_timeline(traj, tmp_path / "s.png").stat().st_size > 1000
+    with pytest.raises(ValueError, match="no hierarchical plan"):
+        strategy_timeline({**traj, "strategy": -np.ones((10, 3))}, tmp_path / "x.png")
+    alpha = np.random.default_rng(0).random((3, 3))
+    assert attention_map(alpha, ["EMV", "CV 1", "HV 2"], tmp_path / "a.png").stat().st_size > 1000
