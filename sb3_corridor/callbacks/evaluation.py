@@ -13,6 +13,7 @@ from __future__ import annotations
 import json
 import os
 import shutil
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
@@ -31,6 +32,8 @@ class PeriodicEvaluation(BaseCallback):
     :param log_dir: run folder (``best_model.zip``, ``evaluations.json``)
     :param n_jobs: evaluation worker processes
     :param best_score: best score so far (resume)
+    :param on_result: called with each evaluation's entry (timesteps, T_EMV, ..., score);
+        returning ``False`` stops training (e.g. an Optuna pruner)
     """
 
     def __init__(
@@ -42,8 +45,10 @@ class PeriodicEvaluation(BaseCallback):
         n_jobs: int = 1,
         best_score: float = float("inf"),
         verbose: int = 0,
+        on_result: Callable[[dict[str, Any]], bool] | None = None,
     ) -> None:
         super().__init__(verbose)
+        self.on_result = on_result
         self.config = config
         self.seeds = seeds
         self.eval_freq = eval_freq
@@ -59,6 +64,8 @@ class PeriodicEvaluation(BaseCallback):
         if self.num_timesteps >= self._next:
             self._next += self.eval_freq
             self.evaluate()
+            if self.on_result is not None:
+                return bool(self.on_result(self.last_entry))
         return True
 
     def evaluate(self) -> dict[str, Any]:
@@ -85,6 +92,7 @@ class PeriodicEvaluation(BaseCallback):
         history = self.log_dir / "evaluations.json"
         data = json.loads(history.read_text()) if history.exists() else []
         data.append(entry)
+        self.last_entry = entry
         tmp = history.with_suffix(".tmp")
         tmp.write_text(json.dumps(data, indent=1))
         os.replace(tmp, history)

@@ -2,8 +2,8 @@
 
 A file with ``shared_with: <other>`` takes its run settings (``RUN_KEYS``: budget,
 simulations, curriculum, evaluation, env options, checkpoints) from ``<other>.yml``'s
-block of the same name, then applies its own blocks on top: baselines train under the
-same conditions as the method without copying them.
+block of the same name (its ``default`` if it has none), then applies its own blocks on
+top: baselines train under the same conditions as the method without copying them.
 """
 
 from __future__ import annotations
@@ -42,9 +42,19 @@ def load_hyperparams(
     shared = blocks.get("shared_with")
     if shared:
         base_path = path.with_name(f"{shared}.yml")
-        base = _block(_read(base_path), preset, base_path)
+        base_blocks = _read(base_path)
+        # a preset only this file has (e.g. 'tuned') runs on the base file's default
+        base = _block(base_blocks, preset if preset in base_blocks else None, base_path)
         params = _merge({k: v for k, v in base.items() if k in RUN_KEYS}, params)
     return params
+
+
+def preset_block(algo: str, preset: str | None, conf_file: str | None = None) -> dict[str, Any]:
+    """The raw ``preset`` block of the algorithm's file (``{}`` for none)."""
+    if not preset:
+        return {}
+    path = Path(conf_file) if conf_file else HYPERPARAMS_DIR / f"{algo}.yml"
+    return copy.deepcopy(_read(path).get(preset) or {})
 
 
 def _read(path: Path) -> dict[str, Any]:

@@ -112,8 +112,11 @@ class TrainingRun:
             vec, filename=str(self.run_dir / name), info_keywords=("t_emv", "collided")
         )
 
-    def train(self, progress_bar: bool = True) -> Any:
-        """Train to the budget (continuing a resumed run); returns the model."""
+    def train(self, progress_bar: bool = True, on_evaluation=None) -> Any:
+        """Train to the budget (continuing a resumed run); returns the model.
+
+        :param on_evaluation: ``PeriodicEvaluation``'s ``on_result`` (``False`` stops)
+        """
         from sb3_corridor.training.cli import save_config
 
         self.run_dir.mkdir(parents=True, exist_ok=True)
@@ -172,7 +175,9 @@ class TrainingRun:
             n_jobs=1,
             best_score=state.get("best_score", float("inf")),
             verbose=self.verbose,
+            on_result=on_evaluation,
         )
+        self.evaluation = evaluation
         callbacks.append(evaluation)
 
         def extra_state() -> dict[str, Any]:

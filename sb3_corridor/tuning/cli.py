@@ -1,0 +1,122 @@
+"""``python -m sb3_corridor.tune``: Optuna study over reward weights and hyperparameters.
+
+Examples::
+
+    python -m sb3_corridor.tune --algo mappo --preset quick --n-trials 20 --n-jobs 2 \\
+        -n 100000 --eval-freq 25000 --eval-episodes 10
+    python -m sb3_corridor.tune --algo mappo --preset quick --n-trials 20     # continue
+    python -m sb3_corridor.tune --algo mappo --preset quick --n-trials 0 \\
+        --export hyperparams/mappo.yml                                         # best -> yml
+    # many machines, one study: the same --study-name and an RDB URL on every machine
+    python -m sb3_corridor.tune --algo mappo --storage postgresql://user@host/optuna \\
+        --study-name corridor --n-trials 100 --n-jobs 2
+
+A study lives in ``<log-folder>/tune/<algo>/<study-name>/`` (``journal.log`` = the
+embedded storage, one folder per trial run). Rerunning the same command continues it:
+finished trials are kept and only the missing ones run. ``--export`` writes the best
+trial into the given YAML as a ``tuned`` block, used with ``--preset tuned``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+
+from sb3_corridor.sim.config import ConfigError
+
+ALGOS = ("mappo", "maac", "qmix", "trpo")
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(
+        prog="python -m sb3_corridor.tune",
+        description=__doc__,
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
+    p.add_argument("--algo", default="mappo", choices=ALGOS)
+    p.add_argument("--preset", help="hyperparameter block the trials start from")
+    p.add_argument(
+        "-conf", "--conf-file", help="hyperparameter YAML (default hyperparams/<algo>.yml)"
+    )
+    p.add_argument("--n-trials", type=int, default=20, help="finished trials wanted (default 20)")
+    p.add_argument("--n-jobs", type=int, default=1, help="worker processes (default 1)")
+    p.add_argument("-n", "--n-timesteps", type=float, default=1e5, help="budget per trial")
+    p.add_argument("--eval-freq", type=float, default=25_000, help="timesteps between evaluations")
+    p.add_argument("--eval-episodes", type=int, default=10, help="episodes per evaluation")
+    p.add_argument("--n-envs", type=int, help="simulations per trial (default: from yml)")
+    p.add_argument("--env-kwargs", nargs="+", default=[], metavar="KEY:VALUE")
+    p.add_argument("--study-name", help="default: <algo>_<preset>")
+    p.add_argument("--storage", help="RDB URL (postgresql://..., sqlite:///...) or journal file")
+    p.add_argument("--sampler", choices=("tpe", "random"), default="tpe")
+    p.add_argument("--pruner", choices=("median", "halving", "none"), default="median")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("-f", "--log-folder", default="logs")
+    p.add_argument("--export", metavar="YML", help="write the best trial as a 'tuned' block")
+    p.add_argument("--no-progress", action="store_true")
+    return p
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    try:
+        import optuna  # noqa: F401
+    except ImportError:
+        parser.error("tune needs optuna: pip install 'sb3_corridor[tune]'")
+    from sb3_corridor.envs.options import parse_env_kwargs
+    from sb3_corridor.training.hyperparams import load_hyperparams, preset_block
+    from sb3_corridor.tuning.export import best_block, export_block
+    from sb3_corridor.tuning.objective import TuneSettings
+    from sb3_corridor.tuning.study import finished, open_study, run_workers
+
+    for name in ("n_trials", "n_jobs", "n_timesteps", "eval_freq", "eval_episodes"):
+        value = getattr(args, name)
+        if value < (0 if name == "n_trials" else 1):
+            parser.error(f"--{name.replace('_', '-')} must be >= {0 if name == 'n_trials' else 1}")
+    name = args.study_name or f"{args.algo}_{args.preset or 'default'}"
+    study_dir = str(Path(args.log_folder) / "tune" / args.algo / name)
+    try:
+        load_hyperparams(args.algo, args.preset, args.conf_file)  # fail early on a bad preset
+        settings = TuneSettings(
+            algo=args.algo,
+            study_dir=study_dir,
+            n_timesteps=int(args.n_timesteps),
+            eval_freq=int(args.eval_freq),
+            eval_episodes=args.eval_episodes,
+            preset=args.preset,
+            conf_file=args.conf_file,
+            n_envs=args.n_envs,
+            env_kwargs=parse_env_kwargs(args.env_kwargs),
+            seed=args.seed,
+        )
+    except ConfigError as err:
+        parser.error(str(err))
+    study_args = (name, args.storage, study_dir, args.sampler, args.pruner, args.seed)
+    if args.n_trials:
+        study = run_workers(settings, study_args, args.n_trials, args.n_jobs, not args.no_progress)
+    else:
+        study = open_study(*study_args)
+    print(f"study {name!r}: {finished(study)} finished trials ({study_dir})")
+    try:
+        best = study.best_trial
+        print(f"best trial #{best.number}: score {best.value:.3f}")
+        for key, value in best.params.items():
+            print(f"  {key}: {value}")
+    except ValueError:
+        print("no completed trial yet")
+    if args.export:
+        try:
+            block = best_block(
+                args.algo, study, preset_block(args.algo, args.preset, args.conf_file)
+            )
+        except ValueError as err:
+            parser.error(str(err))
+        best = study.best_trial
+        comment = f"best trial #{best.number} of study {name!r} (score {best.value:.3f})"
+        print(f"wrote the 'tuned' block of {export_block(args.export, block, comment)}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,70 @@
+"""The tuning objective: a short training run, scored by its periodic evaluation.
+
+The score is the evaluation's (``callbacks.evaluation``): mean T_EMV on the fixed eval
+seeds plus ``time_limit`` x collision rate, so a trial never wins by colliding. Every
+evaluation is reported to the trial; the pruner may stop the run there.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import optuna
+
+from sb3_corridor.training.hyperparams import load_hyperparams, split_params
+from sb3_corridor.training.run import TrainingRun
+from sb3_corridor.tuning.samplers import SAMPLERS
+
+
+@dataclass(frozen=True)
+class TuneSettings:
+    """What every trial of a study shares (picklable: it travels to worker processes)."""
+
+    algo: str
+    study_dir: str
+    n_timesteps: int
+    eval_freq: int
+    eval_episodes: int
+    preset: str | None = None
+    conf_file: str | None = None
+    n_envs: int | None = None
+    env_kwargs: dict[str, Any] = field(default_factory=dict)
+    seed: int = 0
+
+
+def objective(trial: optuna.Trial, settings: TuneSettings) -> float:
+    """Train with the trial's hyperparameters; returns the best evaluation score."""
+    run, algo_kwargs = split_params(
+        load_hyperparams(settings.algo, settings.preset, settings.conf_file)
+    )
+    sampled_algo, sampled_env = SAMPLERS[settings.algo](trial)
+    algo_kwargs.update(sampled_algo)
+    run["env_kwargs"] = {**(run.get("env_kwargs") or {}), **settings.env_kwargs, **sampled_env}
+    run["n_timesteps"] = settings.n_timesteps
+    run["eval"] = {**(run.get("eval") or {}), "freq": settings.eval_freq,
+                   "episodes": settings.eval_episodes}  # fmt: skip
+    run["save_freq"] = settings.eval_freq
+    if settings.n_envs:
+        run["n_envs"] = settings.n_envs
+    training = TrainingRun(
+        settings.algo,
+        run,
+        algo_kwargs,
+        Path(settings.study_dir) / f"trial_{trial.number}",
+        seed=settings.seed + trial.number,
+        verbose=0,
+    )
+    pruned = False
+
+    def report(entry: dict[str, Any]) -> bool:
+        nonlocal pruned
+        trial.report(entry["score"], entry["timesteps"])
+        pruned = trial.should_prune()
+        return not pruned
+
+    training.train(progress_bar=False, on_evaluation=report)
+    if pruned:
+        raise optuna.TrialPruned()
+    return float(training.evaluation.best_score)

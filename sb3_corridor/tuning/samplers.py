@@ -1,0 +1,92 @@
+"""Hyperparameter samplers, rl-zoo3 style: a trial -> algorithm kwargs and env kwargs.
+
+rl-zoo3's ``sample_ppo_params`` draws the PPO arguments; its Optuna path never draws env
+arguments, so the five reward weights of the paper (Sec. III-D) are sampled here too, each
+log-uniformly within a factor 5 of the paper's value. ``time_penalty`` is kept from the
+preset (it only shifts every step's reward).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from typing import Any
+
+import optuna
+
+from sb3_corridor.envs.reward import RewardWeights
+
+Sampled = tuple[dict[str, Any], dict[str, Any]]  # (algo kwargs, env kwargs)
+
+
+def sample_reward_weights(trial: optuna.Trial) -> list[float]:
+    """The 5 reward weights, log-uniform in [w / 5, 5 w] around the paper's."""
+    default = RewardWeights()
+    names = ("emv_progress", "corridor_clearance", "collision", "traffic_efficiency", "smoothness")
+    return [
+        trial.suggest_float(f"w_{n}", getattr(default, n) / 5, getattr(default, n) * 5, log=True)
+        for n in names
+    ]
+
+
+def _on_policy(trial: optuna.Trial) -> dict[str, Any]:
+    return {
+        "learning_rate": trial.suggest_float("learning_rate", 3e-5, 3e-3, log=True),
+        "gamma": trial.suggest_categorical("gamma", [0.98, 0.99, 0.995]),
+        "gae_lambda": trial.suggest_categorical("gae_lambda", [0.9, 0.95, 0.98, 1.0]),
+    }
+
+
+def sample_mappo_params(trial: optuna.Trial) -> Sampled:
+    """MAPPO: PPO's main arguments (zoo ranges, trimmed) + the critic learning rate."""
+    algo = _on_policy(trial)
+    algo.update(
+        critic_learning_rate=trial.suggest_float("critic_learning_rate", 1e-4, 3e-3, log=True),
+        n_epochs=trial.suggest_categorical("n_epochs", [3, 5, 10]),
+        clip_range=trial.suggest_categorical("clip_range", [0.1, 0.2, 0.3]),
+        ent_coef=trial.suggest_float("ent_coef", 1e-4, 5e-2, log=True),
+    )
+    return algo, {"reward_weights": sample_reward_weights(trial)}
+
+
+def sample_trpo_params(trial: optuna.Trial) -> Sampled:
+    """TRPO: the critic learning rate, GAE and the KL target."""
+    algo = _on_policy(trial)
+    algo["target_kl"] = trial.suggest_categorical("target_kl", [0.005, 0.01, 0.02, 0.05])
+    return algo, {"reward_weights": sample_reward_weights(trial)}
+
+
+def sample_maac_params(trial: optuna.Trial) -> Sampled:
+    """MAAC: learning rate, rollout length, entropy."""
+    algo = _on_policy(trial)
+    algo.update(
+        n_steps=trial.suggest_categorical("n_steps", [16, 32, 64]),
+        ent_coef=trial.suggest_float("ent_coef", 1e-4, 5e-2, log=True),
+    )
+    return algo, {"reward_weights": sample_reward_weights(trial)}
+
+
+def sample_qmix_params(trial: optuna.Trial) -> Sampled:
+    """QMIX: learning rate, batch, target update, exploration."""
+    algo = {
+        "learning_rate": trial.suggest_float("learning_rate", 1e-4, 3e-3, log=True),
+        "gamma": trial.suggest_categorical("gamma", [0.98, 0.99, 0.995]),
+        "batch_size": trial.suggest_categorical("batch_size", [16, 32, 64]),
+        "target_update_interval": trial.suggest_categorical(
+            "target_update_interval", [5_000, 20_000, 50_000]
+        ),
+        "exploration_fraction": trial.suggest_float("exploration_fraction", 0.1, 0.5),
+    }
+    return algo, {"reward_weights": sample_reward_weights(trial)}
+
+
+SAMPLERS: dict[str, Callable[[optuna.Trial], Sampled]] = {
+    "mappo": sample_mappo_params,
+    "trpo": sample_trpo_params,
+    "maac": sample_maac_params,
+    "qmix": sample_qmix_params,
+}
+
+
+def params_to_hyperparams(algo: str, params: dict[str, Any]) -> Sampled:
+    """Rebuild (algo kwargs, env kwargs) from a finished trial's ``params``."""
+    return SAMPLERS[algo](optuna.trial.FixedTrial(params))
