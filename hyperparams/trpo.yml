@@ -16,4 +16,8 @@ quick:
   n_steps: 64
   batch_size: 768
   n_critic_updates: 5
+  # the policy step (15 Hessian-vector products through the GAT) on every 4th row and
+  # 10 CG steps: without them the quick budget takes ~1 h on 2 cores instead of ~20 min
+  sub_sampling_factor: 4
+  cg_max_steps: 10
 paper: {}

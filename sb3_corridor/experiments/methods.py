@@ -89,8 +89,9 @@ def method_of(config: dict[str, Any]) -> str | None:
 def discover(models_dir: str | Path) -> dict[str, list[Path]]:
     """``{method key: [best_model.zip of each run]}`` for every finished run under a folder.
 
-    A run counts when its folder has ``config.yml`` and ``best_model.zip``; runs of the
-    same method (different seeds) are listed in a stable order.
+    A run counts when it finished (its folder has ``config.yml``, ``best_model.zip`` and
+    ``final_model.zip``); runs of the same method (different seeds) are listed in a stable
+    order.
     """
     root = Path(models_dir)
     if not root.is_dir():
@@ -98,7 +99,7 @@ def discover(models_dir: str | Path) -> dict[str, list[Path]]:
     found: dict[str, list[Path]] = {}
     for cfg in sorted(root.rglob("config.yml")):
         model = cfg.parent / "best_model.zip"
-        if not model.exists():
+        if not (model.exists() and (cfg.parent / "final_model.zip").exists()):
             continue
         data = yaml.safe_load(cfg.read_text()) or {}
         key = method_of(data)

@@ -79,3 +79,11 @@ def test_save_load_predict_and_exploration(vec, tmp_path):
     loaded.exploration_rate = 1.0
     rows = np.repeat(obs[:1], 200, axis=0)
     assert len(np.unique(loaded.predict(rows)[0])) > 5  # per-agent random actions
+
+
+def test_buffer_size_counts_agent_steps_like_sb3(vec):
+    from stable_baselines3.common.buffers import ReplayBuffer
+
+    ours = _buffer(vec, size=1000)
+    sb3 = ReplayBuffer(1000, vec.observation_space, vec.action_space, n_envs=vec.num_envs)
+    assert ours.buffer_size == sb3.buffer_size == 1000 // vec.num_envs

@@ -102,6 +102,8 @@ def test_discover_and_training_logs(tmp_path):
         yaml.safe_dump({"algo": "mappo", "policy": "hier-gat", "env": {"n_agent_slots": 2}})
     )
     (run / "best_model.zip").write_bytes(b"")
+    assert discover(tmp_path) == {}  # still training: no final model yet
+    (run / "final_model.zip").write_bytes(b"")
     # 2 slots: each simulation episode = 2 monitor rows of 10 agent-steps
     rows = "\n".join(f"-1.0,10,{t}.0,20.0,False" for t in range(1, 13))
     (run / "monitor.csv").write_text(

@@ -52,7 +52,7 @@ def split_groups(obs: np.ndarray, group_size: int, layout) -> tuple[np.ndarray, 
 
 
 class QMixReplayBuffer(BaseBuffer):
-    """Circular buffer of joint transitions; ``buffer_size`` counts simulation steps.
+    """Circular buffer of joint transitions; ``buffer_size`` counts agent-steps, as SB3's.
 
     :param group_size: vector entries (agent slots) per simulation
     :param handle_timeout_termination: time-limit truncations are not terminal (bootstrap)
@@ -73,8 +73,10 @@ class QMixReplayBuffer(BaseBuffer):
             raise ValueError(f"n_envs={n_envs} is not a multiple of group_size={group_size}")
         self.group_size = group_size
         self.n_groups = n_envs // group_size
+        # like SB3's, ``buffer_size`` counts vector entries (agent-steps): positions hold
+        # one vector step = ``n_groups`` joint transitions
         super().__init__(
-            max(buffer_size // self.n_groups, 1), observation_space, action_space, device, n_envs
+            max(buffer_size // n_envs, 1), observation_space, action_space, device, n_envs
         )
         self.layout = layout_from_space(observation_space)
         self.handle_timeout_termination = handle_timeout_termination
