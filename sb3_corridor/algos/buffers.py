@@ -53,8 +53,7 @@ class GroupedRolloutBuffer(RolloutBuffer):
         if self.active_index is not None:
             rows = rows[self.observations[rows, self.active_index] > 0.5]
         total = rows.shape[0]
-        if batch_size is None:
-            batch_size = total
-        batch_size = max(g, batch_size // g * g)
+        # None: everything in one batch (sb3-contrib's TRPO relies on a single batch)
+        batch_size = total if batch_size is None else max(g, batch_size // g * g)
         for start in range(0, total, batch_size):
             yield self._get_samples(rows[start : start + batch_size])

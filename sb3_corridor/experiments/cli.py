@@ -159,7 +159,7 @@ def main(argv: list[str] | None = None) -> int:
                 table = run_table(TABLES[name], found, args, argv)
             md, _ = write(table, args.out)
             print(f"wrote {md}")
-    except ConfigError as err:
+    except (ConfigError, ValueError) as err:
         parser.error(str(err))
     return 0
 

@@ -3,12 +3,13 @@
 A cell is (policy, scenario, seed list). Its result (the evaluation runner's summary with
 per-episode data) is written to ``<out>/cells/<sha1>.json`` as soon as it finishes; the
 key covers the policy (a baseline name, or a model path with its size and mtime), the
-full env configuration and the seeds, so a retrained model or a changed scenario is
-evaluated again and nothing else is.
+source code the result depends on, the full env configuration and the seeds, so a
+retrained model, changed code or a changed scenario is evaluated again and nothing else.
 """
 
 from __future__ import annotations
 
+import functools
 import hashlib
 import json
 import os
@@ -22,11 +23,30 @@ from sb3_corridor.evaluation.stats import summarize
 METRICS = ("t_emv", "t_corridor", "emv_blocked_time", "traffic_efficiency")
 
 
+# the code a cell's result depends on: the simulation and env for every cell, plus the
+# networks and algorithms for trained models
+_ENV_CODE = ("sim", "envs", "baselines", "evaluation/runner.py")
+_MODEL_CODE = (*_ENV_CODE, "policies", "graph", "nn", "algos")
+
+
+@functools.cache
+def code_version(parts: tuple[str, ...]) -> str:
+    """Hash of the package sources under ``parts`` (a code change re-evaluates cells)."""
+    root = Path(__file__).resolve().parents[1]
+    digest = hashlib.sha1()
+    for part in parts:
+        path = root / part
+        for f in sorted(path.rglob("*.py")) if path.is_dir() else [path]:
+            digest.update(str(f.relative_to(root)).encode())
+            digest.update(f.read_bytes())
+    return digest.hexdigest()[:12]
+
+
 def _policy_id(policy: str) -> str:
     if not policy.endswith(".zip"):
-        return policy
+        return f"{policy}@{code_version(_ENV_CODE)}"
     st = os.stat(policy)
-    return f"{os.path.abspath(policy)}:{st.st_size}:{st.st_mtime_ns}"
+    return f"{os.path.abspath(policy)}:{st.st_size}:{st.st_mtime_ns}@{code_version(_MODEL_CODE)}"
 
 
 def cell_key(policy: str, config: EnvConfig, seeds: list[int]) -> str:

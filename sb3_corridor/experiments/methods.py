@@ -89,15 +89,17 @@ def method_of(config: dict[str, Any]) -> str | None:
 def discover(models_dir: str | Path) -> dict[str, list[Path]]:
     """``{method key: [best_model.zip of each run]}`` for every finished run under a folder.
 
-    A run counts when it finished (its folder has ``config.yml``, ``best_model.zip`` and
-    ``final_model.zip``); runs of the same method (different seeds) are listed in a stable
-    order.
+    Optuna trial runs (under a ``tune/`` folder) are skipped. A run counts when it
+    finished (its folder has ``config.yml``, ``best_model.zip`` and ``final_model.zip``);
+    runs of the same method (different seeds) are listed in a stable order.
     """
     root = Path(models_dir)
     if not root.is_dir():
         raise FileNotFoundError(f"models: {root} is not a folder")
     found: dict[str, list[Path]] = {}
     for cfg in sorted(root.rglob("config.yml")):
+        if "tune" in cfg.relative_to(root).parts[:-1]:
+            continue  # Optuna trials (python -m sb3_corridor.tune): sampled, not a method
         model = cfg.parent / "best_model.zip"
         if not (model.exists() and (cfg.parent / "final_model.zip").exists()):
             continue

@@ -104,8 +104,10 @@ def render(table: dict[str, Any]) -> str:
     if table.get("episodes"):
         lines.append(
             f"{table['episodes']} episodes per cell on a fixed seed list (root {table['seed']})"
-            ", the same for every row; trained methods pool their runs (seeds), n shown in "
-            "`runs`. Ours: mean ± std [95 % CI]; *paper*: the value the paper claims."
+            ", the same for every row; trained methods pool their runs (seeds): `runs` gives "
+            "their number and each run's mean T_EMV (the pooled CI treats all episodes as "
+            "independent, so it understates seed-to-seed spread). Ours: mean ± std [95 % CI]"
+            "; *paper*: the value the paper claims."
         )
         lines.append("")
     for column in table["columns"]:
@@ -125,7 +127,7 @@ def render(table: dict[str, Any]) -> str:
     for key, row in table["rows"].items():
         label = METHODS[key].label if key in METHODS else key
         first = row.get(table["columns"][0]["key"], row)
-        runs = "-" if key in METHODS and METHODS[key].baseline else str(first.get("runs", ""))
+        runs = "-" if key in METHODS and METHODS[key].baseline else _runs(first)
         cells = [label, runs]
         paper = claims.get(key, {})
         if multi:
@@ -158,6 +160,14 @@ def render(table: dict[str, Any]) -> str:
     if table.get("notes"):
         lines += ["", *table["notes"]]
     return "\n".join(lines) + "\n"
+
+
+def _runs(cell: dict[str, Any]) -> str:
+    """Run count, with each run's own mean T_EMV when seeds are pooled."""
+    n, means = cell.get("runs", ""), cell.get("run_means") or []
+    if len(means) > 1 and all(m is not None for m in means):
+        return f"{n} ({', '.join(f'{m:.1f}' for m in means)})"
+    return str(n)
 
 
 def _metric(row: dict[str, Any], column: str, metric: str) -> Any:

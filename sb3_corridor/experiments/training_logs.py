@@ -31,8 +31,14 @@ def _monitor_rows(run_dir: Path) -> list[tuple[float, int]]:
 
 def slots_per_env(run_dir: Path) -> int:
     """Agent slots per simulation of a run (from its ``config.yml``)."""
+    from sb3_corridor.envs.config import EnvConfig
+
     cfg = yaml.safe_load((run_dir / "config.yml").read_text()) or {}
-    return int((cfg.get("env") or {}).get("n_agent_slots") or 1)
+    env = dict(cfg.get("env") or {})
+    if env.get("n_agent_slots"):
+        return int(env["n_agent_slots"])
+    env["schedule_file"] = None  # the run's schedule file need not exist any more
+    return EnvConfig.from_kwargs(**env).agent_slots if env else 1
 
 
 def learning_curve(run_dir: str | Path) -> dict[str, list[float]]:

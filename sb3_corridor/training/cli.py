@@ -172,7 +172,10 @@ def main(argv: list[str] | None = None) -> int:
         )
     except (ConfigError, ValueError) as err:
         parser.error(str(err))
-    training.train(progress_bar=not args.no_progress)
+    try:
+        training.train(progress_bar=not args.no_progress)
+    except ConfigError as err:
+        parser.error(str(err))
     best = run_dir / "best_model.zip"
     print(
         f"\nrun folder: {run_dir}\nbest model: {best}\nevaluate it with:\n"

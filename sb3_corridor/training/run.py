@@ -145,15 +145,19 @@ class TrainingRun:
             if self.verbose:
                 print(f"resuming {ckpt} at {model.num_timesteps} timesteps")
         else:
-            model = cls(
-                self.run["policy"],
-                env,
-                seed=self.seed,
-                tensorboard_log=tb,
-                verbose=self.verbose,
-                device="cpu",
-                **self.algo_kwargs,
-            )
+            try:
+                model = cls(
+                    self.run["policy"],
+                    env,
+                    seed=self.seed,
+                    tensorboard_log=tb,
+                    verbose=self.verbose,
+                    device="cpu",
+                    **self.algo_kwargs,
+                )
+            except TypeError as err:  # an unknown or ill-typed hyperparameter
+                env.close()
+                raise ConfigError(f"hyperparams: {self.algo}: {err}") from None
         state = self.state or {}
         callbacks = []
         curriculum = None

@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-import re
+import os
 from pathlib import Path
 from typing import Any
 
@@ -26,17 +26,48 @@ def best_block(
     return {**base, **algo_kwargs, "env_kwargs": {**base.get("env_kwargs", {}), **env_kwargs}}
 
 
+def _without_block(text: str, name: str) -> str:
+    """``text`` minus the top-level ``name:`` block (its key line, indented or blank lines
+    and comments up to the next top-level key; comments right above that key stay) and
+    minus the ``# best trial ...`` line an earlier export put above it."""
+    lines = text.splitlines()
+    out: list[str] = []
+    k = 0
+    while k < len(lines):
+        line = lines[k]
+        if line.split(":", 1)[0].strip("'\"") == name and not line[:1].isspace():
+            if out and out[-1].startswith("# best trial"):
+                out.pop()
+            k += 1
+            block: list[str] = []
+            while k < len(lines) and (not lines[k].strip() or lines[k][:1] in (" ", "\t", "#")):
+                block.append(lines[k])
+                k += 1
+            if k < len(lines):  # keep the comments that introduce the next key
+                while block and block[-1].startswith("#"):
+                    out_tail = block.pop()
+                    lines.insert(k, out_tail)
+            continue
+        out.append(line)
+        k += 1
+    return "\n".join(out).rstrip()
+
+
 def export_block(
     path: str | Path, block: dict[str, Any], comment: str, name: str = "tuned"
 ) -> Path:
     """Add (or replace) the top-level ``name`` block of a zoo YAML file, keeping the rest
-    of the file (comments included) as it is; ``--preset tuned`` then applies it."""
+    of the file (comments included); ``--preset tuned`` then applies it. The new text is
+    checked (it must load and hold exactly ``block`` under ``name``) before it replaces
+    the file, through a temporary file and a rename."""
     path = Path(path)
     text = path.read_text() if path.exists() else "default: {}\n"
-    # drop an existing block: its key line, its comment lines and everything indented
-    text = re.sub(rf"(?ms)^(# [^\n]*\n)*{re.escape(name)}:.*?(?=^\S|\Z)", "", text).rstrip()
     dumped = yaml.safe_dump({name: block}, sort_keys=False, default_flow_style=None)
-    text += f"\n\n# {comment}\n{dumped}"
-    path.write_text(text)
-    yaml.safe_load(path.read_text())  # still valid YAML
+    new = f"{_without_block(text, name)}\n\n# {comment}\n{dumped}"
+    loaded = yaml.safe_load(new)
+    if not isinstance(loaded, dict) or loaded.get(name) != block or "default" not in loaded:
+        raise ValueError(f"export: could not write a valid {name!r} block into {path}")
+    tmp = path.with_name(f".{path.name}.tmp")
+    tmp.write_text(new)
+    os.replace(tmp, path)
     return path

@@ -8,8 +8,9 @@ grace period and retried once.
 
 libsumo allows one simulation per process, so parallel trials are worker *processes*
 (``spawn``), never Optuna's ``n_jobs`` threads. The remaining trials are split between
-the workers up front, so the study ends with exactly the requested number of finished
-trials.
+the workers up front, so the study ends with the requested number of finished trials
+(unless trials fail: they are caught, reported and count towards no total); workers on
+other machines sharing an RDB study stop once the study as a whole has enough.
 """
 
 from __future__ import annotations
@@ -76,11 +77,20 @@ def finished(study: optuna.Study) -> int:
     return len(study.get_trials(deepcopy=False, states=FINISHED))
 
 
-def _worker(settings: TuneSettings, study_args: tuple, index: int, n_trials: int) -> None:
+def _worker(
+    settings: TuneSettings, study_args: tuple, index: int, n_trials: int, total: int
+) -> None:
     name, storage, study_dir, sampler, pruner, seed = study_args
     optuna.logging.set_verbosity(optuna.logging.WARNING)
     study = open_study(name, storage, study_dir, sampler, pruner, seed + 1000 * index)
-    study.optimize(lambda t: objective(t, settings), n_trials=n_trials, catch=(RuntimeError,))
+    # the share bounds this worker; the callback stops it once the study as a whole
+    # (other machines included) has enough finished trials
+    study.optimize(
+        lambda t: objective(t, settings),
+        n_trials=n_trials,
+        catch=(RuntimeError, ValueError),
+        callbacks=[optuna.study.MaxTrialsCallback(total, states=FINISHED)],
+    )
 
 
 def run_workers(
@@ -92,7 +102,7 @@ def run_workers(
     shares = [todo // n_workers + (i < todo % n_workers) for i in range(n_workers)]
     ctx = mp.get_context("spawn")
     procs = [
-        ctx.Process(target=_worker, args=(settings, study_args, i, share), daemon=False)
+        ctx.Process(target=_worker, args=(settings, study_args, i, share, n_trials))
         for i, share in enumerate(shares)
         if share
     ]
@@ -113,4 +123,7 @@ def run_workers(
     failed = [p.exitcode for p in procs if p.exitcode]
     if failed:
         raise RuntimeError(f"{len(failed)} tuning worker(s) exited with codes {failed}")
+    bad = study.get_trials(deepcopy=False, states=(TrialState.FAIL,))
+    if bad:
+        print(f"warning: {len(bad)} trial(s) failed: {[t.number for t in bad]}")
     return study

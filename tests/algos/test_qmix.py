@@ -46,8 +46,23 @@ def test_replay_stores_joint_transitions(vec):
     np.testing.assert_array_equal(s.actions[0].numpy(), acts)
     np.testing.assert_array_equal(s.active[0].numpy(), active.astype(np.float32))
     lay = buf.layout
-    np.testing.assert_allclose(s.state[0].numpy(), obs[np.argmax(active), lay.shared])
-    assert float(s.rewards[0]) == pytest.approx(float(rew[active][0]))
+    row = obs[np.argmax(active)]
+    np.testing.assert_allclose(s.state[0].numpy(), np.concatenate([row[lay.nodes], row[lay.mask]]))
+    # the team reward (negative with a time penalty) is read from an active slot, never
+    # from an inactive slot's 0
+    team = rew[nxt[:, 0] > 0.5][0]
+    assert float(s.rewards[0]) == pytest.approx(float(team))
+
+
+def test_negative_team_reward_is_kept(vec):
+    buf = _buffer(vec)
+    obs = vec.reset()
+    acts = np.zeros(vec.num_envs, dtype=int)
+    nxt, rew, done, infos = vec.step(acts)
+    active = nxt[:, 0] > 0.5
+    rew = np.where(active, -7.5, 0.0)  # what time_penalty makes of it
+    buf.add(obs, nxt, acts, rew, done, infos)
+    assert float(buf.sample(1).rewards[0]) == pytest.approx(-7.5)
 
 
 def test_inactive_agents_do_not_change_the_loss(vec):
@@ -76,6 +91,11 @@ def test_save_load_predict_and_exploration(vec, tmp_path):
     np.testing.assert_array_equal(
         model.predict(obs, deterministic=True)[0], loaded.predict(obs, deterministic=True)[0]
     )
+    # the replay buffer survives a save / load (training resume)
+    model.save_replay_buffer(tmp_path / "replay.pkl")
+    loaded.load_replay_buffer(tmp_path / "replay.pkl")
+    assert loaded.replay_buffer.pos == model.replay_buffer.pos > 0
+    np.testing.assert_array_equal(loaded.replay_buffer.acts, model.replay_buffer.acts)
     loaded.exploration_rate = 1.0
     rows = np.repeat(obs[:1], 200, axis=0)
     assert len(np.unique(loaded.predict(rows)[0])) > 5  # per-agent random actions

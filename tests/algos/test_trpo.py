@@ -64,6 +64,7 @@ def test_kl_is_exact(batch):
 def test_only_active_rows_reach_the_update_and_ppo_load(vec, tmp_path):
     model = TRPO("hier-gat", vec, n_steps=8, batch_size=40, seed=0)
     model.learn(2 * 8 * vec.num_envs)
+    assert len(list(model.rollout_buffer.get(None))) == 1  # TRPO's policy step: one batch
     seen = np.concatenate([s.observations[:, 0].numpy() for s in model.rollout_buffer.get(16)])
     assert seen.size and (seen > 0.5).all()
     assert (model.rollout_buffer.observations[:, 0] < 0.5).any()

@@ -113,6 +113,11 @@ def test_discover_and_training_logs(tmp_path):
              for s, t in ((40, 30.0), (80, 21.0), (120, 20.0))]  # fmt: skip
     (run / "evaluations.json").write_text(json.dumps(evals))
     assert discover(tmp_path) == {"gnn-mappo": [run / "best_model.zip"]}
+    trial = tmp_path / "tune" / "mappo" / "study" / "trial_0"  # Optuna trials are no row
+    trial.mkdir(parents=True)
+    for name in ("config.yml", "best_model.zip", "final_model.zip"):
+        (trial / name).write_bytes((run / name).read_bytes())
+    assert discover(tmp_path) == {"gnn-mappo": [run / "best_model.zip"]}
     curve = learning_curve(run)
     assert curve["episodes"] == [2.0, 4.0, 6.0]
     # 90 % of final performance: T <= 20 / 0.9 = 22.2 s, first reached at 4 episodes

@@ -31,6 +31,7 @@ def _train(*args, **kw):
         (["--algo", "mappo", "--policy", "maac"], "policy: mappo trains hier-gat"),
         (["-params", "n_timesteps:5"], "'n_timesteps' is a run setting"),
         (["-params", "gae_lambda"], "hyperparams: expected KEY:VALUE"),
+        (["-params", "gae_lamda:0", "--n-envs", "1"], "unexpected keyword argument 'gae_lamda'"),
         (["--algo", "dqn"], "algo: unknown 'dqn'"),
         (["--preset", "huge"], "preset: 'huge' is not a block"),
         (["-n", "-5"], "--n-timesteps must be > 0"),

@@ -134,3 +134,24 @@ def test_two_workers_share_a_postgresql_study(tmp_path, postgres):
     assert res.returncode == 0, res.stderr[-1500:]
     time.sleep(0.1)
     _check_study(optuna.load_study(study_name="pg_study", storage=postgres), 2)
+
+
+def test_export_replaces_a_tuned_block_and_keeps_the_rest(tmp_path):
+    import yaml
+
+    from sb3_corridor.tuning.export import export_block
+
+    yml = tmp_path / "algo.yml"
+    yml.write_text(
+        "# header\ndefault:\n  a: 1\ntuned:\n  b: 2\n# inside\n  c: 3\n\n"
+        "# the quick block\nquick:\n  n: 4\n"
+    )
+    for value in (5, 6):
+        export_block(yml, {"b": value, "env_kwargs": {"w": [1.0, 2.0]}}, f"best trial #{value}")
+    text = yml.read_text()
+    assert yaml.safe_load(text) == {
+        "default": {"a": 1},
+        "quick": {"n": 4},
+        "tuned": {"b": 6, "env_kwargs": {"w": [1.0, 2.0]}},
+    }
+    assert "# header" in text and "# the quick block" in text and "best trial #5" not in text

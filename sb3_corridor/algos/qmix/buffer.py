@@ -19,7 +19,7 @@ import torch as th
 from gymnasium import spaces
 from stable_baselines3.common.buffers import BaseBuffer
 
-from sb3_corridor.envs.observation import LOCAL_FEATURES
+from sb3_corridor.envs.observation import LOCAL_FEATURES, NODE_FEATURES
 from sb3_corridor.policies.corridor_policy import layout_from_space
 
 
@@ -37,18 +37,33 @@ class QMixSamples(NamedTuple):
     next_state: th.Tensor
 
 
-def split_groups(obs: np.ndarray, group_size: int, layout) -> tuple[np.ndarray, ...]:
-    """(local (G, K, 19), active (G, K), state (G, S)) of flat slot observations (G*K, size).
+def state_size(layout) -> int:
+    """Size of the mixer's global state: normalised node features ‖ vehicle mask."""
+    return layout.max_vehicles * (NODE_FEATURES + 1)
 
-    The global state is taken from a slot that is active (all active slots carry the same
-    one; inactive slots are all zeros); zeros when no slot is active.
+
+def split_groups(obs: np.ndarray, group_size: int, layout) -> tuple[np.ndarray, ...]:
+    """(local (G, K, 19), active (G, K), state (G, S), first active slot (G,), any active
+    (G,)) of flat slot observations (G*K, size).
+
+    The global state (normalised node features ‖ mask; the raw metre / m/s columns are
+    left out) is taken from a slot that is active (all active slots carry the same one;
+    inactive slots are all zeros); zeros when no slot is active.
     """
     grouped = obs.reshape(-1, group_size, obs.shape[-1])
     active = grouped[:, :, layout.active.start] > 0.5
     first = active.argmax(1)
-    shared = grouped[np.arange(grouped.shape[0]), first][:, layout.shared]
-    state = np.where(active.any(1)[:, None], shared, 0.0)
-    return grouped[:, :, layout.local], active.astype(np.float32), state.astype(np.float32)
+    row = grouped[np.arange(grouped.shape[0]), first]
+    shared = np.concatenate([row[:, layout.nodes], row[:, layout.mask]], axis=1)
+    anyone = active.any(1)
+    state = np.where(anyone[:, None], shared, 0.0)
+    return (
+        grouped[:, :, layout.local],
+        active.astype(np.float32),
+        state.astype(np.float32),
+        first,
+        anyone,
+    )
 
 
 class QMixReplayBuffer(BaseBuffer):
@@ -81,7 +96,7 @@ class QMixReplayBuffer(BaseBuffer):
         self.layout = layout_from_space(observation_space)
         self.handle_timeout_termination = handle_timeout_termination
         n, g, k = self.buffer_size, self.n_groups, group_size
-        s = self.layout.shared.stop - self.layout.shared.start
+        s = state_size(self.layout)
         self.local = np.zeros((n, g, k, LOCAL_FEATURES), np.float32)
         self.next_local = np.zeros_like(self.local)
         self.active = np.zeros((n, g, k), np.float32)
@@ -104,13 +119,16 @@ class QMixReplayBuffer(BaseBuffer):
     ) -> None:
         """Store one vector step (n_envs slot entries = n_groups joint transitions)."""
         k, p = self.group_size, self.pos
-        self.local[p], self.active[p], self.state[p] = split_groups(obs, k, self.layout)
-        self.next_local[p], self.next_active[p], self.next_state[p] = split_groups(
+        self.local[p], self.active[p], self.state[p], _, _ = split_groups(obs, k, self.layout)
+        # the team reward is paid to every slot active after the step (0 to the others):
+        # read it from one of them (0 when none is: nobody is paid)
+        self.next_local[p], self.next_active[p], self.next_state[p], first, anyone = split_groups(
             next_obs, k, self.layout
         )
         self.acts[p] = np.asarray(action).reshape(self.n_groups, k)
-        # the team reward is paid to every active slot (0 to inactive ones)
-        self.rewards[p] = np.asarray(reward, np.float32).reshape(self.n_groups, k).max(1)
+        grouped_reward = np.asarray(reward, np.float32).reshape(self.n_groups, k)
+        team = grouped_reward[np.arange(self.n_groups), first]
+        self.rewards[p] = np.where(anyone, team, 0.0)
         self.dones[p] = np.asarray(done, np.float32).reshape(self.n_groups, k).max(1)
         if self.handle_timeout_termination:
             trunc = np.array([bool(i.get("TimeLimit.truncated", False)) for i in infos])

@@ -88,7 +88,9 @@ class QMixPolicy(BasePolicy):
         self.mixing_hidden = mixing_hidden
         layout = layout_from_space(observation_space)
         self._local = ObservationLayout(1).local
-        state_dim = layout.shared.stop - layout.shared.start
+        from sb3_corridor.algos.qmix.buffer import state_size
+
+        state_dim = state_size(layout)
         n = int(action_space.n)
         self.q_net = _mlp((LOCAL_FEATURES, *self.agent_hidden, n))
         self.q_net_target = _mlp((LOCAL_FEATURES, *self.agent_hidden, n))

@@ -163,5 +163,18 @@ class QMIX(OffPolicyAlgorithm):
             )
         return action, state
 
+    def load_replay_buffer(self, path, truncate_last_traj: bool = True) -> None:
+        """Load a replay buffer saved by ``save_replay_buffer`` (resume).
+
+        SB3's version asserts an SB3 ``ReplayBuffer``; the joint buffer is a ``BaseBuffer``.
+        """
+        from stable_baselines3.common.save_util import load_from_pkl
+
+        buffer = load_from_pkl(path, self.verbose)
+        if not isinstance(buffer, QMixReplayBuffer):
+            raise TypeError(f"{path} holds a {type(buffer).__name__}, not a QMixReplayBuffer")
+        buffer.device = self.device
+        self.replay_buffer = buffer
+
     def _get_torch_save_params(self) -> tuple[list[str], list[str]]:
         return ["policy", "policy.optimizer"], []
