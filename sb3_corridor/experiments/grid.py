@@ -95,6 +95,15 @@ def pooled(results: list[dict[str, Any]]) -> dict[str, Any]:
     out["episodes"] = len(episodes)
     out["runs"] = len(results)
     out["run_means"] = [r["t_emv"]["mean"] for r in results]
+    out["per_run"] = [
+        {
+            "policy": r.get("policy"),
+            "t_emv": r["t_emv"],
+            "collision_rate": r.get("collision_rate"),
+            "traffic_efficiency": r.get("traffic_efficiency"),
+        }
+        for r in results
+    ]
     return out
 
 
