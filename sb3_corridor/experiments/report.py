@@ -85,6 +85,8 @@ def fmt(value: Any, metric: str) -> str:
         return f"{100 * value:.0f}"
     if metric == "params":
         return f"{int(value):,}"
+    if metric in ("sample_episodes", "train_episodes"):
+        return f"{value:.0f}"
     if isinstance(value, float):
         return f"{value:.3g}" if metric in ("train_h", "inference_ms") else f"{value:.2f}"
     return str(value)

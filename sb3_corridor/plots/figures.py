@@ -30,7 +30,8 @@ def _save(fig, path: str | Path) -> Path:
 def learning_curves(
     curves: dict[str, list[dict[str, list[float]]]], path: str | Path, floor: float | None = None
 ) -> Path:
-    """Evaluation T_EMV vs training episodes: mean across runs (seeds) and a 95 % t-band."""
+    """Evaluation T_EMV vs training episodes: mean across runs (seeds), each run thin, and
+    a 95 % t-band from 3 runs on."""
     fig, ax = plt.subplots(figsize=(7, 4))
     for label, runs in sorted(curves.items()):
         n = min(len(r["t_emv"]) for r in runs)
@@ -39,11 +40,12 @@ def learning_curves(
         x = np.mean([r["episodes"][:n] for r in runs], axis=0)
         y = np.array([r["t_emv"][:n] for r in runs])
         mean = y.mean(0)
-        (line,) = ax.plot(
-            x, mean, marker="o", label=f"{label} ({len(runs)} run{'s' * (len(runs) > 1)})"
-        )
-        if len(runs) > 1:
-            half = stats.t.ppf(0.975, len(runs) - 1) * y.std(0, ddof=1) / np.sqrt(len(runs))
+        k = len(runs)
+        (line,) = ax.plot(x, mean, marker="o", lw=2, label=f"{label} ({k} run{'s' * (k > 1)})")
+        for run_y in y if k > 1 else ():  # every seed, thin
+            ax.plot(x, run_y, color=line.get_color(), lw=0.8, alpha=0.5)
+        if k > 2:  # a t-interval from 2 runs (t = 12.7) says nothing; the seeds are shown
+            half = stats.t.ppf(0.975, k - 1) * y.std(0, ddof=1) / np.sqrt(k)
             ax.fill_between(x, mean - half, mean + half, color=line.get_color(), alpha=0.2)
     if floor is not None:
         ax.axhline(floor, color="k", ls=":", label="physical floor")
