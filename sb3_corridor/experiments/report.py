@@ -129,7 +129,7 @@ def render(table: dict[str, Any]) -> str:
     for key, row in table["rows"].items():
         label = METHODS[key].label if key in METHODS else key
         first = row.get(table["columns"][0]["key"], row)
-        runs = "-" if key in METHODS and METHODS[key].baseline else _runs(first)
+        runs = "-" if key in METHODS and METHODS[key].baseline else str(first.get("runs", ""))
         cells = [label, runs]
         paper = claims.get(key, {})
         if multi:
@@ -142,6 +142,15 @@ def render(table: dict[str, Any]) -> str:
             for c in table["columns"]:
                 cells += [fmt(_metric(row, c["key"], metric), metric), str(paper.get(c["key"], ""))]
         lines.append("| " + " | ".join(cells) + " |")
+    spread = []
+    for key, row in table["rows"].items():
+        per_col = [(c["label"], _runs(row.get(c["key"], row))) for c in table["columns"]]
+        if any("(" in r for _, r in per_col):
+            label = METHODS[key].label if key in METHODS else key
+            cols = "; ".join(f"{c or 'all'}: {r.split('(', 1)[1].rstrip(')')}" for c, r in per_col)
+            spread.append(f"- {label}, T_EMV mean of each run: {cols}")
+    if spread:
+        lines += ["", "Seed-to-seed spread (runs in the order of `models` in the JSON):", *spread]
     if not multi:
         lines += [
             "",
