@@ -45,6 +45,7 @@ from sb3_corridor.envs.observation import (
 )
 from sb3_corridor.graph.builder import DenseGraph, GraphConfig, build_graph, within_radius
 from sb3_corridor.nn import GraphEncoder
+from sb3_corridor.nn.mlp import mlp
 from sb3_corridor.nn.value_norm import ValueNormalizer
 from sb3_corridor.policies.dedup import unique_rows
 from sb3_corridor.policies.distributions import (
@@ -73,15 +74,6 @@ def layout_from_space(space: gymnasium.spaces.Space) -> ObservationLayout:
     layout = ObservationLayout(m)
     assert layout.size == size
     return layout
-
-
-def _mlp(sizes: tuple[int, ...], act: type[nn.Module] = nn.ReLU, last_act: bool = True):
-    layers: list[nn.Module] = []
-    for k in range(len(sizes) - 1):
-        layers.append(nn.Linear(sizes[k], sizes[k + 1]))
-        if last_act or k < len(sizes) - 2:
-            layers.append(act())
-    return nn.Sequential(*layers)
 
 
 def _masked_mean(h: torch.Tensor, mask: torch.Tensor) -> torch.Tensor:
@@ -193,11 +185,11 @@ class CorridorPolicy(ActorCriticPolicy):
             plan_out = self.planner_encoder.out_dim
             critic_in = 2 * self.critic_encoder.out_dim
         else:
-            self.planner_encoder = _mlp((LOCAL_FEATURES, *a["mlp_dims"]))
-            self.critic_encoder = _mlp((m * (NODE_FEATURES + 1), *a["mlp_dims"]))
+            self.planner_encoder = mlp((LOCAL_FEATURES, *a["mlp_dims"]))
+            self.critic_encoder = mlp((m * (NODE_FEATURES + 1), *a["mlp_dims"]))
             plan_out = a["mlp_dims"][-1]
             critic_in = a["mlp_dims"][-1]
-        self.value_head = _mlp((critic_in, *a["critic_mlp"], 1), last_act=False)
+        self.value_head = mlp((critic_in, *a["critic_mlp"], 1), last_act=False)
         if self.hierarchical:
             self.strategy_head = nn.Linear(plan_out, len(STRATEGIES))
             self.corridor_head = nn.Linear(plan_out, self.n_lanes)
@@ -206,12 +198,12 @@ class CorridorPolicy(ActorCriticPolicy):
                 self.controller_encoder = self._encoder(a["controller_dims"], a["controller_heads"])
                 ctrl_out = self.controller_encoder.out_dim
             else:
-                self.controller_encoder = _mlp((LOCAL_FEATURES, *a["controller_dims"]))
+                self.controller_encoder = mlp((LOCAL_FEATURES, *a["controller_dims"]))
                 ctrl_out = a["controller_dims"][-1]
             head_in = ctrl_out + a["plan_embedding"]
         else:
             head_in = plan_out
-        self.control_head = _mlp((head_in, *a["control_hidden"], 2), last_act=False)
+        self.control_head = mlp((head_in, *a["control_hidden"], 2), last_act=False)
         self.log_std = nn.Parameter(torch.full((2,), float(self.log_std_init)))
         self.register_buffer("control_scale", torch.tensor([4.0, 1.0]))
         self.value_norm = ValueNormalizer()  # identity until an algorithm updates it

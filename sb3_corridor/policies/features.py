@@ -2,14 +2,12 @@
 
 from __future__ import annotations
 
-import itertools
-
 import gymnasium
 import torch
 from stable_baselines3.common.torch_layers import BaseFeaturesExtractor
-from torch import nn
 
 from sb3_corridor.envs.observation import LOCAL_FEATURES, NODE_FEATURES, ObservationLayout
+from sb3_corridor.nn.mlp import mlp
 
 
 class LocalObservationExtractor(BaseFeaturesExtractor):
@@ -29,14 +27,6 @@ class LocalObservationExtractor(BaseFeaturesExtractor):
         return observations[:, self._slice]
 
 
-def _mlp_layers(sizes: tuple[int, ...]) -> nn.Sequential:
-    """Linear + ReLU for every consecutive pair of ``sizes``."""
-    layers: list[nn.Module] = []
-    for a, b in itertools.pairwise(sizes):
-        layers += [nn.Linear(a, b), nn.ReLU()]
-    return nn.Sequential(*layers)
-
-
 class LocalMLPExtractor(BaseFeaturesExtractor):
     """An MLP on the 19-d local observation (the MAAC actor's layers before its LSTM).
 
@@ -49,7 +39,7 @@ class LocalMLPExtractor(BaseFeaturesExtractor):
     ) -> None:
         super().__init__(observation_space, features_dim=hidden[-1])
         self._slice = ObservationLayout(1).local
-        self.net = _mlp_layers((LOCAL_FEATURES, *hidden))
+        self.net = mlp((LOCAL_FEATURES, *hidden))
 
     def forward(self, observations: torch.Tensor) -> torch.Tensor:
         return self.net(observations[:, self._slice])
@@ -73,7 +63,7 @@ class GlobalStateExtractor(BaseFeaturesExtractor):
         super().__init__(observation_space, features_dim=hidden[-1])
         self.layout = layout_from_space(observation_space)
         m = self.layout.max_vehicles
-        self.net = _mlp_layers((m * (NODE_FEATURES + 1), *hidden))
+        self.net = mlp((m * (NODE_FEATURES + 1), *hidden))
 
     def state(self, observations: torch.Tensor) -> torch.Tensor:
         """(B, M * 9) global state rows of a batch of observations."""

@@ -10,16 +10,8 @@ from stable_baselines3.common.policies import BasePolicy
 from torch import nn
 
 from sb3_corridor.envs.observation import LOCAL_FEATURES, ObservationLayout
+from sb3_corridor.nn.mlp import mlp
 from sb3_corridor.policies.corridor_policy import layout_from_space
-
-
-def _mlp(sizes: tuple[int, ...]) -> nn.Sequential:
-    layers: list[nn.Module] = []
-    for k in range(len(sizes) - 1):
-        layers.append(nn.Linear(sizes[k], sizes[k + 1]))
-        if k < len(sizes) - 2:
-            layers.append(nn.ReLU())
-    return nn.Sequential(*layers)
 
 
 class QMixer(nn.Module):
@@ -37,10 +29,10 @@ class QMixer(nn.Module):
     def __init__(self, state_dim: int, n_agents: int, hidden: int = 64) -> None:
         super().__init__()
         self.n_agents, self.hidden = n_agents, hidden
-        self.hyper_w1 = _mlp((state_dim, hidden, n_agents * hidden))
+        self.hyper_w1 = mlp((state_dim, hidden, n_agents * hidden), last_act=False)
         self.hyper_b1 = nn.Linear(state_dim, hidden)
-        self.hyper_w2 = _mlp((state_dim, hidden, hidden))
-        self.hyper_v = _mlp((state_dim, hidden, 1))
+        self.hyper_w2 = mlp((state_dim, hidden, hidden), last_act=False)
+        self.hyper_v = mlp((state_dim, hidden, 1), last_act=False)
 
     def forward(self, q: th.Tensor, state: th.Tensor) -> th.Tensor:
         """Q_tot (B,) of per-agent values ``q`` (B, K) and ``state`` (B, S)."""
@@ -92,8 +84,8 @@ class QMixPolicy(BasePolicy):
 
         state_dim = state_size(layout)
         n = int(action_space.n)
-        self.q_net = _mlp((LOCAL_FEATURES, *self.agent_hidden, n))
-        self.q_net_target = _mlp((LOCAL_FEATURES, *self.agent_hidden, n))
+        self.q_net = mlp((LOCAL_FEATURES, *self.agent_hidden, n), last_act=False)
+        self.q_net_target = mlp((LOCAL_FEATURES, *self.agent_hidden, n), last_act=False)
         self.mixer = QMixer(state_dim, n_agents, mixing_hidden)
         self.mixer_target = QMixer(state_dim, n_agents, mixing_hidden)
         self.q_net_target.load_state_dict(self.q_net.state_dict())
