@@ -24,7 +24,7 @@ from sb3_contrib import TRPO as ContribTRPO
 from stable_baselines3.common.policies import BasePolicy
 
 from sb3_corridor.algos.buffers import GroupedRolloutBuffer
-from sb3_corridor.algos.mappo.mappo import slots_per_env
+from sb3_corridor.envs.vec import slots_per_env
 from sb3_corridor.policies import POLICY_ALIASES
 
 

@@ -56,6 +56,15 @@ class CorridorVecEnv(SB3VecEnvWrapper):
         return observations, rewards, terminations | truncations, infos
 
 
+def slots_per_env(env: Any) -> int:
+    """Agent slots per env copy of a (possibly wrapped) ``CorridorVecEnv``; 1 if unknown."""
+    while env is not None:
+        if hasattr(env, "slots_per_env"):
+            return int(env.slots_per_env)
+        env = getattr(env, "venv", None)
+    return 1
+
+
 def make_vec_env(
     config: EnvConfig | None = None, n_envs: int = 1, n_cpus: int = 0, **kwargs: Any
 ) -> CorridorVecEnv:

@@ -33,16 +33,8 @@ from stable_baselines3.common.policies import BasePolicy
 from stable_baselines3.common.utils import explained_variance
 
 from sb3_corridor.algos.buffers import GroupedRolloutBuffer
+from sb3_corridor.envs.vec import slots_per_env
 from sb3_corridor.policies import POLICY_ALIASES, CorridorPolicy
-
-
-def slots_per_env(env: Any) -> int:
-    """Agent slots per env copy of a (possibly wrapped) ``CorridorVecEnv``; 1 if unknown."""
-    while env is not None:
-        if hasattr(env, "slots_per_env"):
-            return int(env.slots_per_env)
-        env = getattr(env, "venv", None)
-    return 1
 
 
 class MAPPO(PPO):

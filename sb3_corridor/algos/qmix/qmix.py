@@ -29,9 +29,9 @@ from stable_baselines3.common.off_policy_algorithm import OffPolicyAlgorithm
 from stable_baselines3.common.policies import BasePolicy
 from stable_baselines3.common.utils import LinearSchedule, polyak_update
 
-from sb3_corridor.algos.mappo.mappo import slots_per_env
 from sb3_corridor.algos.qmix.buffer import QMixReplayBuffer
 from sb3_corridor.algos.qmix.policy import QMixPolicy
+from sb3_corridor.envs.vec import slots_per_env
 
 
 class QMIX(OffPolicyAlgorithm):
