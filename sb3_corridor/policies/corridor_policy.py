@@ -62,6 +62,7 @@ VARIANTS: dict[str, dict[str, Any]] = {
     "mlp": {"encoder": "mlp", "hierarchical": True, "edge_features": False},
 }
 _HEADER = 5  # active, ego_index, decision, strategy, corridor
+ACTION_OUTPUT_GAIN = 0.01  # SB3 ActorCriticPolicy: orthogonal gain of the action net
 
 
 def layout_from_space(space: gymnasium.spaces.Space) -> ObservationLayout:
@@ -204,6 +205,7 @@ class CorridorPolicy(ActorCriticPolicy):
         else:
             head_in = plan_out
         self.control_head = mlp((head_in, *a["control_hidden"], 2), last_act=False)
+        self._init_action_outputs()
         self.log_std = nn.Parameter(torch.full((2,), float(self.log_std_init)))
         self.register_buffer("control_scale", torch.tensor([4.0, 1.0]))
         self.value_norm = ValueNormalizer()  # identity until an algorithm updates it
@@ -216,6 +218,25 @@ class CorridorPolicy(ActorCriticPolicy):
         self.optimizer = self.optimizer_class(groups, lr=lr_schedule(1), **self.optimizer_kwargs)
         for group in self.optimizer.param_groups:
             group["lr"] = lr_schedule(1) * group["lr_scale"]
+
+    def _init_action_outputs(self) -> None:
+        """Start every seed from the same neutral policy: near-zero control mean,
+        near-uniform strategy / corridor choice.
+
+        With PyTorch's default init the control mean ``4 tanh(.)`` of a fresh policy is a
+        seed-dependent bias of up to ~1 m/s^2 shared by all CVs (and one strategy wins
+        every argmax), so each seed starts from a different driving style and some never
+        leave it. SB3's ``ActorCriticPolicy`` (``ortho_init``) and the MAPPO reference
+        avoid this with an orthogonal init of gain 0.01 on the action outputs; we apply
+        that to our output layers only (``ortho_init`` itself would re-initialise the
+        graph encoders, which SB3's ``mlp_extractor`` convention does not cover).
+        """
+        outputs = [self.control_head[-1]]
+        if self.hierarchical:
+            outputs += [self.strategy_head, self.corridor_head]
+        for layer in outputs:
+            nn.init.orthogonal_(layer.weight, gain=ACTION_OUTPUT_GAIN)
+            nn.init.zeros_(layer.bias)
 
     def _get_constructor_parameters(self) -> dict[str, Any]:
         data = super()._get_constructor_parameters()

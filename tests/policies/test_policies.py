@@ -79,6 +79,24 @@ def test_predict_on_one_env_observation():
         env.close()
 
 
+@pytest.mark.parametrize("seed", [0, 1, 4])
+def test_every_seed_starts_from_the_same_neutral_policy(hier_obs, seed):
+    """A fresh policy's control mean is ~0 and its plan choice ~uniform, whatever the seed
+    (PyTorch's default init gave seed-dependent biases of ~1 m/s^2 and a dominant strategy)."""
+    obs, space_obs, space_act = hier_obs
+    torch.manual_seed(seed)
+    policy = _policy(space_obs, space_act)
+    with torch.no_grad():
+        t = torch.as_tensor(obs)
+        acts = policy._predict(t, deterministic=True)
+        dist, _ = policy._actor(t)
+    assert acts[:, 2].abs().max() < 0.1  # m/s^2 (the command range is +-4)
+    assert acts[:, 3].abs().max() < 0.05
+    for head in (dist.strategy, dist.corridor):
+        uniform = 1.0 / head.probs.shape[-1]
+        assert (head.probs - uniform).abs().max() < 0.02
+
+
 def test_wrong_action_mode_is_a_clear_error(hier_obs):
     _, space_obs, _ = hier_obs
     from sb3_corridor.envs.actions import make_action_space
