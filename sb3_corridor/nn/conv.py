@@ -137,8 +137,10 @@ class GraphAttentionLayer(nn.Module):
             # where torch.softmax's 3 ops beat these 8.
             mask4 = adj[:, None]
             if logits.numel() <= SMALL_SOFTMAX:
-                alpha = torch.softmax(logits.masked_fill(~mask4, float("-inf")), dim=-1)
-                alpha = alpha.nan_to_num(0.0)  # rows without neighbours
+                # a finite fill, zeroed afterwards: -inf gives NaN rows (no neighbours)
+                # whose second derivatives are NaN even behind nan_to_num (TRPO's
+                # Hessian-vector products); -1e9 gives them a uniform row instead
+                alpha = torch.softmax(logits.masked_fill(~mask4, -1e9), dim=-1) * mask4
             else:
                 row_max = logits.masked_fill(~mask4, float("-inf")).amax(dim=-1, keepdim=True)
                 row_max = row_max.clamp_min(-1e30).detach()  # any constant works; no gradient

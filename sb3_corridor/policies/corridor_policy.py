@@ -105,6 +105,9 @@ class CorridorPolicy(ActorCriticPolicy):
     :param deduplicate: run planner and critic once per distinct global graph
     :param critic_lr_scale: critic learning rate / actor learning rate (optimizer param
         group ``lr_scale``; MAPPO uses 1e-3 / 3e-4)
+    :param action_output_gain: orthogonal-init gain of the strategy, corridor and control
+        output layers (SB3's 0.01: every seed starts from a neutral policy); ``None`` keeps
+        PyTorch's default init
     """
 
     default_variant = "hier-gat"
@@ -128,6 +131,7 @@ class CorridorPolicy(ActorCriticPolicy):
         graph_config: GraphConfig | None = None,
         deduplicate: bool = True,
         critic_lr_scale: float = 1.0,
+        action_output_gain: float | None = ACTION_OUTPUT_GAIN,
         **kwargs: Any,
     ) -> None:
         variant = variant or self.default_variant
@@ -154,6 +158,9 @@ class CorridorPolicy(ActorCriticPolicy):
         if not critic_lr_scale > 0:
             raise ValueError(f"critic_lr_scale must be > 0, got {critic_lr_scale!r}")
         self.critic_lr_scale = float(critic_lr_scale)
+        if action_output_gain is not None and not action_output_gain > 0:
+            raise ValueError(f"action_output_gain must be > 0 or None, got {action_output_gain!r}")
+        self.action_output_gain = action_output_gain
         self.layout = layout_from_space(observation_space)
         width = 4 if self.hierarchical else 2
         if action_space.shape != (width,):
@@ -231,11 +238,13 @@ class CorridorPolicy(ActorCriticPolicy):
         that to our output layers only (``ortho_init`` itself would re-initialise the
         graph encoders, which SB3's ``mlp_extractor`` convention does not cover).
         """
+        if self.action_output_gain is None:
+            return  # PyTorch's default init (models trained before this option)
         outputs = [self.control_head[-1]]
         if self.hierarchical:
             outputs += [self.strategy_head, self.corridor_head]
         for layer in outputs:
-            nn.init.orthogonal_(layer.weight, gain=ACTION_OUTPUT_GAIN)
+            nn.init.orthogonal_(layer.weight, gain=self.action_output_gain)
             nn.init.zeros_(layer.bias)
 
     def _get_constructor_parameters(self) -> dict[str, Any]:
@@ -245,6 +254,7 @@ class CorridorPolicy(ActorCriticPolicy):
             graph_config=self.graph_config,
             deduplicate=self.deduplicate,
             critic_lr_scale=self.critic_lr_scale,
+            action_output_gain=self.action_output_gain,
             **self.arch,
         )
         return data

@@ -118,3 +118,23 @@ def test_large_and_small_batch_softmax_paths_agree():
             g.x[b : b + 1], g.union[b : b + 1], g.edge_attr[b : b + 1], g.mask[b : b + 1]
         )
         assert (one[0] - big[b]).abs().max() <= 1e-5
+
+
+@pytest.mark.parametrize("graphs", [2, 300])  # the small (torch.softmax) and large paths
+def test_second_derivatives_are_finite_with_padding_and_isolated_nodes(graphs):
+    """TRPO's Hessian-vector products differentiate the encoder twice; rows without
+    neighbours (padding, isolated nodes) must not turn them into NaN."""
+    from sb3_corridor.nn.conv import SMALL_SOFTMAX
+
+    g = _random_graphs(([5, 9] * 150)[:graphs])
+    assert (graphs * 4 * 12 * 12 > SMALL_SOFTMAX) == (graphs > 2)
+    enc = GraphEncoder(8, (16, 16), heads=4)
+    params = list(enc.parameters())
+    out = enc.forward_dense(g.x, g.union, g.edge_attr, g.mask)
+    loss = (out[g.mask] ** 2).mean()
+    grads = torch.autograd.grad(loss, params, create_graph=True)
+    flat = torch.cat([gr.flatten() for gr in grads])
+    v = torch.randn_like(flat)
+    hvp = torch.autograd.grad((flat * v).sum(), params, allow_unused=True)
+    assert all(h is not None and torch.isfinite(h).all() for h in hvp)
+    assert any(h.abs().sum() > 0 for h in hvp)
