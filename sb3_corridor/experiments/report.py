@@ -144,10 +144,10 @@ def render(table: dict[str, Any]) -> str:
         lines.append("| " + " | ".join(cells) + " |")
     spread = []
     for key, row in table["rows"].items():
-        per_col = [(c["label"], _runs(row.get(c["key"], row))) for c in table["columns"]]
-        if any("(" in r for _, r in per_col):
+        per_col = [(c["label"], _run_means(row.get(c["key"], row))) for c in table["columns"]]
+        if any(means for _, means in per_col):
             label = METHODS[key].label if key in METHODS else key
-            cols = "; ".join(f"{c or 'all'}: {r.split('(', 1)[1].rstrip(')')}" for c, r in per_col)
+            cols = "; ".join(f"{c or 'all'}: {means}" for c, means in per_col if means)
             spread.append(f"- {label}, T_EMV mean of each run: {cols}")
     if spread:
         lines += ["", "Seed-to-seed spread (runs in the order of `models` in the JSON):", *spread]
@@ -173,12 +173,12 @@ def render(table: dict[str, Any]) -> str:
     return "\n".join(lines) + "\n"
 
 
-def _runs(cell: dict[str, Any]) -> str:
-    """Run count, with each run's own mean T_EMV when seeds are pooled."""
-    n, means = cell.get("runs", ""), cell.get("run_means") or []
+def _run_means(cell: dict[str, Any]) -> str | None:
+    """Each pooled run's own mean T_EMV, formatted (``None`` unless several runs)."""
+    means = cell.get("run_means") or []
     if len(means) > 1 and all(m is not None for m in means):
-        return f"{n} ({', '.join(f'{m:.1f}' for m in means)})"
-    return str(n)
+        return ", ".join(f"{m:.1f}" for m in means)
+    return None
 
 
 def _metric(row: dict[str, Any], column: str, metric: str) -> Any:
