@@ -25,7 +25,7 @@ import numpy as np
 from sb3_corridor.envs.config import EnvConfig
 from sb3_corridor.evaluation.stats import episode_seeds
 from sb3_corridor.experiments.grid import CellCache, delay_removed, evaluate_cell, pooled
-from sb3_corridor.experiments.methods import METHODS, discover
+from sb3_corridor.experiments.methods import METHODS, base_key, discover, rows_of, run_budget
 from sb3_corridor.experiments.report import provenance, write
 from sb3_corridor.experiments.tables import BASELINE_ROWS, COMPUTE, EXPERIMENTS, TABLES, TableSpec
 from sb3_corridor.experiments.training_logs import run_facts
@@ -53,7 +53,7 @@ def run_table(
     """Evaluate every cell of ``spec`` (cached) and return the table result."""
     cache = CellCache(args.out)
     seeds = episode_seeds(args.seed + spec.seed_offset, args.episodes)
-    keys = [*BASELINE_ROWS, *(k for k in spec.rows if k in found)]
+    keys = [*BASELINE_ROWS, *(k for m in spec.rows for k in rows_of(m, found))]
     cells = [(c, k, p) for c in spec.columns for k in keys for p in _policies(k, found)]
     rows: dict[str, dict[str, Any]] = {k: {} for k in keys}
     for column in spec.columns:
@@ -92,12 +92,18 @@ def run_table(
         "metrics": list(spec.metrics),
         "rows": rows,
         "models": {k: [str(p) for p in v] for k, v in found.items()},
+        "budgets": _budgets(found),
         "meta": provenance(argv),
     }
 
 
+def _budgets(found: dict[str, list[Path]]) -> dict[str, float]:
+    """Training budget (agent-steps) of each trained row."""
+    return {k: run_budget(v[0]) for k, v in found.items()}
+
+
 def _policies(key: str, found: dict[str, list[Path]]) -> list[str]:
-    base = METHODS[key].baseline
+    base = METHODS[base_key(key)].baseline
     return [base] if base else [str(p) for p in found[key]]
 
 
@@ -124,6 +130,7 @@ def run_compute(found: dict[str, list[Path]], argv: list[str]) -> dict[str, Any]
         "columns": [{"key": "all", "label": "", "env": {}}],
         "metrics": ["inference_ms", "train_h", "train_episodes", "params"],
         "rows": rows,
+        "budgets": _budgets(found),
         "notes": [
             "Inference: median ms of `model.predict` for the 12 observations of one control "
             "step (18 vehicles, 12 CVs), 1 CPU thread. Training: wall time of the run folder's "

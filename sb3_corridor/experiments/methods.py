@@ -4,6 +4,10 @@ A *method* is a row of the paper's tables: a baseline (no training) or a family 
 that differ only in their seed. Runs are recognised by what ``python -m sb3_corridor.train``
 wrote into ``config.yml`` (algorithm, policy, curriculum, GAE lambda, reward weights), so
 a models folder can hold any mix of runs; several seeds of one method are pooled.
+
+Runs of one method trained with different budgets (``n_timesteps``) are never pooled: the
+largest budget keeps the method's key (and its paper claims), each smaller one is a row of
+its own, keyed ``<method>@<budget>`` (e.g. ``gnn-mappo@4e+05``).
 """
 
 from __future__ import annotations
@@ -86,17 +90,49 @@ def method_of(config: dict[str, Any]) -> str | None:
     return variations[0] if variations else "gnn-mappo"
 
 
+def base_key(key: str) -> str:
+    """The method of a row key (``gnn-mappo@4e+05`` -> ``gnn-mappo``)."""
+    return key.split("@", 1)[0]
+
+
+def row_label(key: str) -> str:
+    """A row's label: the method's, with the budget when the key names one."""
+    base = base_key(key)
+    label = METHODS[base].label if base in METHODS else base
+    if key != base:
+        label += f", {key.split('@', 1)[1]} steps"
+    return label
+
+
+def format_budget(n_timesteps: float) -> str:
+    """A budget as it appears in row keys and reports (``400000`` -> ``4e+05``)."""
+    return f"{float(n_timesteps):.2g}"
+
+
+def run_budget(model: str | Path) -> float:
+    """The training budget (agent-steps, ``n_timesteps``) of the run a model belongs to."""
+    cfg = yaml.safe_load((Path(model).parent / "config.yml").read_text()) or {}
+    return float(cfg.get("n_timesteps", 0.0))
+
+
+def rows_of(method: str, found: dict[str, list[Path]]) -> list[str]:
+    """The row keys of ``found`` that belong to ``method``, largest budget first."""
+    keys = [k for k in found if base_key(k) == method]
+    return sorted(keys, key=lambda k: -run_budget(found[k][0]))
+
+
 def discover(models_dir: str | Path) -> dict[str, list[Path]]:
-    """``{method key: [best_model.zip of each run]}`` for every finished run under a folder.
+    """``{row key: [best_model.zip of each run]}`` for every finished run under a folder.
 
     Optuna trial runs (under a ``tune/`` folder) are skipped. A run counts when it
     finished (its folder has ``config.yml``, ``best_model.zip`` and ``final_model.zip``);
-    runs of the same method (different seeds) are listed in a stable order.
+    runs of the same method and budget (different seeds) are listed in a stable order.
+    A method with runs of several budgets gives one row per budget (module docstring).
     """
     root = Path(models_dir)
     if not root.is_dir():
         raise FileNotFoundError(f"models: {root} is not a folder")
-    found: dict[str, list[Path]] = {}
+    by_method: dict[str, dict[float, list[Path]]] = {}
     for cfg in sorted(root.rglob("config.yml")):
         if "tune" in cfg.relative_to(root).parts[:-1]:
             continue  # Optuna trials (python -m sb3_corridor.tune): sampled, not a method
@@ -110,5 +146,10 @@ def discover(models_dir: str | Path) -> dict[str, list[Path]]:
                 f"{cfg.parent}: combines several ablations; not a table row", stacklevel=2
             )
             continue
-        found.setdefault(key, []).append(model)
+        budget = float(data.get("n_timesteps", 0.0))
+        by_method.setdefault(key, {}).setdefault(budget, []).append(model)
+    found: dict[str, list[Path]] = {}
+    for key, budgets in by_method.items():
+        for i, budget in enumerate(sorted(budgets, reverse=True)):
+            found[key if i == 0 else f"{key}@{format_budget(budget)}"] = budgets[budget]
     return found

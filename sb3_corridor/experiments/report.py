@@ -17,7 +17,7 @@ from typing import Any
 
 import yaml
 
-from sb3_corridor.experiments.methods import METHODS
+from sb3_corridor.experiments.methods import METHODS, format_budget, row_label
 
 METRIC_LABELS = {
     "t_emv": "T_EMV [s]",
@@ -107,7 +107,9 @@ def render(table: dict[str, Any]) -> str:
         lines.append(
             f"{table['episodes']} episodes per cell on a fixed seed list (root {table['seed']})"
             ", the same for every row; trained methods pool their runs (seeds): `runs` gives "
-            "their number and each run's mean T_EMV (the pooled CI treats all episodes as "
+            "their number"
+            + (" x the training budget of each (agent-steps)" if table.get("budgets") else "")
+            + " and each run's mean T_EMV (the pooled CI treats all episodes as "
             "independent, so it understates seed-to-seed spread). Ours: mean ± std [95 % CI]"
             "; *paper*: the value the paper claims."
         )
@@ -127,11 +129,13 @@ def render(table: dict[str, Any]) -> str:
             header += [c["label"], "*paper*"]
     lines += ["| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
     for key, row in table["rows"].items():
-        label = METHODS[key].label if key in METHODS else key
+        label = row_label(key)
         first = row.get(table["columns"][0]["key"], row)
         runs = "-" if key in METHODS and METHODS[key].baseline else str(first.get("runs", ""))
+        if key in table.get("budgets", {}):
+            runs += f" x {format_budget(table['budgets'][key])}"
         cells = [label, runs]
-        paper = claims.get(key, {})
+        paper = claims.get(key, {})  # a smaller budget's row (key@budget): no claim
         if multi:
             col = table["columns"][0]["key"]
             for m in table["metrics"]:
@@ -146,7 +150,7 @@ def render(table: dict[str, Any]) -> str:
     for key, row in table["rows"].items():
         per_col = [(c["label"], _run_means(row.get(c["key"], row))) for c in table["columns"]]
         if any(means for _, means in per_col):
-            label = METHODS[key].label if key in METHODS else key
+            label = row_label(key)
             cols = "; ".join(f"{c or 'all'}: {means}" for c, means in per_col if means)
             spread.append(f"- {label}, T_EMV mean of each run: {cols}")
     if spread:
@@ -162,7 +166,7 @@ def render(table: dict[str, Any]) -> str:
         for key, row in table["rows"].items():
             if key in ("empty", "nocontrol"):
                 continue
-            label = METHODS[key].label if key in METHODS else key
+            label = row_label(key)
             vals = [
                 fmt(_metric(row, c["key"], "delay_removed"), "delay_removed")
                 for c in table["columns"]

@@ -92,7 +92,7 @@ TABLES: dict[str, TableSpec] = {
                 Column(f"cv{round(100 * r)}", f"{round(100 * r)} % CV", {**MEDIUM, "cv_rate": r})
                 for r in (0.0, 0.33, 0.67, 1.0)
             ),
-            MAIN_ROWS,
+            (*MAIN_ROWS, "trpo"),  # every algorithm of the training issue (TRPO: not in the paper)
         ),
         TableSpec(
             "scalability",

@@ -48,20 +48,35 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def plot_curves(models: str, out: Path) -> list[Path]:
-    from sb3_corridor.experiments.methods import METHODS, discover
+    """``learning_curves.png`` (the compared algorithms, Tables I-III and TRPO) and
+    ``learning_curves_ablation.png`` (Table IV's variants, next to the full method)."""
+    from sb3_corridor.experiments.methods import base_key, discover, row_label, rows_of
+    from sb3_corridor.experiments.tables import ABLATION_ROWS, MAIN_ROWS
     from sb3_corridor.experiments.training_logs import learning_curve
     from sb3_corridor.plots.figures import learning_curves
 
-    found = discover(models)
-    curves = {
-        METHODS[k].label: [learning_curve(p.parent) for p in paths]
-        for k, paths in found.items()
+    found = {
+        k: paths
+        for k, paths in discover(models).items()
         if all((p.parent / "evaluations.json").exists() for p in paths)
     }
-    if not curves:
+    if not found:
         raise ConfigError(f"curves: no run with evaluations.json under {models}")
     floor = EnvConfig().scenario.emv_floor_time
-    return [learning_curves(curves, out / "learning_curves.png", floor=floor)]
+    compared = (*MAIN_ROWS, "trpo")
+    groups = (
+        ("learning_curves.png", "Learning curves: compared algorithms", compared),
+        ("learning_curves_ablation.png", "Learning curves: ablations", ABLATION_ROWS),
+    )
+    made = []
+    for name, title, methods in groups:
+        keys = [k for m in methods for k in rows_of(m, found)]
+        if name.endswith("ablation.png") and not any(base_key(k) not in compared for k in keys):
+            continue  # no ablation run: the first figure already shows everything
+        curves = {row_label(k): [learning_curve(p.parent) for p in found[k]] for k in keys}
+        if curves:
+            made.append(learning_curves(curves, out / name, floor=floor, title=title))
+    return made
 
 
 def plot_sweeps(reports: str, out: Path) -> list[Path]:

@@ -28,12 +28,16 @@ def _save(fig, path: str | Path) -> Path:
 
 
 def learning_curves(
-    curves: dict[str, list[dict[str, list[float]]]], path: str | Path, floor: float | None = None
+    curves: dict[str, list[dict[str, list[float]]]],
+    path: str | Path,
+    floor: float | None = None,
+    title: str = "Learning curves",
 ) -> Path:
     """Evaluation T_EMV vs training episodes: mean across runs (seeds), each run thin, and
-    a 95 % t-band from 3 runs on."""
-    fig, ax = plt.subplots(figsize=(7, 4))
-    for label, runs in sorted(curves.items()):
+    a 95 % t-band from 3 runs on. Curves are drawn in the order given."""
+    fig, ax = plt.subplots(figsize=(9, 4))
+    ax.set_prop_cycle(color=plt.get_cmap("tab10" if len(curves) <= 10 else "tab20").colors)
+    for label, runs in curves.items():
         n = min(len(r["t_emv"]) for r in runs)
         if n == 0:
             continue
@@ -49,8 +53,8 @@ def learning_curves(
             ax.fill_between(x, mean - half, mean + half, color=line.get_color(), alpha=0.2)
     if floor is not None:
         ax.axhline(floor, color="k", ls=":", label="physical floor")
-    ax.set(xlabel="training episodes", ylabel="evaluation T_EMV [s]", title="Learning curves")
-    ax.legend(fontsize=8)
+    ax.set(xlabel="training episodes", ylabel="evaluation T_EMV [s]", title=title)
+    ax.legend(fontsize=8, loc="upper left", bbox_to_anchor=(1.01, 1.0))
     return _save(fig, path)
 
 

@@ -122,3 +122,44 @@ def test_discover_and_training_logs(tmp_path):
     assert curve["episodes"] == [2.0, 4.0, 6.0]
     # 90 % of final performance: T <= 20 / 0.9 = 22.2 s, first reached at 4 episodes
     assert sample_episodes(run) == 4.0
+
+
+def test_runs_of_different_budgets_are_separate_rows(tmp_path):
+    """Seeds pool; budgets never do: the largest keeps the method's key and paper claims."""
+    import yaml
+
+    from sb3_corridor.experiments.methods import row_label, rows_of
+
+    def run(name: str, budget: float, seed: int):
+        folder = tmp_path / "mappo" / name
+        folder.mkdir(parents=True)
+        cfg = {"algo": "mappo", "policy": "hier-gat", "n_timesteps": budget, "seed": seed}
+        (folder / "config.yml").write_text(yaml.safe_dump(cfg))
+        for f in ("best_model.zip", "final_model.zip"):
+            (folder / f).write_bytes(b"")
+        return folder / "best_model.zip"
+
+    quick = [run("quick_1", 4e5, 0), run("quick_2", 4e5, 1)]
+    assert discover(tmp_path) == {"gnn-mappo": quick}
+    paper = run("paper_1", 7.2e6, 0)
+    found = discover(tmp_path)
+    assert found == {"gnn-mappo": [paper], "gnn-mappo@4e+05": quick}
+    assert rows_of("gnn-mappo", found) == ["gnn-mappo", "gnn-mappo@4e+05"]
+    assert row_label("gnn-mappo@4e+05") == "GNN-MAPPO (ours), 4e+05 steps"
+    assert row_label("gnn-mappo") == "GNN-MAPPO (ours)"
+
+    ep = {"t_emv": 20.0, "t_corridor": 1.0, "emv_blocked_time": 0.0, "traffic_efficiency": 1.0,
+          "collided": False, "emv_finished": True}  # fmt: skip
+    cell = {**pooled([{"per_episode": [ep], "t_emv": {"mean": 20.0}}]), "delay_removed": 0.5}
+    table = {
+        "name": "scalability", "title": "t", "paper": "Table III", "episodes": 1, "seed": 1,
+        "columns": [{"key": "light", "label": "6-9", "env": {"vehicles": 6}}],
+        "metrics": ["t_emv"],
+        "rows": {"gnn-mappo": {"light": cell}, "gnn-mappo@4e+05": {"light": cell}},
+        "budgets": {"gnn-mappo": 7.2e6, "gnn-mappo@4e+05": 4e5},
+        "meta": {"command": "c", "date": "d", "commit": "x", "dirty": False, "machine": "m"},
+    }  # fmt: skip
+    text = render(table)
+    assert "| GNN-MAPPO (ours) | 1 x 7.2e+06 | 20.00" in text
+    assert "| GNN-MAPPO (ours), 4e+05 steps | 1 x 4e+05 | 20.00" in text
+    assert text.count("13.2±1.4") == 1  # the paper's claim: next to the largest budget only

@@ -63,3 +63,35 @@ def test_strategy_timeline_and_attention_figures(tmp_path):
         strategy_timeline({**traj, "strategy": -np.ones((10, 3))}, tmp_path / "x.png")
     alpha = np.random.default_rng(0).random((3, 3))
     assert attention_map(alpha, ["EMV", "CV 1", "HV 2"], tmp_path / "a.png").stat().st_size > 1000
+
+
+def test_learning_curves_split_compared_algorithms_from_ablations(tmp_path):
+    import json
+
+    import yaml
+
+    from sb3_corridor.plots.cli import plot_curves
+
+    def run(name: str, cfg: dict, t_emv: list[float]) -> None:
+        folder = tmp_path / "runs" / name
+        folder.mkdir(parents=True)
+        cfg = {"algo": "mappo", "policy": "hier-gat", "n_timesteps": 100, **cfg,
+               "env": {"n_agent_slots": 1}}  # fmt: skip
+        (folder / "config.yml").write_text(yaml.safe_dump(cfg))
+        for f in ("best_model.zip", "final_model.zip"):
+            (folder / f).write_bytes(b"")
+        rows = "\n".join(f"-1.0,10,{t}.0,20.0,False" for t in range(1, 11))
+        (folder / "monitor.csv").write_text(
+            '#{"t_start": 0.0, "env_id": "None"}\nr,l,t,t_emv,collided\n' + rows
+        )
+        evals = [{"timesteps": 50 * (i + 1), "t_emv": {"mean": t}, "collision_rate": 0.0}
+                 for i, t in enumerate(t_emv)]  # fmt: skip
+        (folder / "evaluations.json").write_text(json.dumps(evals))
+
+    run("mappo", {}, [30.0, 20.0])
+    made = plot_curves(str(tmp_path / "runs"), tmp_path / "out")
+    assert [p.name for p in made] == ["learning_curves.png"]  # no ablation run: one figure
+    run("mlp", {"policy": "mlp"}, [32.0, 22.0])
+    made = plot_curves(str(tmp_path / "runs"), tmp_path / "out")
+    assert [p.name for p in made] == ["learning_curves.png", "learning_curves_ablation.png"]
+    assert all(p.stat().st_size > 1000 for p in made)
