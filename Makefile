@@ -16,13 +16,12 @@ install: $(STAMP)
 
 # the main job: train a small hierarchical GAT policy with MAPPO (--preset quick, about
 # 10 min on 2 cores), then evaluate its best checkpoint against the baselines on held-out
-# seeds at 67 % and 100 % CVs (one torch thread per evaluation worker process: torch's
-# default of one thread per core oversubscribes the cores the workers already fill)
+# seeds at 67 % and 100 % CVs
 RUN_DIR = $$(ls -td logs/mappo/quick_*/ | head -n 1)
 run: $(STAMP)
 	$(PY) -m sb3_corridor.train --algo mappo --preset quick
 	for rate in 0.67 1.0; do \
-	  OMP_NUM_THREADS=1 $(PY) -m sb3_corridor.evaluate --policy $(RUN_DIR)best_model.zip nocontrol bluelight \
+	  $(PY) -m sb3_corridor.evaluate --policy $(RUN_DIR)best_model.zip nocontrol bluelight \
 	    heuristic empty --vehicles 9-12 --cv-rate $$rate --episodes 100 --seed 1 \
 	    --json $(RUN_DIR)eval_cv$$rate.json || exit 1; \
 	done

@@ -15,6 +15,7 @@ from __future__ import annotations
 import json
 import multiprocessing as mp
 import os
+import sys
 from concurrent.futures import ProcessPoolExecutor, as_completed
 from typing import Any
 
@@ -124,6 +125,27 @@ def run_episode(env: CorridorParallelEnv, runner: _PolicyRunner, seed: int) -> d
 
 # ---------------------------------------------------------------- worker side
 _WORKER: dict[str, Any] = {"key": None, "env": None, "runner": None}
+WORKER_THREADS = 1  # torch threads per worker: the workers already use one core each
+
+
+def _init_worker(threads: int) -> None:
+    """Limit torch's threads in a worker process (its default, one per core, makes the
+    workers fight over the cores: 3.9 instead of 8.3 episodes/s with 2 workers on 2 cores)."""
+    if "torch" in sys.modules:
+        sys.modules["torch"].set_num_threads(threads)
+    else:  # read by torch when a model is first loaded in this worker
+        os.environ["OMP_NUM_THREADS"] = str(threads)
+
+
+def worker_pool(n_jobs: int) -> ProcessPoolExecutor:
+    """The ``spawn`` process pool episodes run in (never fork a process that may hold
+    libsumo), each worker limited to ``WORKER_THREADS`` torch threads."""
+    return ProcessPoolExecutor(
+        max_workers=max(n_jobs, 1),
+        mp_context=mp.get_context("spawn"),
+        initializer=_init_worker,
+        initargs=(WORKER_THREADS,),
+    )
 
 
 def _worker_episode(policy: str, config_json: str, seed: int) -> dict[str, Any]:
@@ -167,8 +189,7 @@ def evaluate_policies(
                 _WORKER["env"].close()
                 _WORKER.update(key=None, env=None, runner=None)
         else:
-            ctx = mp.get_context("spawn")  # never fork a process that may hold libsumo
-            with ProcessPoolExecutor(max_workers=max(n_jobs, 1), mp_context=ctx) as pool:
+            with worker_pool(n_jobs) as pool:
                 futures = {
                     pool.submit(_worker_episode, p, config_json, s): (p, i) for p, i, s in tasks
                 }

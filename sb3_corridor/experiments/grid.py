@@ -25,7 +25,7 @@ METRICS = ("t_emv", "t_corridor", "emv_blocked_time", "traffic_efficiency")
 
 # the code a cell's result depends on: the simulation and env for every cell, plus the
 # networks and algorithms for trained models
-_ENV_CODE = ("sim", "envs", "baselines", "evaluation/runner.py")
+_ENV_CODE = ("sim", "envs", "baselines", "evaluation/runner.py", "evaluation/stats.py")
 _MODEL_CODE = (*_ENV_CODE, "policies", "graph", "nn", "algos")
 
 
