@@ -116,27 +116,31 @@ def attention_map(alpha: np.ndarray, labels: list[str], path: str | Path, title:
 
 def sweep(table: dict[str, Any], path: str | Path, xlabel: str) -> Path:
     """T_EMV per column of a report (penetration / scalability) with 95 % CIs, floor and
-    bluelight as dashed references."""
+    bluelight as dashed references; series are shifted sideways a little so that their
+    error bars do not hide each other."""
+    from sb3_corridor.experiments.methods import row_label
+
     cols = table["columns"]
-    xs = np.arange(len(cols))
-    fig, ax = plt.subplots(figsize=(7, 4))
-    for key, row in table["rows"].items():
+    xs = np.arange(len(cols), dtype=float)
+    fig, ax = plt.subplots(figsize=(9, 4))
+    refs = {"empty": ("physical floor", "k"), "bluelight": ("SUMO bluelight", "tab:gray")}
+    series = [k for k in table["rows"] if k not in refs]
+    for key, (label, color) in refs.items():
+        if key in table["rows"]:
+            means = [table["rows"][key][c["key"]]["t_emv"]["mean"] for c in cols]
+            ax.plot(xs, means, label=label, color=color, ls="--")
+    colors = plt.get_cmap("tab10" if len(series) <= 10 else "tab20").colors
+    for i, key in enumerate(series):
+        row = table["rows"][key]
         means = [row[c["key"]]["t_emv"]["mean"] for c in cols]
-        if key in ("empty", "bluelight"):
-            style = {"color": "k" if key == "empty" else "tab:blue", "ls": "--"}
-            ax.plot(
-                xs,
-                means,
-                label={"empty": "physical floor", "bluelight": "SUMO bluelight"}[key],
-                **style,
-            )
-            continue
         ci = [row[c["key"]]["t_emv"]["ci95"] or [m, m] for c, m in zip(cols, means, strict=True)]
         err = np.abs(np.array(ci).T - np.array(means))
-        ax.errorbar(xs, means, yerr=err, marker="o", capsize=3, label=key)
+        shift = 0.04 * (i - (len(series) - 1) / 2)
+        ax.errorbar(xs + shift, means, yerr=err, marker="o", capsize=3, color=colors[i],
+                    label=row_label(key))  # fmt: skip
     ax.set_xticks(xs, [c["label"] for c in cols])
     ax.set(xlabel=xlabel, ylabel="T_EMV [s]", title=table["title"])
-    ax.legend(fontsize=8)
+    ax.legend(fontsize=8, loc="upper left", bbox_to_anchor=(1.01, 1.0))
     return _save(fig, path)
 
 
