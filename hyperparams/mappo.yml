@@ -50,3 +50,7 @@ quick:
 paper:
   n_timesteps: 7.2e6
   curriculum: paper
+  eval:
+    # each evaluation (20 episodes in a fresh worker process) stops training for ~25 s on
+    # 2 cores: every 50k steps that is 144 of them (~1 h), every 250k 29 (~12 min)
+    freq: 250000
