@@ -53,6 +53,9 @@ def learning_curves(
             ax.fill_between(x, mean - half, mean + half, color=line.get_color(), alpha=0.2)
     if floor is not None:
         ax.axhline(floor, color="k", ls=":", label="physical floor")
+    xs = [x for r in curves.values() for run in r for x in run["episodes"] if x > 0]
+    if xs and max(xs) > 20 * min(xs):  # budgets that differ by 10x and more: all readable
+        ax.set_xscale("log")
     ax.set(xlabel="training episodes", ylabel="evaluation T_EMV [s]", title=title)
     ax.legend(fontsize=8, loc="upper left", bbox_to_anchor=(1.01, 1.0))
     return _save(fig, path)
