@@ -54,7 +54,7 @@ def learning_curves(
     if floor is not None:
         ax.axhline(floor, color="k", ls=":", label="physical floor")
     xs = [x for r in curves.values() for run in r for x in run["episodes"] if x > 0]
-    if xs and max(xs) > 20 * min(xs):  # budgets that differ by 10x and more: all readable
+    if xs and max(xs) > 20 * min(xs):  # budgets more than 20x apart: keep the small ones readable
         ax.set_xscale("log")
     ax.set(xlabel="training episodes", ylabel="evaluation T_EMV [s]", title=title)
     ax.legend(fontsize=8, loc="upper left", bbox_to_anchor=(1.01, 1.0))
