@@ -43,14 +43,14 @@ def build_parser() -> argparse.ArgumentParser:
         description=__doc__,
         formatter_class=argparse.RawDescriptionHelpFormatter,
     )
-    p.add_argument("--algo", default="mappo", help=f"algorithm: {', '.join(ALGOS)}")
+    p.add_argument("--algo", help=f"algorithm: {', '.join(ALGOS)} (default mappo)")
     p.add_argument(
         "--policy",
         choices=[*POLICY_ALIASES, "maac", "qmix"],
         help="policy (default: from yml); maac / qmix are those algorithms' own networks",
     )
     p.add_argument("-n", "--n-timesteps", type=float, help="budget in agent-steps")
-    p.add_argument("--seed", type=int, default=0, help="random seed (default 0)")
+    p.add_argument("--seed", type=int, help="random seed (default 0)")
     p.add_argument("-f", "--log-folder", default="logs", help="log folder (default logs)")
     p.add_argument("--n-envs", type=int, help="simulations, one process each")
     p.add_argument(
@@ -85,7 +85,8 @@ def build_parser() -> argparse.ArgumentParser:
         nargs="?",
         const="latest",
         metavar="RUN_DIR",
-        help="continue a killed run (default: the latest run of this algo/preset)",
+        help="continue a killed run with the settings in its config.yml (default: the "
+        "latest run of this algo/preset); only -n may change, to extend the budget",
     )
     p.add_argument("--no-progress", action="store_true", help="hide the progress bar")
     p.add_argument("-v", "--verbose", type=int, default=1, help="verbosity (default 1)")
@@ -122,53 +123,101 @@ def run_dir_for(log_folder: str, algo: str, name: str, resume: str | None) -> tu
     return base / f"{name}_{ids[-1]}", True
 
 
-def main(argv: list[str] | None = None) -> int:
-    """Entry point; returns the exit code."""
+# flags that shape a run; a resumed run keeps what its config.yml says (-n may extend it)
+RUN_FLAGS = {
+    "policy": "--policy",
+    "seed": "--seed",
+    "n_envs": "--n-envs",
+    "conf_file": "--conf-file",
+    "env_kwargs": "--env-kwargs",
+    "hyperparams": "-params",
+    "eval_freq": "--eval-freq",
+    "eval_episodes": "--eval-episodes",
+    "save_freq": "--save-freq",
+    "no_curriculum": "--no-curriculum",
+}
+NOT_GIVEN = (None, [], False)  # argparse defaults of RUN_FLAGS
+
+
+def check_resume_flags(parser: argparse.ArgumentParser, args: argparse.Namespace) -> None:
+    """Exit when a resume is given flags that would change the run it continues."""
+    given = [
+        flag for name, flag in RUN_FLAGS.items() if getattr(args, name) not in (None, [], False)
+    ]
+    if given:
+        parser.error(
+            f"resume: a resumed run keeps the settings in its config.yml; drop {', '.join(given)} "
+            "(or start a new run)"
+        )
+
+
+def saved_settings(run_dir: Path) -> tuple[str, int, dict[str, Any], dict[str, Any]]:
+    """(algo, seed, run settings, algorithm kwargs) a run was started with, from config.yml."""
+    from sb3_corridor.training.hyperparams import RUN_KEYS
+
+    saved = yaml.safe_load((run_dir / "config.yml").read_text()) or {}
+    missing = {"algo", "policy", "n_timesteps"} - saved.keys()
+    if missing:
+        raise ConfigError(f"resume: {run_dir}/config.yml lacks {', '.join(sorted(missing))}")
+    run = {k: v for k, v in saved.items() if k in RUN_KEYS}
+    return saved["algo"], int(saved.get("seed", 0)), run, dict(saved.get("algo_kwargs") or {})
+
+
+def settings_from_args(
+    parser: argparse.ArgumentParser, args: argparse.Namespace
+) -> tuple[dict[str, Any], dict[str, Any]]:
+    """(run settings, algorithm kwargs) of a new run: yml preset, then the flags."""
     from sb3_corridor.envs.options import parse_env_kwargs
     from sb3_corridor.training.hyperparams import load_hyperparams, split_params
+
+    params = load_hyperparams(args.algo, args.preset, args.conf_file)
+    run, algo_kwargs = split_params(params)
+    for key, value in parse_env_kwargs(args.hyperparams, "hyperparams").items():
+        if key in run:
+            parser.error(f"hyperparams: {key!r} is a run setting; use its own flag")
+        algo_kwargs[key] = value
+    for key in ("policy", "n_timesteps", "n_envs", "save_freq"):
+        if getattr(args, key) is not None:
+            run[key] = getattr(args, key)
+    run.setdefault("eval", {})
+    if args.eval_freq is not None:
+        run["eval"]["freq"] = args.eval_freq
+    if args.eval_episodes is not None:
+        run["eval"]["episodes"] = args.eval_episodes
+    check_policy(parser, args.algo, run["policy"])
+    run["env_kwargs"] = {**run.get("env_kwargs", {}), **parse_env_kwargs(args.env_kwargs)}
+    if args.no_curriculum:
+        run["curriculum"] = {"uniform": run.get("curriculum", "paper")}
+    return run, algo_kwargs
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Entry point; returns the exit code."""
     from sb3_corridor.training.run import TrainingRun
 
     parser = build_parser()
     args = parser.parse_args(argv)
+    explicit_algo, args.algo = args.algo, args.algo or "mappo"
     if args.algo not in ALGOS:
         parser.error(f"algo: unknown {args.algo!r}; choose from {', '.join(ALGOS)}")
     for name in ("n_timesteps", "n_envs", "eval_freq", "eval_episodes", "save_freq"):
         _positive(parser, name.replace("_", "-"), getattr(args, name))
     try:
-        params = load_hyperparams(args.algo, args.preset, args.conf_file)
-        run, algo_kwargs = split_params(params)
-        for key, value in parse_env_kwargs(args.hyperparams, "hyperparams").items():
-            if key in run:
-                parser.error(f"hyperparams: {key!r} is a run setting; use its own flag")
-            algo_kwargs[key] = value
-        for key, flag in (
-            ("policy", "policy"),
-            ("n_timesteps", "n_timesteps"),
-            ("n_envs", "n_envs"),
-            ("save_freq", "save_freq"),
-        ):
-            if getattr(args, flag) is not None:
-                run[key] = getattr(args, flag)
-        run.setdefault("eval", {})
-        if args.eval_freq is not None:
-            run["eval"]["freq"] = args.eval_freq
-        if args.eval_episodes is not None:
-            run["eval"]["episodes"] = args.eval_episodes
-        check_policy(parser, args.algo, run["policy"])
-        run["env_kwargs"] = {**run.get("env_kwargs", {}), **parse_env_kwargs(args.env_kwargs)}
-        if args.no_curriculum:
-            run["curriculum"] = {"uniform": run.get("curriculum", "paper")}
         run_dir, resuming = run_dir_for(
             args.log_folder, args.algo, args.preset or "default", args.resume
         )
+        if resuming and (run_dir / "config.yml").exists():
+            check_resume_flags(parser, args)
+            algo, seed, run, algo_kwargs = saved_settings(run_dir)
+            if explicit_algo not in (None, algo):
+                parser.error(f"resume: {run_dir} is a {algo} run, not {args.algo}")
+            if args.n_timesteps is not None:
+                run["n_timesteps"] = args.n_timesteps
+        else:
+            algo, seed = args.algo, 0 if args.seed is None else args.seed
+            run, algo_kwargs = settings_from_args(parser, args)
         training = TrainingRun(
-            args.algo,
-            run,
-            algo_kwargs,
-            run_dir,
-            seed=args.seed,
-            resume=resuming,
-            verbose=args.verbose,
+            algo, run, algo_kwargs, run_dir, seed=seed, resume=resuming, verbose=args.verbose
         )
     except (ConfigError, ValueError) as err:
         parser.error(str(err))

@@ -49,6 +49,8 @@ def test_bad_arguments(args, needle, tmp_path):
 def test_kill_and_resume(tmp_path):
     args = [
         *TINY,
+        "--policy",
+        "flat-gat",  # not the yml default: the resume must take it from config.yml
         "-n",
         "9000",
         "--save-freq",
@@ -81,7 +83,8 @@ def test_kill_and_resume(tmp_path):
         proc.wait()
     killed_at = json.loads(state_file.read_text())
     assert not (run / "final_model.zip").exists()
-    res = _train(*args, "--resume")
+    # a user resumes by folder alone; the run's algo, policy, budget... come from config.yml
+    res = _train("--resume", str(run), "--no-progress")
     assert res.returncode == 0, res.stdout[-2000:] + res.stderr[-2000:]
     assert f"at {killed_at['timesteps']} timesteps" in res.stdout
     final = json.loads(state_file.read_text())
@@ -98,6 +101,24 @@ def test_kill_and_resume(tmp_path):
     assert any(run.glob("*.monitor.csv"))  # the resumed part's monitor file
     assert any((run / "tb").iterdir())
     assert final["stage"] == 2 and final["episodes"] > killed_at["episodes"]
+
+
+@pytest.mark.parametrize(
+    ("args", "needle"),
+    [
+        (["--policy", "hier-gat"], "keeps the settings in its config.yml; drop --policy"),
+        (["--seed", "3", "--env-kwargs", "lanes:3"], "drop --seed, --env-kwargs"),
+        (["--algo", "mappo"], "is a qmix run, not mappo"),
+        ([], "has no checkpoint to resume from"),  # the config's settings, then no checkpoint
+    ],
+)
+def test_resume_keeps_the_saved_settings(args, needle, tmp_path):
+    run = tmp_path / "qmix" / "quick_1"
+    run.mkdir(parents=True)
+    (run / "config.yml").write_text("algo: qmix\nseed: 1\npolicy: qmix\nn_timesteps: 1000\n")
+    res = _train("--resume", str(run), *args)
+    assert res.returncode == 2, res.stderr[-500:]
+    assert needle in res.stderr and "Traceback" not in res.stderr
 
 
 @pytest.mark.parametrize("algo", ["maac", "qmix", "trpo"])
