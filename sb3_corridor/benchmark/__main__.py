@@ -1,4 +1,4 @@
-"""``python -m sb3_corridor.benchmark {env,layers,policy,train} [--json FILE]``: speed figures."""
+"""``python -m sb3_corridor.benchmark {env,layers,policy,train,threads} [--json FILE]``: speed."""
 
 from __future__ import annotations
 
@@ -11,7 +11,7 @@ def main(argv: list[str] | None = None) -> int:
     """Entry point; returns the exit code."""
     parser = argparse.ArgumentParser(prog="python -m sb3_corridor.benchmark", description=__doc__)
     parser.add_argument(
-        "target", choices=["env", "layers", "policy", "train"], help="what to benchmark"
+        "target", choices=["env", "layers", "policy", "train", "threads"], help="what to benchmark"
     )
     parser.add_argument("--json", metavar="FILE", help="also write the result as JSON")
     parser.add_argument(
@@ -30,6 +30,18 @@ def main(argv: list[str] | None = None) -> int:
         "--iterations", type=int, default=3,
         help="train: MAPPO rollout + update iterations measured (default 3)",
     )  # fmt: skip
+    parser.add_argument(
+        "--algos", nargs="+", default=["mappo", "qmix"],
+        help="threads: algorithms measured (default mappo qmix)",
+    )  # fmt: skip
+    parser.add_argument(
+        "--threads", type=int, nargs="+", default=[0, 1],
+        help="threads: trainer torch thread counts, 0 = torch's default (default 0 1)",
+    )  # fmt: skip
+    parser.add_argument(
+        "-n", "--n-timesteps", type=int, default=30_000,
+        help="threads: agent-steps trained per measurement (default 30000)",
+    )  # fmt: skip
     args = parser.parse_args(argv)
     if args.min_steps < 1:
         parser.error(f"--min-steps must be >= 1, got {args.min_steps}")
@@ -39,6 +51,15 @@ def main(argv: list[str] | None = None) -> int:
         parser.error(f"--calls must be >= 1, got {args.calls}")
     if args.iterations < 1:
         parser.error(f"--iterations must be >= 1, got {args.iterations}")
+    if args.n_timesteps < 1:
+        parser.error(f"--n-timesteps must be >= 1, got {args.n_timesteps}")
+    if any(t < 0 for t in args.threads):
+        parser.error(f"--threads must be >= 0, got {args.threads}")
+    from sb3_corridor.training.cli import ALGOS
+
+    unknown = sorted(set(args.algos) - set(ALGOS))
+    if unknown:
+        parser.error(f"--algos: unknown {', '.join(unknown)}; choose from {', '.join(ALGOS)}")
     if args.target == "env":
         from sb3_corridor.benchmark import env as bench
 
@@ -51,10 +72,14 @@ def main(argv: list[str] | None = None) -> int:
         from sb3_corridor.benchmark import policy as bench
 
         result = bench.run(calls=args.calls)
-    else:
+    elif args.target == "train":
         from sb3_corridor.benchmark import train as bench
 
         result = bench.run(iterations=args.iterations)
+    else:
+        from sb3_corridor.benchmark import threads as bench
+
+        result = bench.run(tuple(args.algos), tuple(args.threads), args.n_timesteps)
     print(bench.format_rows(result))
     if args.json:
         with open(args.json, "w") as fh:

@@ -76,6 +76,12 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--eval-episodes", type=int, help="episodes per evaluation")
     p.add_argument("--save-freq", type=int, help="timesteps between checkpoints")
     p.add_argument(
+        "--num-threads",
+        type=int,
+        help="torch threads of the trainer process (default: the yml's num_threads, else "
+        "torch's); see python -m sb3_corridor.benchmark threads",
+    )
+    p.add_argument(
         "--no-curriculum",
         action="store_true",
         help="sample uniformly over all curriculum stages (ablation)",
@@ -134,6 +140,7 @@ RUN_FLAGS = {
     "eval_freq": "--eval-freq",
     "eval_episodes": "--eval-episodes",
     "save_freq": "--save-freq",
+    "num_threads": "--num-threads",
     "no_curriculum": "--no-curriculum",
 }
 NOT_GIVEN = (None, [], False)  # argparse defaults of RUN_FLAGS
@@ -176,7 +183,7 @@ def settings_from_args(
         if key in run:
             parser.error(f"hyperparams: {key!r} is a run setting; use its own flag")
         algo_kwargs[key] = value
-    for key in ("policy", "n_timesteps", "n_envs", "save_freq"):
+    for key in ("policy", "n_timesteps", "n_envs", "save_freq", "num_threads"):
         if getattr(args, key) is not None:
             run[key] = getattr(args, key)
     run.setdefault("eval", {})
@@ -200,7 +207,7 @@ def main(argv: list[str] | None = None) -> int:
     explicit_algo, args.algo = args.algo, args.algo or "mappo"
     if args.algo not in ALGOS:
         parser.error(f"algo: unknown {args.algo!r}; choose from {', '.join(ALGOS)}")
-    for name in ("n_timesteps", "n_envs", "eval_freq", "eval_episodes", "save_freq"):
+    for name in ("n_timesteps", "n_envs", "eval_freq", "eval_episodes", "save_freq", "num_threads"):
         _positive(parser, name.replace("_", "-"), getattr(args, name))
     try:
         run_dir, resuming = run_dir_for(

@@ -19,7 +19,16 @@ from sb3_corridor.sim.config import ConfigError
 # the repository's hyperparams/ (editable install), else ./hyperparams
 _REPO_HYPERPARAMS = Path(__file__).resolve().parents[2] / "hyperparams"
 HYPERPARAMS_DIR = _REPO_HYPERPARAMS if _REPO_HYPERPARAMS.is_dir() else Path("hyperparams")
-RUN_KEYS = {"policy", "n_timesteps", "n_envs", "env_kwargs", "curriculum", "eval", "save_freq"}
+RUN_KEYS = {
+    "policy",
+    "n_timesteps",
+    "n_envs",
+    "env_kwargs",
+    "curriculum",
+    "eval",
+    "save_freq",
+    "num_threads",  # torch threads of the trainer process (compute, not a training condition)
+}
 
 
 def _merge(base: dict[str, Any], over: dict[str, Any]) -> dict[str, Any]:

@@ -5,6 +5,7 @@ from __future__ import annotations
 from pathlib import Path
 from typing import Any
 
+import torch as th
 from stable_baselines3.common.utils import set_random_seed
 from stable_baselines3.common.vec_env import VecMonitor
 
@@ -47,7 +48,7 @@ class TrainingRun:
 
     :param algo: algorithm name (``mappo``, ``maac``, ``qmix``, ``trpo``)
     :param run: run settings (policy, n_timesteps, n_envs, env_kwargs, curriculum, eval,
-        save_freq)
+        save_freq, num_threads)
     :param algo_kwargs: keyword arguments of the algorithm class
     :param run_dir: output folder
     :param seed: random seed
@@ -133,6 +134,12 @@ class TrainingRun:
                 },
             )
         set_random_seed(self.seed)
+        if self.run.get("num_threads"):
+            # small networks updated between env steps (QMIX) lose to thread contention
+            # with the simulation processes: python -m sb3_corridor.benchmark threads
+            th.set_num_threads(int(self.run["num_threads"]))
+        if self.verbose:
+            print(f"torch threads: {th.get_num_threads()}")
         env = self._make_env()
         cls = ALGORITHMS[self.algo]
         tb = str(self.run_dir / "tb")

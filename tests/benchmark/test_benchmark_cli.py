@@ -64,3 +64,35 @@ def test_train_benchmark_json(tmp_path):
     } <= set(r)
     assert r["timesteps"] > 0 and r["update_s"] > 0
     assert r["env_s"] + r["forward_s"] + r["update_s"] == pytest.approx(r["total_s"], abs=0.05)
+
+
+def test_steady_rate_reads_the_second_half_of_sb3_s_time_reports():
+    from sb3_corridor.benchmark.threads import steady_rate
+
+    def report(steps, elapsed):
+        return f"|    time_elapsed     | {elapsed}   |\n|    total_timesteps  | {steps} |\n"
+
+    # a fast random phase (learning_starts) then 100 agent-steps/s
+    log = report(5000, 1) + report(6000, 10) + report(7000, 20) + report(8000, 30)
+    assert steady_rate(log) == pytest.approx(100.0)
+    with pytest.raises(RuntimeError, match="fewer than 2"):
+        steady_rate(report(5000, 1))
+
+
+def test_threads_benchmark_json(tmp_path):
+    out = tmp_path / "threads.json"
+    args = ["threads", "--algos", "qmix", "--threads", "0", "1", "-n", "2000"]
+    assert main([*args, "--json", str(out)]) == 0
+    rows = json.loads(out.read_text())["rows"]
+    assert [r["threads"] for r in rows] == ["torch default", 1]
+    assert rows[0]["ratio"] == 1.0 and all(r["agent_steps_per_s"] > 0 for r in rows)
+
+
+@pytest.mark.parametrize(
+    ("args", "needle"),
+    [(["--algos", "dqn"], "unknown dqn"), (["--threads", "-1"], "--threads must be >= 0")],
+)
+def test_threads_benchmark_bad_arguments(args, needle, capsys):
+    with pytest.raises(SystemExit):
+        main(["threads", *args])
+    assert needle in capsys.readouterr().err

@@ -35,6 +35,7 @@ def _train(*args, **kw):
         (["--algo", "dqn"], "algo: unknown 'dqn'"),
         (["--preset", "huge"], "preset: 'huge' is not a block"),
         (["-n", "-5"], "--n-timesteps must be > 0"),
+        (["--num-threads", "0"], "--num-threads must be > 0"),
         (["--env-kwargs", "lanes:0"], "lanes must be"),
         (["--policy", "transformer"], "invalid choice"),
         (["--resume", "/nonexistent/run"], "no checkpoint to resume"),
@@ -51,6 +52,8 @@ def test_kill_and_resume(tmp_path):
         *TINY,
         "--policy",
         "flat-gat",  # not the yml default: the resume must take it from config.yml
+        "--num-threads",
+        "1",
         "-n",
         "9000",
         "--save-freq",
@@ -87,6 +90,7 @@ def test_kill_and_resume(tmp_path):
     res = _train("--resume", str(run), "--no-progress")
     assert res.returncode == 0, res.stdout[-2000:] + res.stderr[-2000:]
     assert f"at {killed_at['timesteps']} timesteps" in res.stdout
+    assert "torch threads: 1" in res.stdout
     final = json.loads(state_file.read_text())
     assert final["timesteps"] >= 9000
     for name in (
