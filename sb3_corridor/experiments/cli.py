@@ -28,7 +28,7 @@ from sb3_corridor.experiments.grid import CellCache, delay_removed, evaluate_cel
 from sb3_corridor.experiments.methods import METHODS, base_key, discover, rows_of, run_budget
 from sb3_corridor.experiments.report import provenance, write
 from sb3_corridor.experiments.tables import BASELINE_ROWS, COMPUTE, EXPERIMENTS, TABLES, TableSpec
-from sb3_corridor.experiments.training_logs import run_facts
+from sb3_corridor.experiments.training_logs import run_facts, shared_time_share
 from sb3_corridor.sim.config import ConfigError
 
 
@@ -112,14 +112,18 @@ def run_compute(found: dict[str, list[Path]], argv: list[str]) -> dict[str, Any]
     from sb3_corridor.experiments.compute import inference_ms, parameter_count
 
     rows: dict[str, dict[str, Any]] = {}
+    run_dirs = [p.parent for models in found.values() for p in models]
     for key, models in found.items():
         facts = [run_facts(p) for p in models]
         hours = [f["train_h"] for f in facts if f["train_h"] is not None]
+        shared = [shared_time_share(p.parent, run_dirs) for p in models]
+        shared = [s for s in shared if s is not None]
         print(f"[compute] {key}: timing inference", flush=True)
         rows[key] = {
             "runs": len(models),
             "inference_ms": inference_ms(models[0]),
             "train_h": float(np.mean(hours)) if hours else None,
+            "shared_pct": 100.0 * float(np.mean(shared)) if shared else None,
             "train_episodes": float(np.mean([f["train_episodes"] for f in facts])),
             "params": parameter_count(models[0]),
         }
@@ -128,13 +132,15 @@ def run_compute(found: dict[str, list[Path]], argv: list[str]) -> dict[str, Any]
         "title": "Computational performance",
         "paper": "Table VIII",
         "columns": [{"key": "all", "label": "", "env": {}}],
-        "metrics": ["inference_ms", "train_h", "train_episodes", "params"],
+        "metrics": ["inference_ms", "train_h", "shared_pct", "train_episodes", "params"],
         "rows": rows,
         "budgets": _budgets(found),
         "notes": [
             "Inference: median ms of `model.predict` for the 12 observations of one control "
             "step (18 vehicles, 12 CVs), 1 CPU thread. Training: wall time of the run folder's "
-            "monitor files (periodic evaluations included), on the machine above. Parameters: "
+            "monitor files (periodic evaluations included), on the machine above; shared: % "
+            "of that time another run of this report was training on the same machine "
+            "(from the monitor files' timestamps), which slows both down. Parameters: "
             "trainable parameters of the saved policy (actor + critic / mixer)."
         ],
         "models": {k: [str(p) for p in v] for k, v in found.items()},

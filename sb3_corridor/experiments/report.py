@@ -28,6 +28,7 @@ METRIC_LABELS = {
     "sample_episodes": "episodes to 90 %",
     "inference_ms": "inference [ms/step]",
     "train_h": "training [h]",
+    "shared_pct": "shared [%]",
     "params": "parameters",
     "train_episodes": "training episodes",
 }
@@ -85,7 +86,7 @@ def fmt(value: Any, metric: str) -> str:
         return f"{100 * value:.0f}"
     if metric == "params":
         return f"{int(value):,}"
-    if metric in ("sample_episodes", "train_episodes"):
+    if metric in ("sample_episodes", "train_episodes", "shared_pct"):
         return f"{value:.0f}"
     if isinstance(value, float):
         return f"{value:.3g}" if metric in ("train_h", "inference_ms") else f"{value:.2f}"
@@ -119,10 +120,16 @@ def render(table: dict[str, Any]) -> str:
             lines.append(f"- **{column['label']}**: `{column['env']}`")
     lines.append("")
     multi = len(table["columns"]) == 1
+    # a *paper* column only next to a metric the paper gives (or a table's only metric)
+    claimed = {
+        m
+        for m in table["metrics"]
+        if len(table["metrics"]) == 1 or any(m in c for c in claims.values() if isinstance(c, dict))
+    }
     if multi:
         header = ["method", "runs"]
         for m in table["metrics"]:
-            header += [METRIC_LABELS[m], "*paper*"]
+            header += [METRIC_LABELS[m], "*paper*"] if m in claimed else [METRIC_LABELS[m]]
     else:
         header = ["method", "runs"]
         for c in table["columns"]:
@@ -140,7 +147,7 @@ def render(table: dict[str, Any]) -> str:
             col = table["columns"][0]["key"]
             for m in table["metrics"]:
                 claim = paper.get(m, paper.get(col, "") if len(table["metrics"]) == 1 else "")
-                cells += [fmt(_metric(row, col, m), m), str(claim)]
+                cells += [fmt(_metric(row, col, m), m)] + ([str(claim)] if m in claimed else [])
         else:
             metric = table["metrics"][0]
             for c in table["columns"]:

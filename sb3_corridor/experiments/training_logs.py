@@ -84,15 +84,51 @@ def sample_episodes(run_dir: str | Path, level: float = SAMPLE_EFFICIENCY_LEVEL)
     return curve["episodes"][-1]
 
 
-def training_hours(run_dir: str | Path) -> float | None:
-    """Wall-clock training time (evaluations included) summed over (re)starts, in hours."""
-    total = 0.0
+def training_intervals(run_dir: str | Path) -> list[tuple[float, float]]:
+    """(start, end) Unix times of each (re)start of a run, from its monitor files."""
+    out = []
     for path in Path(run_dir).glob("*monitor.csv"):
         with path.open() as fh:
-            fh.readline()
+            start = float(json.loads(fh.readline().lstrip("#"))["t_start"])
             ts = [float(row["t"]) for row in csv.DictReader(fh)]
-        total += max(ts, default=0.0)
+        if ts:
+            out.append((start, start + max(ts)))
+    return sorted(out)
+
+
+def training_hours(run_dir: str | Path) -> float | None:
+    """Wall-clock training time (evaluations included) summed over (re)starts, in hours."""
+    total = sum(end - start for start, end in training_intervals(run_dir))
     return total / 3600.0 if total else None
+
+
+def _merged(intervals: list[tuple[float, float]]) -> list[tuple[float, float]]:
+    out: list[tuple[float, float]] = []
+    for start, end in sorted(intervals):
+        if out and start <= out[-1][1]:
+            out[-1] = (out[-1][0], max(out[-1][1], end))
+        else:
+            out.append((start, end))
+    return out
+
+
+def shared_time_share(run_dir: str | Path, others: list[str | Path]) -> float | None:
+    """Share of a run's training wall time during which one of ``others`` trained too.
+
+    Two runs on one 2-core machine slow each other down, so a wall time measured while
+    another run shared the machine overstates the run's cost; this says by how much of its
+    time. Only the runs in ``others`` are seen (not evaluations or runs elsewhere).
+    """
+    me = Path(run_dir).resolve()
+    mine = training_intervals(me)
+    theirs = _merged(
+        [iv for o in others if Path(o).resolve() != me for iv in training_intervals(o)]
+    )
+    total = sum(end - start for start, end in mine)
+    if not total:
+        return None
+    overlap = sum(max(0.0, min(e1, e2) - max(s1, s2)) for s1, e1 in mine for s2, e2 in theirs)
+    return overlap / total
 
 
 def run_facts(model_path: str | Path) -> dict[str, Any]:

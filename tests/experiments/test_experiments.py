@@ -163,3 +163,40 @@ def test_runs_of_different_budgets_are_separate_rows(tmp_path):
     assert "| GNN-MAPPO (ours) | 1 x 7.2e+06 | 20.00" in text
     assert "| GNN-MAPPO (ours), 4e+05 steps | 1 x 4e+05 | 20.00" in text
     assert text.count("13.2±1.4") == 1  # the paper's claim: next to the largest budget only
+
+
+def test_training_time_shared_with_another_run(tmp_path):
+    """Wall time sums a run's (re)starts; the shared share is its overlap with other runs."""
+    from sb3_corridor.experiments.training_logs import shared_time_share, training_hours
+
+    def monitor(folder, name, start, ends):
+        folder.mkdir(parents=True, exist_ok=True)
+        rows = "\n".join(f"-1.0,10,{t},20.0,False" for t in ends)
+        (folder / name).write_text(
+            f'#{{"t_start": {start}, "env_id": "None"}}\nr,l,t,t_emv,collided\n{rows}'
+        )
+
+    a, b, c = tmp_path / "a", tmp_path / "b", tmp_path / "c"
+    monitor(a, "monitor.csv", 0.0, [1000.0, 3600.0])  # [0, 3600] then killed
+    monitor(a, "resume5.monitor.csv", 7200.0, [3600.0])  # resumed: [7200, 10800]
+    monitor(b, "monitor.csv", 1800.0, [900.0, 3600.0])  # [1800, 5400]
+    monitor(c, "monitor.csv", 3000.0, [3600.0])  # [3000, 6600], overlaps b
+    assert training_hours(a) == pytest.approx(2.0)
+    # a overlaps b on [1800, 3600] and c on [3000, 3600] (counted once): 1800 of 7200 s
+    assert shared_time_share(a, [a, b, c]) == pytest.approx(0.25)
+    assert shared_time_share(a, [a]) == 0.0
+    assert shared_time_share(tmp_path / "empty", [a]) is None
+
+
+def test_a_paper_column_only_next_to_metrics_the_paper_gives():
+    table = {
+        "name": "compute", "title": "t", "paper": "Table VIII",
+        "columns": [{"key": "all", "label": "", "env": {}}],
+        "metrics": ["inference_ms", "shared_pct"],
+        "rows": {"gnn-mappo": {"runs": 1, "inference_ms": 2.0, "shared_pct": 25.0}},
+        "meta": {"command": "c", "date": "d", "commit": "x", "dirty": False, "machine": "m"},
+    }  # fmt: skip
+    header = next(line for line in render(table).splitlines() if line.startswith("| method"))
+    assert header == "| method | runs | inference [ms/step] | *paper* | shared [%] |"
+    row = next(line for line in render(table).splitlines() if line.startswith("| GNN-MAPPO"))
+    assert row == "| GNN-MAPPO (ours) | 1 | 2 | 6.8±0.8 | 25 |"
