@@ -113,6 +113,37 @@ class TrainingRun:
             vec, filename=str(self.run_dir / name), info_keywords=("t_emv", "collided")
         )
 
+    def _build_model(self, env) -> Any:
+        """A new model, or the one of the last checkpoint (and its replay buffer)."""
+        cls = ALGORITHMS[self.algo]
+        tb = str(self.run_dir / "tb")
+        if self.state is None:
+            try:
+                return cls(
+                    self.run["policy"],
+                    env,
+                    seed=self.seed,
+                    tensorboard_log=tb,
+                    verbose=self.verbose,
+                    device="cpu",
+                    **self.algo_kwargs,
+                )
+            except TypeError as err:  # an unknown or ill-typed hyperparameter
+                raise ConfigError(f"hyperparams: {self.algo}: {err}") from None
+        ckpt = self.run_dir / "checkpoints" / self.state["checkpoint"]
+        if not ckpt.exists():
+            raise ConfigError(f"resume: the last checkpoint {ckpt} is missing")
+        try:
+            model = cls.load(ckpt, env=env, tensorboard_log=tb, device="cpu")
+        except ValueError as err:  # observation / action spaces differ
+            raise ConfigError(f"resume: {ckpt} does not fit the run's env: {err}") from None
+        replay = self.run_dir / "checkpoints" / REPLAY_FILE
+        if hasattr(model, "load_replay_buffer") and replay.exists():
+            model.load_replay_buffer(replay)
+        if self.verbose:
+            print(f"resuming {ckpt} at {model.num_timesteps} timesteps")
+        return model
+
     def train(self, progress_bar: bool = True, on_evaluation=None) -> Any:
         """Train to the budget (continuing a resumed run); returns the model.
 
@@ -141,30 +172,11 @@ class TrainingRun:
         if self.verbose:
             print(f"torch threads: {th.get_num_threads()}")
         env = self._make_env()
-        cls = ALGORITHMS[self.algo]
-        tb = str(self.run_dir / "tb")
-        if self.state is not None:
-            ckpt = self.run_dir / "checkpoints" / self.state["checkpoint"]
-            model = cls.load(ckpt, env=env, tensorboard_log=tb, device="cpu")
-            replay = self.run_dir / "checkpoints" / REPLAY_FILE
-            if hasattr(model, "load_replay_buffer") and replay.exists():
-                model.load_replay_buffer(replay)
-            if self.verbose:
-                print(f"resuming {ckpt} at {model.num_timesteps} timesteps")
-        else:
-            try:
-                model = cls(
-                    self.run["policy"],
-                    env,
-                    seed=self.seed,
-                    tensorboard_log=tb,
-                    verbose=self.verbose,
-                    device="cpu",
-                    **self.algo_kwargs,
-                )
-            except TypeError as err:  # an unknown or ill-typed hyperparameter
-                env.close()
-                raise ConfigError(f"hyperparams: {self.algo}: {err}") from None
+        try:
+            model = self._build_model(env)
+        except BaseException:
+            env.close()  # else the simulation processes keep the interpreter from exiting
+            raise
         state = self.state or {}
         callbacks = []
         curriculum = None

@@ -125,6 +125,24 @@ def test_resume_keeps_the_saved_settings(args, needle, tmp_path):
     assert needle in res.stderr and "Traceback" not in res.stderr
 
 
+def test_a_failed_resume_exits_and_leaves_no_simulation_behind(tmp_path):
+    """The checkpoint is loaded after the simulation processes start: on failure they close."""
+    run = tmp_path / "mappo" / "quick_1"
+    run.mkdir(parents=True)
+    (run / "config.yml").write_text(
+        "algo: mappo\npolicy: hier-gat\nn_timesteps: 1000\nn_envs: 2\ncurriculum: none\n"
+    )
+    (run / "run_state.json").write_text('{"timesteps": 10, "checkpoint": "model_10_steps.zip"}')
+    res = subprocess.run(
+        [sys.executable, "-m", "sb3_corridor.train", "--resume", str(run), "--no-progress"],
+        capture_output=True,
+        text=True,
+        timeout=180,  # a hang (processes left open) fails here
+    )
+    assert res.returncode == 2, res.stderr[-1000:]
+    assert "model_10_steps.zip is missing" in res.stderr and "Traceback" not in res.stderr
+
+
 @pytest.mark.parametrize("algo", ["maac", "qmix", "trpo"])
 def test_baselines_share_the_method_s_budget_and_curriculum(algo):
     from sb3_corridor.training.hyperparams import RUN_KEYS, load_hyperparams
