@@ -17,6 +17,9 @@ default:
   exploration_fraction: 0.3
   exploration_final_eps: 0.05
   max_grad_norm: 10.0
+  # one gradient step per vector step: a second torch thread contends with the 4 SUMO
+  # processes (python -m sb3_corridor.benchmark threads: 1.26x faster with 1, idle machine)
+  num_threads: 1
 quick:
   buffer_size: 200000
   learning_starts: 5000

@@ -7,7 +7,7 @@ that contention than it gains from a second thread; MAPPO, which updates once pe
 while the simulations wait, may not. This benchmark measures it instead of guessing: each
 (algorithm, threads) pair trains ``python -m sb3_corridor.train --algo A --preset paper
 -n N --num-threads T`` in a fresh process (no periodic evaluation) and reads SB3's logged
-``time/total_timesteps`` and ``time/time_elapsed``.
+``time/total_timesteps`` and ``time/fps``.
 
 ``agent_steps_per_s`` is the rate over the second half of the run (after QMIX's random
 ``learning_starts`` phase and the process start-up); ``ratio`` divides it by the rate at
@@ -22,20 +22,26 @@ import sys
 import tempfile
 from typing import Any
 
-_ROW = re.compile(r"\|\s+(total_timesteps|time_elapsed)\s+\|\s+([0-9.e+]+)\s+\|")
+_ROW = re.compile(r"\|\s+(total_timesteps|fps)\s+\|\s+([0-9.e+]+)\s+\|")
 
 
 def steady_rate(log: str) -> float:
-    """Agent-steps per second over the second half of SB3's logged (timesteps, elapsed)."""
-    steps = [float(v) for k, v in _ROW.findall(log) if k == "total_timesteps"]
-    elapsed = [float(v) for k, v in _ROW.findall(log) if k == "time_elapsed"]
-    pairs = list(zip(steps, elapsed, strict=False))
+    """Agent-steps per second over the second half of SB3's ``time/`` reports.
+
+    SB3 logs ``time_elapsed`` in whole seconds but ``fps`` = steps / elapsed from the
+    float clock, so each report's elapsed time is recovered as ``total_timesteps / fps``
+    (a fresh run starts at 0 steps).
+    """
+    rows = _ROW.findall(log)
+    steps = [float(v) for k, v in rows if k == "total_timesteps"]
+    fps = [float(v) for k, v in rows if k == "fps"]
+    pairs = [(s, s / f) for s, f in zip(steps, fps, strict=False) if f > 0]
     if len(pairs) < 2:
         raise RuntimeError("the training log holds fewer than 2 SB3 time/ reports")
     (s0, t0), (s1, t1) = pairs[(len(pairs) - 1) // 2], pairs[-1]
-    if t1 <= t0:  # elapsed is logged in whole seconds
+    if t1 <= t0:
         s0, t0 = pairs[0]
-    return (s1 - s0) / max(t1 - t0, 1.0)
+    return (s1 - s0) / max(t1 - t0, 1e-9)
 
 
 def train_rate(algo: str, threads: int, timesteps: int) -> float:

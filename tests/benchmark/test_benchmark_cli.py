@@ -69,12 +69,15 @@ def test_train_benchmark_json(tmp_path):
 def test_steady_rate_reads_the_second_half_of_sb3_s_time_reports():
     from sb3_corridor.benchmark.threads import steady_rate
 
-    def report(steps, elapsed):
-        return f"|    time_elapsed     | {elapsed}   |\n|    total_timesteps  | {steps} |\n"
+    def report(steps, elapsed):  # SB3's rows: fps = steps / elapsed, elapsed in whole s
+        return (
+            f"|    fps     | {int(steps / elapsed)} |\n|    time_elapsed     | {int(elapsed)} |\n"
+            f"|    total_timesteps  | {steps} |\n"
+        )
 
     # a fast random phase (learning_starts) then 100 agent-steps/s
     log = report(5000, 1) + report(6000, 10) + report(7000, 20) + report(8000, 30)
-    assert steady_rate(log) == pytest.approx(100.0)
+    assert steady_rate(log) == pytest.approx(100.0, rel=0.01)  # fps is logged as an int
     with pytest.raises(RuntimeError, match="fewer than 2"):
         steady_rate(report(5000, 1))
 

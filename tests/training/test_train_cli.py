@@ -149,7 +149,7 @@ def test_baselines_share_the_method_s_budget_and_curriculum(algo):
 
     for preset in (None, "quick", "paper"):
         ours, method = load_hyperparams(algo, preset), load_hyperparams("mappo", preset)
-        for key in RUN_KEYS - {"policy"}:
+        for key in RUN_KEYS - {"policy", "num_threads"}:  # compute, not a condition
             assert ours.get(key) == method.get(key), (algo, preset, key)
     assert load_hyperparams(algo)["policy"] == {"maac": "maac", "qmix": "qmix"}.get(
         algo, "hier-gat"
