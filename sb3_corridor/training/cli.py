@@ -148,9 +148,7 @@ NOT_GIVEN = (None, [], False)  # argparse defaults of RUN_FLAGS
 
 def check_resume_flags(parser: argparse.ArgumentParser, args: argparse.Namespace) -> None:
     """Exit when a resume is given flags that would change the run it continues."""
-    given = [
-        flag for name, flag in RUN_FLAGS.items() if getattr(args, name) not in (None, [], False)
-    ]
+    given = [flag for name, flag in RUN_FLAGS.items() if getattr(args, name) not in NOT_GIVEN]
     if given:
         parser.error(
             f"resume: a resumed run keeps the settings in its config.yml; drop {', '.join(given)} "
