@@ -162,6 +162,25 @@ def render(table: dict[str, Any]) -> str:
             spread.append(f"- {label}, T_EMV mean of each run: {cols}")
     if spread:
         lines += ["", "Seed-to-seed spread (runs in the order of `models` in the JSON):", *spread]
+    unfinished = []
+    for key, row in table["rows"].items():
+        cells = [
+            (c["label"] or "all", cell)
+            for c in table["columns"]
+            if isinstance(cell := row.get(c["key"], row), dict) and cell.get("unfinished")
+        ]
+        if cells:
+            counts = "; ".join(
+                f"{label}: {cell['unfinished']} / {cell['episodes']}" for label, cell in cells
+            )
+            unfinished.append(f"- {row_label(key)}: {counts}")
+    if unfinished:
+        lines += [
+            "",
+            "Unfinished episodes (time limit reached before the EMV left the segment; their "
+            "T_EMV is censored at truncation, so the cell's mean understates it):",
+            *unfinished,
+        ]
     if not multi:
         lines += [
             "",

@@ -200,3 +200,25 @@ def test_a_paper_column_only_next_to_metrics_the_paper_gives():
     assert header == "| method | runs | inference [ms/step] | *paper* | shared [%] |"
     row = next(line for line in render(table).splitlines() if line.startswith("| GNN-MAPPO"))
     assert row == "| GNN-MAPPO (ours) | 1 | 2 | 6.8±0.8 | 25 |"
+
+
+def test_the_report_lists_unfinished_episodes():
+    ep = {"t_emv": 20.0, "t_corridor": 1.0, "emv_blocked_time": 0.0, "traffic_efficiency": 1.0,
+          "collided": False, "emv_finished": True}  # fmt: skip
+    late = {**ep, "t_emv": 103.0, "emv_finished": False}
+    done = {**pooled([{"per_episode": [ep, ep], "t_emv": {"mean": 20.0}}]), "delay_removed": 0.5}
+    cut = {**pooled([{"per_episode": [ep, late], "t_emv": {"mean": 61.5}}]), "delay_removed": 0.0}
+    table = {
+        "name": "penetration", "title": "t", "paper": "Table II", "episodes": 2, "seed": 1,
+        "columns": [{"key": "cv67", "label": "67 % CV", "env": {}},
+                    {"key": "cv100", "label": "100 % CV", "env": {}}],
+        "metrics": ["t_emv"],
+        "rows": {"trpo": {"cv67": done, "cv100": cut}, "heuristic": {"cv67": done, "cv100": done}},
+        "meta": {"command": "c", "date": "d", "commit": "x", "dirty": False, "machine": "m"},
+    }  # fmt: skip
+    text = render(table)
+    assert "Unfinished episodes" in text
+    assert "- PPO -> TRPO: 100 % CV: 1 / 2" in text.splitlines()
+    assert not any(line.startswith("- rule heuristic:") for line in text.splitlines())
+    table["rows"]["trpo"]["cv100"] = done
+    assert "Unfinished episodes" not in render(table)
