@@ -6,6 +6,8 @@ import argparse
 import json
 import sys
 
+from sb3_corridor.training.cli import ALGOS
+
 
 def main(argv: list[str] | None = None) -> int:
     """Entry point; returns the exit code."""
@@ -31,7 +33,7 @@ def main(argv: list[str] | None = None) -> int:
         help="train: MAPPO rollout + update iterations measured (default 3)",
     )  # fmt: skip
     parser.add_argument(
-        "--algos", nargs="+", default=["mappo", "qmix"],
+        "--algos", nargs="+", default=["mappo", "qmix"], choices=ALGOS,
         help="threads: algorithms measured (default mappo qmix)",
     )  # fmt: skip
     parser.add_argument(
@@ -55,11 +57,6 @@ def main(argv: list[str] | None = None) -> int:
         parser.error(f"--n-timesteps must be >= 1, got {args.n_timesteps}")
     if any(t < 0 for t in args.threads):
         parser.error(f"--threads must be >= 0, got {args.threads}")
-    from sb3_corridor.training.cli import ALGOS
-
-    unknown = sorted(set(args.algos) - set(ALGOS))
-    if unknown:
-        parser.error(f"--algos: unknown {', '.join(unknown)}; choose from {', '.join(ALGOS)}")
     if args.target == "env":
         from sb3_corridor.benchmark import env as bench
 

@@ -93,7 +93,10 @@ def test_threads_benchmark_json(tmp_path):
 
 @pytest.mark.parametrize(
     ("args", "needle"),
-    [(["--algos", "dqn"], "unknown dqn"), (["--threads", "-1"], "--threads must be >= 0")],
+    [
+        (["--algos", "dqn"], "invalid choice: 'dqn'"),
+        (["--threads", "-1"], "--threads must be >= 0"),
+    ],
 )
 def test_threads_benchmark_bad_arguments(args, needle, capsys):
     with pytest.raises(SystemExit):
