@@ -24,8 +24,7 @@ import sys
 from pathlib import Path
 
 from sb3_corridor.sim.config import ConfigError
-
-ALGOS = ("mappo", "maac", "qmix", "trpo")
+from sb3_corridor.training.cli import ALGOS
 
 
 def build_parser() -> argparse.ArgumentParser:
