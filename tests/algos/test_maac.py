@@ -72,3 +72,19 @@ def test_centralized_critic_and_recurrent_predict_after_load(vec, tmp_path):
     # the LSTM state moves: the second step's state differs from the first
     _, s3 = loaded.predict(obs, state=s2, episode_start=~start, deterministic=True)
     assert not np.allclose(s2[0], s3[0])
+
+
+def test_minibatches_of_empty_slots_are_skipped(vec):
+    # 6 slots x 16 steps per env copy; a 16-row minibatch is one slot's sequence, so the
+    # empty slots of a 6-vehicle, 50 % CV scenario give minibatches without active rows
+    model = MAAC("maac", vec, n_steps=16, batch_size=16, n_epochs=2, seed=0)
+    _, callback = model._setup_learn(16 * vec.num_envs, callback=None)
+    callback.on_training_start(locals(), globals())
+    model.collect_rollouts(model.env, callback, model.rollout_buffer, n_rollout_steps=16)
+    buf = model.rollout_buffer
+    per_slot = (buf.observations[..., 0] > 0.5).sum(axis=0)
+    assert (per_slot == 0).any() and (per_slot >= 2).any()
+    batches = list(buf.get(16))
+    assert batches and all(int(b.mask.sum()) >= 2 for b in batches)
+    model.train()
+    assert all(torch.isfinite(p).all() for p in model.policy.parameters())

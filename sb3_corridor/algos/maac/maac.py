@@ -12,7 +12,8 @@ step is exactly 1, so the clipped surrogate's gradient is the policy gradient
 
 * **active masks**: the recurrent buffer's padding mask is multiplied by the slots'
   ``active`` flag, so inactive agent slots never enter advantage normalisation, the
-  losses or the statistics (``ActiveRecurrentRolloutBuffer``).
+  losses or the statistics, and minibatches with fewer than two active rows are
+  skipped (``ActiveRecurrentRolloutBuffer``).
 
 A MAAC model loads with ``MAAC.load`` (or ``RecurrentPPO.load``); ``predict`` takes and
 returns the LSTM state as in sb3-contrib (``sb3_corridor.algos.load_model`` and the
@@ -21,6 +22,7 @@ evaluation runner handle that).
 
 from __future__ import annotations
 
+from collections.abc import Generator
 from typing import Any, ClassVar
 
 import numpy as np
@@ -41,6 +43,17 @@ class ActiveRecurrentRolloutBuffer(RecurrentRolloutBuffer):
     def __init__(self, *args: Any, active_index: int = 0, **kwargs: Any) -> None:
         super().__init__(*args, **kwargs)
         self.active_index = active_index
+
+    def get(self, batch_size: int | None = None) -> Generator[RecurrentRolloutBufferSamples]:
+        """The parent's minibatches, less those with fewer than two active rows.
+
+        A minibatch is a run of consecutive rows (whole slots' sequences), so with small
+        batches it can hold only empty slots; ``RecurrentPPO.train`` would then normalise
+        advantages by the std of <= 1 value and average losses over nothing (NaN weights).
+        """
+        for samples in super().get(batch_size):
+            if int(samples.mask.sum()) >= 2:
+                yield samples
 
     def _get_samples(self, batch_inds: np.ndarray, env_change: np.ndarray, env=None):
         samples: RecurrentRolloutBufferSamples = super()._get_samples(batch_inds, env_change, env)
