@@ -37,11 +37,14 @@ class HeuristicPolicy:
     ) -> np.ndarray:
         """Actions (n, 2) = [accel, lane] for a batch of observations (n, size)."""
         view = LocalView.decode(obs, layout, scenario)
-        yielding = (
+        return self.maneuvers.commands(view, self.wants_yield(view, scenario), scenario)
+
+    def wants_yield(self, view: LocalView, scenario: ScenarioConfig) -> np.ndarray:
+        """Whether each CV yields under this rule: ahead of the EMV in its lane, close."""
+        return (
             view.active
             & view.in_emv_lane
             & (view.emv_behind > 0)
             & (view.emv_behind <= self.reaction_distance)
             & (scenario.lanes > 1)
         )
-        return self.maneuvers.commands(view, yielding, scenario)

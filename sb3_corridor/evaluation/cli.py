@@ -71,6 +71,7 @@ def build_parser() -> argparse.ArgumentParser:
     )
     p.add_argument(
         "--n-jobs",
+        "--jobs",
         type=int,
         default=min(2, os.cpu_count() or 1),
         help="worker processes (default: min(2, CPUs))",
@@ -120,6 +121,7 @@ def removed_delay_share(results: list[dict[str, Any]]) -> dict[str, float]:
 def format_table(results: list[dict[str, Any]]) -> str:
     """Markdown table of the summaries (mean ± std [95% CI])."""
     share = removed_delay_share(results)
+    labels = policy_labels([r["policy"] for r in results])
     header = (
         "| policy | T_EMV [s] | T_corridor [s] | collisions | traffic eff. | "
         "delay removed | unfinished |"
@@ -129,16 +131,26 @@ def format_table(results: list[dict[str, Any]]) -> str:
         eff = "n/a" if r["traffic_efficiency"] is None else f"{r['traffic_efficiency']:.3f}"
         rem = f"{100 * share[r['policy']]:.0f} %" if r["policy"] in share else "n/a"
         lines.append(
-            f"| {policy_label(r['policy'])} | {_fmt(r['t_emv'])} | {_fmt(r['t_corridor'])} | "
+            f"| {labels[r['policy']]} | {_fmt(r['t_emv'])} | {_fmt(r['t_corridor'])} | "
             f"{100 * r['collision_rate']:.1f} % | {eff} | {rem} | {r['unfinished']} |"
         )
     return "\n".join(lines)
 
 
-def policy_label(policy: str) -> str:
-    """Short table label: a baseline's name, or a model's ``<algo>/<run>/<file>``."""
-    parts = Path(policy).parts
-    return policy if len(parts) == 1 else "/".join(parts[-3:])
+def policy_labels(policies: list[str]) -> dict[str, str]:
+    """Short table labels: a baseline's name, a model's ``<algo>/<run>/<file>``.
+
+    A model path keeps more leading folders where two models would otherwise share a
+    label (``a/maac/quick_1/final_model.zip`` vs ``b/maac/quick_1/final_model.zip``).
+    """
+    parts = {p: Path(p).parts for p in policies}
+    labels: dict[str, str] = {}
+    for p, ps in parts.items():
+        keep = min(3, len(ps))
+        while keep < len(ps) and any(q != p and parts[q][-keep:] == ps[-keep:] for q in parts):
+            keep += 1
+        labels[p] = "/".join(ps[-keep:])
+    return labels
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -163,3 +163,14 @@ def test_a_recurrent_model_is_evaluated_with_its_state(tmp_path):
         assert runner._state is None
     finally:
         env.close()
+
+
+def test_model_labels_stay_unique():
+    from sb3_corridor.evaluation.cli import policy_labels
+
+    paths = ["a/maac/quick_1/final_model.zip", "b/maac/quick_1/final_model.zip"]
+    labels = policy_labels([*paths, "logs/mappo/quick_2/best_model.zip", "heuristic"])
+    assert labels[paths[0]] == "a/maac/quick_1/final_model.zip"
+    assert labels[paths[1]] == "b/maac/quick_1/final_model.zip"
+    assert labels["logs/mappo/quick_2/best_model.zip"] == "mappo/quick_2/best_model.zip"
+    assert labels["heuristic"] == "heuristic"

@@ -1,0 +1,60 @@
+"""``python -m sb3_corridor.diagnose``: diagnostics of trained models (no training).
+
+``yield-signal MODEL``: does a MAAC (yield / no-yield) model's own critic give its actor a
+signal? See :mod:`sb3_corridor.evaluation.yield_signal`.
+
+Example::
+
+    python -m sb3_corridor.diagnose yield-signal logs/compare/maac/quick_1/final_model.zip \\
+        --rollouts 100 --vehicles 9-12 --cv-rate 0.67-1.0
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+
+from sb3_corridor.sim.config import ConfigError
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Entry point; returns the exit code."""
+    from sb3_corridor.envs.config import EnvConfig
+    from sb3_corridor.evaluation import yield_signal
+
+    p = argparse.ArgumentParser(
+        prog="python -m sb3_corridor.diagnose",
+        description=__doc__,
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
+    p.add_argument("target", choices=["yield-signal"], help="what to diagnose")
+    p.add_argument("model", help="saved model .zip (MAAC)")
+    p.add_argument("--rollouts", type=int, default=50, help="rollouts collected (default 50)")
+    p.add_argument("--vehicles", default="9-12", help="background vehicles, N or LO-HI (9-12)")
+    p.add_argument("--cv-rate", default="0.67-1.0", help="CV penetration, value or LO-HI")
+    p.add_argument("--n-envs", type=int, default=2, help="simulations, one process each (2)")
+    p.add_argument("--seed", type=int, default=0, help="env seed (default 0)")
+    p.add_argument("--json", metavar="FILE", help="also write the result as JSON")
+    p.add_argument("--no-progress", action="store_true", help="hide the progress bar")
+    args = p.parse_args(argv)
+    if args.rollouts < 1:
+        p.error(f"--rollouts must be >= 1, got {args.rollouts}")
+    if args.n_envs < 1:
+        p.error(f"--n-envs must be >= 1, got {args.n_envs}")
+    try:
+        config = EnvConfig.from_kwargs(vehicles=args.vehicles, cv_rate=args.cv_rate)
+        summary = yield_signal.measure(
+            args.model, config, args.rollouts, args.n_envs, args.seed, not args.no_progress
+        )
+    except (ConfigError, ValueError, FileNotFoundError) as err:
+        p.error(str(err))
+    print(yield_signal.format_summary(summary))
+    if args.json:
+        with open(args.json, "w") as fh:
+            json.dump(summary, fh, indent=2)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
