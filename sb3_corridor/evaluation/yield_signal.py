@@ -94,7 +94,8 @@ def measure(
         raise ValueError(f"{model_path} is not a yield / no-yield (MAAC) model")
     env = make_vec_env(config, n_envs=n_envs, n_cpus=n_envs if n_envs > 1 else 0)
     try:
-        model = MAAC.load(model_path, env=env, device="cpu")
+        # no tensorboard / stdout logging: the run folder the model came from stays as it was
+        model = MAAC.load(model_path, env=env, device="cpu", tensorboard_log=None, verbose=0)
         model.set_random_seed(seed)
         env.seed(seed)
         _, callback = model._setup_learn(rollouts * model.n_steps * env.num_envs, callback=None)

@@ -48,7 +48,8 @@ def test_cli_on_a_saved_maac_model(tmp_path):
 
     env = make_vec_env(vehicles=6, cv_rate=1.0, n_agent_slots=6, action_mode="yield")
     try:
-        MAAC("maac", env, n_steps=8, seed=0).save(tmp_path / "maac.zip")
+        tb = str(tmp_path / "tb")  # the diagnostic must not log into the run folder
+        MAAC("maac", env, n_steps=8, seed=0, tensorboard_log=tb).save(tmp_path / "maac.zip")
     finally:
         env.close()
     out = tmp_path / "signal.json"
@@ -61,6 +62,7 @@ def test_cli_on_a_saved_maac_model(tmp_path):
     data = json.loads(out.read_text())
     assert data["rollouts"] == 2 and data["rows_per_rollout"] == 8 * 6
     assert 0.3 < data["p_yield_mean"]["mean"] < 0.7  # an untrained actor is near uniform
+    assert not (tmp_path / "tb").exists()
     bad = subprocess.run(
         [sys.executable, "-m", "sb3_corridor.diagnose", "yield-signal", str(tmp_path / "no.zip")],
         capture_output=True, text=True, timeout=120,
