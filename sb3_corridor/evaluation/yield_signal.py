@@ -84,14 +84,14 @@ def measure(
     :param n_envs: simulations, one process each
     """
     from sb3_corridor.algos.maac import MAAC
+    from sb3_corridor.algos.registry import model_class
     from sb3_corridor.envs.vec import make_vec_env
 
     if rollouts < 1:
         raise ValueError(f"rollouts must be >= 1, got {rollouts}")
-    probe = MAAC.load(model_path, device="cpu")
-    config = model_env_config(probe, config)
-    if config.action_mode != "yield":
-        raise ValueError(f"{model_path} is not a yield / no-yield (MAAC) model")
+    if model_class(model_path) is not MAAC:
+        raise ValueError(f"{model_path} is not a MAAC (yield / no-yield) model")
+    config = model_env_config(MAAC.load(model_path, device="cpu"), config)
     env = make_vec_env(config, n_envs=n_envs, n_cpus=n_envs if n_envs > 1 else 0)
     try:
         # no tensorboard / stdout logging: the run folder the model came from stays as it was

@@ -68,3 +68,10 @@ def test_cli_on_a_saved_maac_model(tmp_path):
         capture_output=True, text=True, timeout=120,
     )  # fmt: skip
     assert bad.returncode == 2 and "Traceback" not in bad.stderr
+    ppo = tmp_path / "ppo.zip"
+    ppo.write_bytes(b"not a zip")
+    bad = subprocess.run(
+        [sys.executable, "-m", "sb3_corridor.diagnose", "yield-signal", str(ppo)],
+        capture_output=True, text=True, timeout=120,
+    )  # fmt: skip
+    assert bad.returncode == 2 and "not a saved SB3 model" in bad.stderr
