@@ -91,6 +91,8 @@ def measure(
         raise ValueError(f"rollouts must be >= 1, got {rollouts}")
     if model_class(model_path) is not MAAC:
         raise ValueError(f"{model_path} is not a MAAC (yield / no-yield) model")
+    # loaded twice: first for its spaces (the env must match them), then with the env, so
+    # that SB3 sizes the rollout buffer and LSTM states for this env's number of slots
     config = model_env_config(MAAC.load(model_path, device="cpu"), config)
     env = make_vec_env(config, n_envs=n_envs, n_cpus=n_envs if n_envs > 1 else 0)
     try:
@@ -109,6 +111,8 @@ def measure(
     finally:
         env.close()
     per_rollout = [r for r in per_rollout if r]
+    if not per_rollout:
+        raise ValueError("no rollout had two active CV rows: the scenario has (almost) no CVs")
     summary: dict[str, Any] = {
         "model": str(model_path),
         "rollouts": len(per_rollout),
