@@ -47,7 +47,7 @@ def main(argv: list[str] | None = None) -> int:
         summary = yield_signal.measure(
             args.model, config, args.rollouts, args.n_envs, args.seed, not args.no_progress
         )
-    except (ConfigError, ValueError, FileNotFoundError) as err:
+    except (ConfigError, ValueError) as err:  # a missing file is a ValueError (model_class)
         p.error(str(err))
     print(yield_signal.format_summary(summary))
     if args.json:
