@@ -1,7 +1,16 @@
-"""Action spaces of the corridor env (``EnvConfig.action_mode``).
+"""Action types of the corridor env (``EnvConfig.action_mode``), as objects.
+
+Each :class:`ActionType` owns its per-agent space, how a batch of the slots' actions
+becomes SUMO commands (:class:`Commands`: acceleration, lane, lateral offset), and whether
+it needs the hierarchical plan (HighwayEnv's ``ActionType`` is the model). The env, the
+evaluation and the policies ask the object instead of branching on the mode's name.
 
 ``control`` (default): ``Box([-4, -1], [4, 1])`` = [acceleration m/s^2, lane command] per
 CV, for flat policies.
+
+``lateral``: ``Box([-4, -1, -1], [4, 1, 1])`` = [acceleration, lane command, lateral
+offset target] (sublane model: the offset is a share of the room to the lane edge, > 0
+left; ``sim.simulation``): what a rescue lane between lanes needs.
 
 ``hierarchical``: ``Box([0, 0, -4, -1], [3, lanes - 1, 4, 1])`` = [strategy, corridor
 lane, acceleration, lane command] for the hierarchical planner + controller. The first
@@ -27,32 +36,116 @@ commands (right, keep, left), index ``5 * lane + accel``, for value-based baseli
 
 from __future__ import annotations
 
+from dataclasses import dataclass
+from typing import TYPE_CHECKING, Any, NamedTuple
+
 import gymnasium
 import numpy as np
 
+if TYPE_CHECKING:
+    from sb3_corridor.envs.corridor_env import CorridorParallelEnv
+
 ACCEL_LIMIT = 4.0  # [m/s^2] command range of the acceleration action
 STRATEGIES = ("aggressive_yield", "normal_yield", "hold", "accelerate")
-ACTION_MODES = ("control", "hierarchical", "yield", "discrete")
-DISCRETE_MODES = ("yield", "discrete")
 DISCRETE_ACCELS = (-3.0, -1.5, 0.0, 1.5, 3.0)
 DISCRETE_LANES = (-1.0, 0.0, 1.0)
 
 
+class Commands(NamedTuple):
+    """SUMO commands of the episode's k CVs (arrays of shape (k,); NaN = none)."""
+
+    accel: np.ndarray
+    lane: np.ndarray
+    lat: np.ndarray | None = None
+
+
+@dataclass(frozen=True)
+class ActionType:
+    """One action mode: its space and its decoding into :class:`Commands`.
+
+    :param name: the ``action_mode`` value
+    :param hierarchical: the action carries a held plan (strategy, corridor lane)
+    :param lateral: the action carries a lateral offset command (needs sublanes)
+    """
+
+    name: str
+    hierarchical: bool = False
+    lateral: bool = False
+
+    def space(self, lanes: int) -> gymnasium.spaces.Space:
+        """The per-agent action space on a road with ``lanes`` lanes."""
+        low, high = [-ACCEL_LIMIT, -1.0], [ACCEL_LIMIT, 1.0]
+        if self.lateral:
+            low, high = [*low, -1.0], [*high, 1.0]
+        if self.hierarchical:
+            low = [0.0, 0.0, *low]
+            high = [float(len(STRATEGIES) - 1), float(lanes - 1), *high]
+        return gymnasium.spaces.Box(np.array(low, np.float32), np.array(high, np.float32))
+
+    def missing(self, lanes: int) -> Any:
+        """The action of a slot that sent none: no command."""
+        return np.full(self.space(lanes).shape, np.nan)
+
+    def commands(self, env: CorridorParallelEnv, actions: dict[str, Any], k: int) -> Commands:
+        """Decode the first ``k`` slots' actions (a missing one sends no command)."""
+        lanes = env.config.scenario.lanes
+        cmd = np.array(
+            [actions.get(a, self.missing(lanes)) for a in env.possible_agents[:k]], dtype=float
+        ).reshape(k, -1)
+        if self.hierarchical:
+            if env.decision_step:
+                env.hold_plan(cmd[:, :2])
+            cmd = cmd[:, 2:]
+        return Commands(cmd[:, 0], cmd[:, 1], cmd[:, 2] if self.lateral else None)
+
+
+@dataclass(frozen=True)
+class DiscreteActionType(ActionType):
+    """A ``Discrete`` action decoded by a rule: ``yield`` maneuvers or the accel x lane grid."""
+
+    def space(self, lanes: int) -> gymnasium.spaces.Space:
+        if self.name == "yield":
+            return gymnasium.spaces.Discrete(2)
+        return gymnasium.spaces.Discrete(len(DISCRETE_ACCELS) * len(DISCRETE_LANES))
+
+    def commands(self, env: CorridorParallelEnv, actions: dict[str, Any], k: int) -> Commands:
+        idx = np.array(
+            [np.asarray(actions.get(a, -1)).reshape(()) for a in env.possible_agents[:k]],
+            dtype=int,
+        )
+        if self.name == "yield":
+            cmd = env.yield_commands(idx == 1).astype(float)
+        else:
+            cmd = discrete_commands(np.clip(idx, 0, self.space(1).n - 1))
+        cmd[idx < 0] = np.nan
+        return Commands(cmd[:, 0], cmd[:, 1])
+
+
+ACTION_TYPES: dict[str, ActionType] = {
+    t.name: t
+    for t in (
+        ActionType("control"),
+        ActionType("lateral", lateral=True),
+        ActionType("hierarchical", hierarchical=True),
+        DiscreteActionType("yield"),
+        DiscreteActionType("discrete"),
+    )
+}
+ACTION_MODES = tuple(ACTION_TYPES)
+DISCRETE_MODES = tuple(n for n, t in ACTION_TYPES.items() if isinstance(t, DiscreteActionType))
+
+
+def action_type(mode: str) -> ActionType:
+    """The :class:`ActionType` named ``mode`` (``ValueError`` for an unknown name)."""
+    try:
+        return ACTION_TYPES[mode]
+    except KeyError:
+        raise ValueError(f"action_mode must be one of {ACTION_MODES}, got {mode!r}") from None
+
+
 def make_action_space(mode: str, lanes: int) -> gymnasium.spaces.Space:
     """The per-agent action space of ``mode`` on a road with ``lanes`` lanes."""
-    control_low = [-ACCEL_LIMIT, -1.0]
-    if mode == "control":
-        low, high = control_low, [ACCEL_LIMIT, 1.0]
-    elif mode == "hierarchical":
-        low = [0.0, 0.0, *control_low]
-        high = [float(len(STRATEGIES) - 1), float(lanes - 1), ACCEL_LIMIT, 1.0]
-    elif mode == "yield":
-        return gymnasium.spaces.Discrete(2)
-    elif mode == "discrete":
-        return gymnasium.spaces.Discrete(len(DISCRETE_ACCELS) * len(DISCRETE_LANES))
-    else:
-        raise ValueError(f"action_mode must be one of {ACTION_MODES}, got {mode!r}")
-    return gymnasium.spaces.Box(np.array(low, np.float32), np.array(high, np.float32))
+    return action_type(mode).space(lanes)
 
 
 def discrete_commands(actions: np.ndarray) -> np.ndarray:
@@ -69,6 +162,8 @@ def action_mode_of_space(space: gymnasium.spaces.Space) -> str:
             return "yield"
         if space.n == len(DISCRETE_ACCELS) * len(DISCRETE_LANES):
             return "discrete"
-    elif isinstance(space, gymnasium.spaces.Box) and space.shape in ((2,), (4,)):
-        return "hierarchical" if space.shape == (4,) else "control"
+    elif isinstance(space, gymnasium.spaces.Box):
+        by_shape = {(2,): "control", (3,): "lateral", (4,): "hierarchical"}
+        if space.shape in by_shape:
+            return by_shape[space.shape]
     raise ValueError(f"{space} is not an action space of the corridor env")

@@ -63,7 +63,14 @@ class EnvConfig:
             raise ConfigError(
                 f"action_mode must be one of {ACTION_MODES}, got {self.action_mode!r}"
             )
-        if not isinstance(self.planner_interval, int) or self.planner_interval < 1:
+        if self.action_mode == "lateral" and not self.scenario.uses_sublanes:
+            raise ConfigError(
+                "action_mode 'lateral' needs the sublane model: set sublane: true "
+                "(or scenario: congested)"
+            )
+        if not isinstance(self.planner_interval, int) or isinstance(
+            self.planner_interval, bool
+        ) or self.planner_interval < 1:
             raise ConfigError(
                 f"planner_interval must be an int >= 1, got {self.planner_interval!r}"
             )
@@ -112,7 +119,15 @@ class EnvConfig:
         """Build from a flat mapping: scenario fields and env fields side by side.
 
         ``EnvConfig.from_kwargs(vehicles="9-12", cv_rate=0.67, max_vehicles=32)``
+
+        ``scenario`` may be a preset name (``envs.scenarios``: ``"paper"``,
+        ``"congested"``...): the preset's options come first, the other keyword
+        arguments override them.
         """
+        if isinstance(kwargs.get("scenario"), str):
+            from sb3_corridor.envs.scenarios import scenario_options
+
+            kwargs = {**scenario_options(kwargs.pop("scenario")), **kwargs}
         env_names = {f.name for f in fields(cls)}
         scen_names = ScenarioConfig.field_names()
         unknown = set(kwargs) - env_names - scen_names

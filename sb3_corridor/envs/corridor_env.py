@@ -27,23 +27,16 @@ import gymnasium
 import numpy as np
 from pettingzoo import ParallelEnv
 
-from sb3_corridor.envs.actions import (
-    ACCEL_LIMIT,
-    DISCRETE_MODES,
-    STRATEGIES,
-    discrete_commands,
-    make_action_space,
-)
+from sb3_corridor.envs.actions import ACCEL_LIMIT, STRATEGIES, ActionType, action_type
 from sb3_corridor.envs.config import EnvConfig
 from sb3_corridor.envs.maneuvers import LocalView, Maneuvers
 from sb3_corridor.envs.metrics import EpisodeMetrics
 from sb3_corridor.envs.observation import ObservationEncoder
 from sb3_corridor.envs.reward import reward_terms, step_statistics, team_reward
+from sb3_corridor.envs.v2x import V2XChannel
 from sb3_corridor.sim.config import ScenarioConfig
-from sb3_corridor.sim.scenario import EpisodeSpec, sample_episode
+from sb3_corridor.sim.scenario import EpisodeSpec, sample_drivers, sample_episode
 from sb3_corridor.sim.simulation import CorridorSimulation, Snapshot
-
-_NO_ACTION = (np.nan,) * 4
 
 
 class CorridorParallelEnv(ParallelEnv):
@@ -79,9 +72,9 @@ class CorridorParallelEnv(ParallelEnv):
         self._state = np.zeros(self._encoder.layout.state_size, dtype=np.float32)
         self._metrics: EpisodeMetrics | None = None
         self.last_episode_metrics: dict[str, Any] | None = None
-        self._action_space = make_action_space(self.config.action_mode, self.config.scenario.lanes)
-        self._hierarchical = self.config.action_mode == "hierarchical"
-        self._discrete = self.config.action_mode in DISCRETE_MODES
+        self.action_type: ActionType = action_type(self.config.action_mode)
+        self._action_space = self.action_type.space(self.config.scenario.lanes)
+        self._v2x: V2XChannel | None = None
         self._maneuvers = Maneuvers(normal_speed=self.config.reward_constants.normal_speed)
         self._last_obs = np.zeros((n, self._encoder.layout.size), dtype=np.float32)
         self._t = 0  # env steps taken in this episode
@@ -126,8 +119,11 @@ class CorridorParallelEnv(ParallelEnv):
         """Sample a new episode (``seed`` reseeds the episode generator) and insert it."""
         if seed is not None or self._rng is None:
             self._rng = np.random.default_rng(seed)
-        self._spec = sample_episode(self._episode_scenario(), self._rng)
+        spec = sample_episode(self._episode_scenario(), self._rng)
         sumo_seed = int(self._rng.integers(0, 2**31 - 1))
+        # draws added after the paper's (drivers, V2X) come from generators of their own,
+        # seeded by the episode, so the paper scenario's episodes stay what they were
+        self._spec = sample_drivers(spec, np.random.default_rng([sumo_seed, 1]))
         if self._sim is None:
             self._sim = CorridorSimulation(
                 self.config.scenario, backend=self.config.backend, cv_mode=self.config.cv_mode
@@ -139,6 +135,9 @@ class CorridorParallelEnv(ParallelEnv):
             self.config.reward_constants.normal_speed,
         )
         self._metrics.start(snap)
+        if self.config.scenario.v2x:
+            n_cvs = len(self._sim.cv_rows)
+            self._v2x = V2XChannel(self.config.scenario, n_cvs, np.random.default_rng([sumo_seed, 2]))
         self.last_episode_metrics = None
         self.agents = list(self.possible_agents)
         self._t = 0
@@ -154,18 +153,9 @@ class CorridorParallelEnv(ParallelEnv):
         sim = self._sim
         rows = sim.cv_rows
         k = len(rows)
-        if k and self._discrete:
-            cmd = self._discrete_commands(actions, k)
-            snap = sim.step(cmd[:, 0], cmd[:, 1])
-        elif k:  # a missing action means "no command" (NaN is ignored downstream)
-            width = self._action_space.shape[0]
-            cmd = np.array(
-                [actions.get(a, _NO_ACTION[:width]) for a in self.possible_agents[:k]],
-                dtype=float,
-            ).reshape(k, width)
-            if self._hierarchical and self._t % self.config.planner_interval == 0:
-                self._hold_plan(cmd[:, :2])
-            snap = sim.step(cmd[:, -2], cmd[:, -1])
+        if k:  # a missing action means "no command" (NaN is ignored downstream)
+            cmd = self.action_type.commands(self, actions, k)
+            snap = sim.step(cmd.accel, cmd.lane, lat_cmd=cmd.lat)
         else:
             snap = sim.step()
         self._t += 1
@@ -183,7 +173,7 @@ class CorridorParallelEnv(ParallelEnv):
         infos = {
             a: {"reward_terms": terms, "active": bool(active[i])} for i, a in enumerate(agents)
         }
-        if self._hierarchical:
+        if self.action_type.hierarchical:
             for i, a in enumerate(agents):
                 infos[a]["strategy"] = int(self._strategy[i])
                 infos[a]["corridor"] = int(self._corridor[i])
@@ -241,7 +231,12 @@ class CorridorParallelEnv(ParallelEnv):
         """The scenario the current episode was sampled from (curriculum-aware)."""
         return self._sampling
 
-    def _hold_plan(self, plan: np.ndarray) -> None:
+    @property
+    def decision_step(self) -> bool:
+        """Whether the coming step is a hierarchical planner decision step."""
+        return self._t % self.config.planner_interval == 0
+
+    def hold_plan(self, plan: np.ndarray) -> None:
         """Store the strategy / corridor lane chosen on a decision step (NaN keeps the old)."""
         k = plan.shape[0]
         top = (len(STRATEGIES) - 1, self.config.scenario.lanes - 1)
@@ -250,19 +245,11 @@ class CorridorParallelEnv(ParallelEnv):
             ok = np.isfinite(value)
             held[:k][ok] = np.clip(np.rint(value[ok]), 0, top[col])
 
-    def _discrete_commands(self, actions: dict[str, Any], k: int) -> np.ndarray:
-        """[accel, lane] (k, 2) of discrete actions; a missing action sends no command."""
-        idx = np.array(
-            [np.asarray(actions.get(a, -1)).reshape(()) for a in self.possible_agents[:k]],
-            dtype=int,
-        )
-        if self.config.action_mode == "yield":
-            view = LocalView.decode(self._last_obs[:k], self.layout, self.config.scenario)
-            cmd = self._maneuvers.commands(view, idx == 1, self.config.scenario).astype(float)
-        else:
-            cmd = discrete_commands(np.clip(idx, 0, self._action_space.n - 1))
-        cmd[idx < 0] = np.nan
-        return cmd
+    def yield_commands(self, yielding: np.ndarray) -> np.ndarray:
+        """[accel, lane] (k, 2) of the yield / keep-going maneuvers of the episode's CVs."""
+        k = len(yielding)
+        view = LocalView.decode(self._last_obs[:k], self.layout, self.config.scenario)
+        return self._maneuvers.commands(view, yielding, self.config.scenario)
 
     def _observe(self, snap: Snapshot, active: np.ndarray | None = None) -> dict[str, np.ndarray]:
         if active is None:
@@ -273,5 +260,10 @@ class CorridorParallelEnv(ParallelEnv):
             snap, rows, active[: len(rows)], len(self.possible_agents),
             plan=(decision, self._strategy, self._corridor),
         )  # fmt: skip
+        if self._v2x is not None and len(rows):
+            cfg = self.config.scenario
+            self._v2x.update(snap, rows)
+            scale = (cfg.road_length, cfg.lane_width, cfg.speed_limit, ACCEL_LIMIT, cfg.lanes)
+            self._v2x.apply(obs, self.layout, snap, rows, scale)
         self._last_obs = obs
         return {a: obs[i] for i, a in enumerate(self.possible_agents)}

@@ -13,6 +13,13 @@ Definitions (all times in seconds):
 * ``emv_blocked_time``: time on the segment during which the EMV drove below 90 % of its
   target speed.
 * ``collided`` / ``n_collisions``: whether / how many collisions SUMO reported.
+* ``background_delay``: total delay of the background vehicles (CVs and HVs of the
+  segment, not the EMV or the downstream filler) against their free-flow time, in
+  vehicle-seconds: the sum over steps and vehicles still in the network of
+  dt x max(0, 1 - v / v_free), v_free = the vehicle's desired speed (the speed limit in
+  a jam, the sampled desire in the paper scenario). It covers the episode, i.e. until the
+  EMV leaves the segment, so compare it between policies with similar T_EMV, or per
+  second (``background_delay / episode_time``).
 * ``traffic_efficiency``: mean over steps of (mean speed of the CVs still in the network /
   4.5 m/s), as in the paper; ``None`` when the episode has no CV.
 """
@@ -20,6 +27,8 @@ Definitions (all times in seconds):
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+
+import numpy as np
 
 from sb3_corridor.envs.reward import StepStatistics
 from sb3_corridor.sim.simulation import Snapshot, interpolate_crossing
@@ -40,6 +49,7 @@ class EpisodeMetrics:
     clear_after_block: float | None = None
     blocked_time: float = 0.0
     n_collisions: int = 0
+    background_delay: float = 0.0
     _eff_sum: float = 0.0
     _eff_steps: int = 0
     _prev_t: float = 0.0
@@ -71,6 +81,9 @@ class EpisodeMetrics:
             if snap.speed[0] < BLOCKED_SPEED_FRACTION * self.emv_speed:
                 self.blocked_time += dt
         self.n_collisions += len(snap.collisions)
+        bg = snap.present[1:]
+        lag = 1.0 - snap.speed[1:][bg] / snap.free_speed[1:][bg]
+        self.background_delay += dt * float(np.maximum(lag, 0.0).sum())
         if has_cvs:
             self._eff_sum += stats.mean_cv_speed / self.normal_speed
             self._eff_steps += 1
@@ -99,5 +112,7 @@ class EpisodeMetrics:
             "emv_blocked_time": self.blocked_time,
             "collided": self.n_collisions > 0,
             "n_collisions": self.n_collisions,
+            "background_delay": self.background_delay,
+            "episode_time": end_time,
             "traffic_efficiency": self._eff_sum / self._eff_steps if self._eff_steps else None,
         }

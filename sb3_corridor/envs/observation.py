@@ -29,9 +29,16 @@ field          size       meaning
 ``raw``        M x 5      raw quantities for edges: [x (m), y (m from the right road edge),
                           v (m/s), lane (index), length (m)].
 ``mask``       M          1.0 for a real vehicle row, 0.0 for padding / vehicles gone.
+``v2x_age``    1          only with ``v2x`` on: age of the EMV information, (now - send
+                          time of the last message received) / ``V2X_AGE_SCALE``, capped at
+                          1.0 = no message received yet (then the EMV row is masked out and
+                          the local EMV fields are 0).
 =============  =========  ==================================================================
 
-The global ``state()`` is ``nodes ‖ raw ‖ mask``, identical for every agent.
+The global ``state()`` is ``nodes ‖ raw ‖ mask``, identical for every agent, and always
+the truth: with ``v2x`` on, each slot's own copy of the EMV fields (``local[0:3]``, node
+row 0, the EMV-distance node feature, raw row 0, ``mask[0]``) is what that CV received
+(``envs.v2x``).
 """
 
 from __future__ import annotations
@@ -52,13 +59,28 @@ from sb3_corridor.sim.config import ScenarioConfig
 from sb3_corridor.sim.simulation import Snapshot
 
 RAW_X, RAW_Y, RAW_V, RAW_LANE, RAW_LENGTH = range(RAW_FEATURES)
+V2X_AGE_SCALE = 10.0  # [s] ages at or above this read as 1.0 (no usable message)
+_HEADER = LOCAL_OFFSET + LOCAL_FEATURES
+_PER_VEHICLE = NODE_FEATURES + RAW_FEATURES + 1
 
 
 @dataclass(frozen=True)
 class ObservationLayout:
-    """Slices of the flat observation for ``max_vehicles`` padded vehicle rows."""
+    """Slices of the flat observation for ``max_vehicles`` padded vehicle rows.
+
+    :param v2x: the observation ends with the ``v2x_age`` field
+    """
 
     max_vehicles: int
+    v2x: bool = False
+
+    @classmethod
+    def from_size(cls, size: int) -> ObservationLayout:
+        """The layout whose observation has ``size`` entries (``ValueError`` if none)."""
+        m, rest = divmod(size - _HEADER, _PER_VEHICLE)
+        if rest not in (0, 1) or m < 1:
+            raise ValueError(f"observation of size {size} is not a corridor observation")
+        return cls(m, v2x=rest == 1)
 
     @cached_property
     def active(self) -> slice:
@@ -104,9 +126,14 @@ class ObservationLayout:
         """The ego-independent part (``nodes ‖ raw ‖ mask``), equal to ``state()``."""
         return slice(self.nodes.start, self.mask.stop)
 
+    @cached_property
+    def v2x_age(self) -> slice:
+        """The ``v2x_age`` field (empty slice without ``v2x``)."""
+        return slice(self.mask.stop, self.mask.stop + int(self.v2x))
+
     @property
     def size(self) -> int:
-        return self.mask.stop
+        return self.v2x_age.stop
 
     @property
     def state_size(self) -> int:
@@ -146,7 +173,7 @@ class ObservationEncoder:
         neighbour_range: float = 50.0,
     ) -> None:
         self.scenario = scenario
-        self.layout = ObservationLayout(max_vehicles)
+        self.layout = ObservationLayout(max_vehicles, v2x=scenario.v2x)
         self.accel_scale = accel_scale
         self.neighbour_range = neighbour_range
 

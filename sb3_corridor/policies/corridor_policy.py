@@ -61,20 +61,12 @@ VARIANTS: dict[str, dict[str, Any]] = {
     "no-edge": {"encoder": "gat", "hierarchical": True, "edge_features": False},
     "mlp": {"encoder": "mlp", "hierarchical": True, "edge_features": False},
 }
-_HEADER = 5  # active, ego_index, decision, strategy, corridor
 ACTION_OUTPUT_GAIN = 0.01  # SB3 ActorCriticPolicy: orthogonal gain of the action net
 
 
 def layout_from_space(space: gymnasium.spaces.Space) -> ObservationLayout:
     """Recover the observation layout (``max_vehicles``) from the flat Box's size."""
-    size = int(np.prod(space.shape))
-    per_vehicle = NODE_FEATURES + RAW_FEATURES + 1
-    m, rest = divmod(size - _HEADER - LOCAL_FEATURES, per_vehicle)
-    if rest or m < 1:
-        raise ValueError(f"observation of size {size} is not a corridor observation")
-    layout = ObservationLayout(m)
-    assert layout.size == size
-    return layout
+    return ObservationLayout.from_size(int(np.prod(space.shape)))
 
 
 def _masked_mean(h: torch.Tensor, mask: torch.Tensor) -> torch.Tensor:

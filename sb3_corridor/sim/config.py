@@ -13,6 +13,14 @@ Choices the paper leaves open (documented here and in README):
 * The number of CVs is ``round(rho * vehicles)`` with rho drawn uniformly from
   ``cv_rate`` each episode; which vehicles are CVs is a uniform random subset.
 * ``emv_lane=None`` puts the EMV in a uniformly random lane each episode.
+
+The ``congested`` scenario (``sb3_corridor.scenarios``) switches on the fields of the
+last four groups below: ``traffic="jam"`` (every background vehicle wants the speed
+limit and is slowed by the queue ahead, which a bottleneck keeps congested), the sublane
+model with an EMV that steers into the freest lateral gap (``emv_lateral="gap"``), human
+drivers who comply with the siren with probability ``hv_compliance``, and CVs that know
+the EMV only from its V2X broadcasts (``v2x``). Their defaults here are the paper's
+scenario, which has none of them.
 """
 
 from __future__ import annotations
@@ -64,6 +72,14 @@ def parse_range(value: Any, name: str, cast: type = float) -> tuple[Any, Any]:
     return lo, hi
 
 
+TRAFFIC_MODES = ("desired", "jam")
+EMV_LATERAL_MODES = ("lane", "gap")
+
+
+def _is_number(value: Any) -> bool:
+    return isinstance(value, (int, float)) and not isinstance(value, bool)
+
+
 def _check(ok: bool, name: str, allowed: str, value: Any) -> None:
     if not ok:
         raise ConfigError(f"{name} must be {allowed}, got {value!r}")
@@ -83,6 +99,10 @@ class ScenarioConfig:
     speed_limit: float = 13.89  # [m/s] 50 km/h
     upstream_length: float = 100.0  # [m] edge before the segment (EMV spawn area)
     downstream_length: float = 100.0  # [m] edge after the segment
+    # [m] a bottleneck edge after the downstream edge, speed limit ``bottleneck_speed``;
+    # 0: none (paper). It keeps the queue behind it congested for the whole episode.
+    bottleneck_length: float = 0.0
+    bottleneck_speed: float = 4.5  # [m/s]
     # --- simulation ---
     step_length: float = 0.5  # [s] SUMO step = one env step
     time_limit: float = 120.0  # [s] episode truncation
@@ -115,6 +135,30 @@ class ScenarioConfig:
     bluelight: bool = False  # equip the EMV with device.bluelight (sublane model)
     bluelight_reactiondist: float = 50.0  # [m] distance at which vehicles react
     lateral_resolution: float = 0.4  # [m] sublane width used when bluelight is on
+    # --- congestion (the paper's traffic is slow by desire instead) ---
+    # "desired": desired speed = sampled initial speed (paper); "jam": everyone wants the
+    # speed limit, vehicles start as a queue at the sampled speeds over the segment *and*
+    # the downstream edges (same density), behind the bottleneck edge
+    traffic: str = "desired"
+    # --- sublane model: lateral moves inside a lane (rescue lane) ---
+    sublane: bool = False  # SUMO's sublane model with lateral_resolution (also on with bluelight)
+    vehicle_width: float = 1.8  # [m] background vehicles (SUMO's passenger default)
+    min_gap_lat: float = 0.6  # [m] SUMO minGapLat of every vehicle (sublane model)
+    max_speed_lat: float = 1.0  # [m/s] SUMO maxSpeedLat of background vehicles
+    # "lane": the EMV keeps the centre of its lane (paper); "gap": it steers to the
+    # lateral position with the longest free distance ahead (a cleared lane or a rescue
+    # lane between lanes); needs the sublane model
+    emv_lateral: str = "lane"
+    emv_lookahead: float = 60.0  # [m] how far ahead the "gap" EMV looks for a free path
+    # --- human drivers and the siren (every policy but nocontrol / bluelight) ---
+    hv_compliance: float = 0.0  # per-driver probability of moving to the lane edge
+    siren_range: float = 25.0  # [m] EMV front to vehicle rear at which the siren is heard
+    siren_reaction_time: float = 1.0  # [s] from hearing to acting
+    # --- V2X: what CVs know of the EMV (off: exact knowledge, as in the paper) ---
+    v2x: bool = False
+    v2x_range: float = 300.0  # [m] broadcast range
+    v2x_latency: float = 0.1  # [s] message delay (rounded up to whole steps)
+    v2x_loss: float = 0.0  # per-message, per-receiver drop probability
     # --- extra SUMO command-line options, appended verbatim ---
     sumo_args: tuple[str, ...] = field(default_factory=tuple)
 
@@ -143,17 +187,86 @@ class ScenarioConfig:
             "emv_width",
             "bluelight_reactiondist",
             "lateral_resolution",
+            "bottleneck_speed",
+            "vehicle_width",
+            "max_speed_lat",
+            "emv_lookahead",
+            "v2x_range",
         ):
             value = getattr(self, name)
             _check(
-                isinstance(value, (int, float)) and math.isfinite(value) and value > 0,
+                _is_number(value) and math.isfinite(value) and value > 0,
                 name,
                 positive,
                 value,
             )
-        for name in ("position_noise", "speed_std", "length_std", "min_gap", "emv_depart_speed"):
+        for name in (
+            "position_noise",
+            "speed_std",
+            "length_std",
+            "min_gap",
+            "emv_depart_speed",
+            "bottleneck_length",
+            "min_gap_lat",
+            "siren_range",
+            "siren_reaction_time",
+            "v2x_latency",
+        ):
             value = getattr(self, name)
-            _check(isinstance(value, (int, float)) and value >= 0, name, "a number >= 0", value)
+            _check(
+                _is_number(value) and math.isfinite(value) and value >= 0,
+                name,
+                "a finite number >= 0",
+                value,
+            )
+        for name in ("bluelight", "sublane", "v2x"):
+            value = getattr(self, name)
+            _check(isinstance(value, bool), name, "true or false", value)
+        for name in ("hv_compliance", "v2x_loss"):
+            value = getattr(self, name)
+            _check(_is_number(value) and 0.0 <= value <= 1.0, name, "a number in [0, 1]", value)
+        _check(self.traffic in TRAFFIC_MODES, "traffic", f"one of {TRAFFIC_MODES}", self.traffic)
+        _check(
+            self.emv_lateral in EMV_LATERAL_MODES,
+            "emv_lateral",
+            f"one of {EMV_LATERAL_MODES}",
+            self.emv_lateral,
+        )
+        if self.emv_lateral == "gap":
+            _check(self.sublane, "emv_lateral", "'lane' unless sublane is true", self.emv_lateral)
+        _check(
+            self.vehicle_width <= self.lane_width,
+            "vehicle_width",
+            f"<= lane_width {self.lane_width} m",
+            self.vehicle_width,
+        )
+        if self.uses_sublanes:
+            _check(
+                self.lateral_resolution <= self.lane_width,
+                "lateral_resolution",
+                f"in (0, lane_width={self.lane_width}] m",
+                self.lateral_resolution,
+            )
+        if self.hv_compliance > 0:
+            _check(
+                self.uses_sublanes,
+                "hv_compliance",
+                "0 unless sublane is true (complying drivers move to their lane edge)",
+                self.hv_compliance,
+            )
+        if self.traffic == "jam":
+            _check(
+                self.bottleneck_length > 0,
+                "bottleneck_length",
+                "> 0 with traffic='jam' (the bottleneck keeps the queue congested)",
+                self.bottleneck_length,
+            )
+            _check(
+                self.bottleneck_speed <= self.speed_limit,
+                "bottleneck_speed",
+                f"in (0, speed_limit={self.speed_limit}] m/s",
+                self.bottleneck_speed,
+            )
         _check(
             isinstance(self.lanes, int) and 1 <= self.lanes <= 8,
             "lanes",
@@ -168,7 +281,12 @@ class ScenarioConfig:
         )
         _check(self.step_length <= 2.0, "step_length", "in (0, 2] s", self.step_length)
         _check(self.time_limit >= self.step_length, "time_limit", ">= step_length", self.time_limit)
-        _check(0.0 <= self.hv_sigma <= 1.0, "hv_sigma", "in [0, 1]", self.hv_sigma)
+        _check(
+            _is_number(self.hv_sigma) and 0.0 <= self.hv_sigma <= 1.0,
+            "hv_sigma",
+            "a number in [0, 1]",
+            self.hv_sigma,
+        )
         if self.cv_max_speed is not None:
             _check(
                 isinstance(self.cv_max_speed, (int, float)) and 0 < self.cv_max_speed
@@ -228,6 +346,11 @@ class ScenarioConfig:
         """Most background vehicles that always fit: every lane packed with the longest ones."""
         per_lane = math.floor(self.road_length / (self.length_range[1] + self.min_gap))
         return per_lane * self.lanes
+
+    @property
+    def uses_sublanes(self) -> bool:
+        """Whether SUMO runs the sublane model (``sublane`` or SUMO's bluelight device)."""
+        return self.sublane or self.bluelight
 
     @property
     def cv_speed_cap(self) -> float:

@@ -5,6 +5,11 @@ position relative to the segment start:
 
 ``up`` [-upstream_length, 0] -> ``seg`` [0, road_length]
 -> ``down`` [road_length, road_length + downstream_length]
+-> ``neck`` [.., + bottleneck_length] (only when ``bottleneck_length > 0``)
+
+The ``neck`` edge is a bottleneck: its speed limit is ``bottleneck_speed``, so the
+traffic queued behind it (on ``down`` and the segment) moves at the congested speed for
+as long as the episode lasts, whatever the drivers desire (``traffic="jam"``).
 
 Junctions between equal-width edges are straight, so netconvert keeps every edge at its
 nominal length (internal lanes are 0.1 m long and have zero geometric length).
@@ -24,6 +29,7 @@ from sb3_corridor.sim.config import ScenarioConfig
 UPSTREAM_EDGE = "up"
 SEGMENT_EDGE = "seg"
 DOWNSTREAM_EDGE = "down"
+BOTTLENECK_EDGE = "neck"
 
 
 def network_cache_dir() -> Path:
@@ -44,7 +50,15 @@ def _geometry_key(cfg: ScenarioConfig) -> tuple:
         cfg.speed_limit,
         cfg.upstream_length,
         cfg.downstream_length,
+        cfg.bottleneck_length,
+        cfg.bottleneck_speed,
     )
+
+
+def route_edges(cfg: ScenarioConfig) -> list[str]:
+    """The edges every vehicle drives along, from the segment on."""
+    edges = [SEGMENT_EDGE, DOWNSTREAM_EDGE]
+    return edges + [BOTTLENECK_EDGE] if cfg.bottleneck_length > 0 else edges
 
 
 def build_network(cfg: ScenarioConfig, cache_dir: Path | None = None) -> Path:
@@ -58,24 +72,24 @@ def build_network(cfg: ScenarioConfig, cache_dir: Path | None = None) -> Path:
     net_path = cache_dir / f"corridor_{digest}.net.xml"
     if net_path.exists():
         return net_path
-    x0, x1, x2, x3 = (
-        -cfg.upstream_length,
-        0.0,
-        cfg.road_length,
-        cfg.road_length + cfg.downstream_length,
-    )
+    x3 = cfg.road_length + cfg.downstream_length
+    points = [("start", -cfg.upstream_length), ("entry", 0.0), ("exit", cfg.road_length)]
+    points.append(("end", x3))
+    specs = [
+        (UPSTREAM_EDGE, "start", "entry", cfg.speed_limit),
+        (SEGMENT_EDGE, "entry", "exit", cfg.speed_limit),
+        (DOWNSTREAM_EDGE, "exit", "end", cfg.speed_limit),
+    ]
+    if cfg.bottleneck_length > 0:
+        points.append(("neck_end", x3 + cfg.bottleneck_length))
+        specs.append((BOTTLENECK_EDGE, "end", "neck_end", cfg.bottleneck_speed))
     nodes = "\n".join(
-        f'  <node id="{nid}" x="{x:.3f}" y="0" type="priority"/>'
-        for nid, x in (("start", x0), ("entry", x1), ("exit", x2), ("end", x3))
+        f'  <node id="{nid}" x="{x:.3f}" y="0" type="priority"/>' for nid, x in points
     )
-    edge_attrs = f'numLanes="{cfg.lanes}" speed="{cfg.speed_limit}" width="{cfg.lane_width}"'
+    lane_attrs = f'numLanes="{cfg.lanes}" width="{cfg.lane_width}"'
     edges = "\n".join(
-        f'  <edge id="{eid}" from="{a}" to="{b}" {edge_attrs}/>'
-        for eid, a, b in (
-            (UPSTREAM_EDGE, "start", "entry"),
-            (SEGMENT_EDGE, "entry", "exit"),
-            (DOWNSTREAM_EDGE, "exit", "end"),
-        )
+        f'  <edge id="{eid}" from="{a}" to="{b}" {lane_attrs} speed="{v}"/>'
+        for eid, a, b, v in specs
     )
     with tempfile.TemporaryDirectory(dir=cache_dir) as tmp:
         nod = Path(tmp) / "corridor.nod.xml"

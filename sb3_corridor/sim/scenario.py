@@ -7,11 +7,18 @@
 * Overlaps are resolved per lane so that every bumper-to-bumper gap is at least
   ``min_gap``: a forward sweep pushes vehicles ahead, then a backward sweep pulls them
   back inside the segment. ``ScenarioConfig.capacity`` guarantees a feasible packing.
+
+With ``traffic="jam"`` (the ``congested`` scenario) the vehicles form a queue instead:
+the lanes get equal shares (the remainder to random lanes), each lane's vehicles are
+evenly spaced at L / n_lane with a random phase plus the same position noise, and the
+downstream edge is filled at the same per-lane spacing with *filler* vehicles (human
+drivers that are not observed and never enter the segment), so the segment's traffic
+cannot drive off into an empty road.
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 
@@ -32,6 +39,14 @@ class EpisodeSpec:
     is_cv: np.ndarray  # bool
     emv_lane: int
     cv_rate: float  # the rho drawn for this episode
+    # filler vehicles on the downstream edge (``traffic="jam"``); front from segment start
+    filler_front: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    filler_lane: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=int))
+    filler_length: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    filler_speed: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    # one U(0, 1) draw per background vehicle: the driver complies with the siren when
+    # it is below ``hv_compliance`` (so compliance is coupled across its values)
+    compliance_draw: np.ndarray = field(default_factory=lambda: np.ones(0))
 
     @property
     def n_vehicles(self) -> int:
@@ -85,11 +100,45 @@ def resolve_overlaps(
     return front
 
 
+def _queue(
+    cfg: ScenarioConfig, rng: np.random.Generator, n: int
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """Segment front positions and lanes of a jam of ``n`` vehicles, and the filler's
+    (front, lane, length) over the downstream edge at the same per-lane spacing."""
+    per_lane = np.full(cfg.lanes, n // cfg.lanes)
+    per_lane[rng.choice(cfg.lanes, size=n % cfg.lanes, replace=False)] += 1
+    front, lane, f_front, f_lane = [], [], [], []
+    for ln, count in enumerate(per_lane.tolist()):
+        if count == 0:
+            continue
+        spacing = cfg.road_length / count
+        phase = rng.uniform(0.0, spacing)
+        front.append(phase + spacing * np.arange(count))
+        lane.append(np.full(count, ln))
+        n_fill = int(cfg.downstream_length // spacing)
+        f_front.append(cfg.road_length + phase + spacing * np.arange(n_fill))
+        f_lane.append(np.full(n_fill, ln))
+    order = rng.permutation(n)  # vehicle index order independent of the lane
+    front_a = np.concatenate(front)[order] if front else np.zeros(0)
+    lane_a = np.concatenate(lane)[order] if lane else np.zeros(0, dtype=int)
+    f_front_a = np.concatenate(f_front) if f_front else np.zeros(0)
+    f_lane_a = np.concatenate(f_lane) if f_lane else np.zeros(0, dtype=int)
+    f_length = truncated_normal(rng, cfg.length_mean, cfg.length_std, *cfg.length_range,
+                                len(f_front_a))  # fmt: skip
+    f_front_a = cfg.road_length + resolve_overlaps(
+        np.clip(f_front_a - cfg.road_length, 0.0, cfg.downstream_length), f_lane_a, f_length,
+        cfg.downstream_length, cfg.min_gap,
+    )  # fmt: skip
+    return front_a, lane_a, f_front_a, f_lane_a, f_length
+
+
 def sample_episode(cfg: ScenarioConfig, rng: np.random.Generator) -> EpisodeSpec:
     """Draw one episode's initial conditions from ``cfg`` with ``rng``."""
     n = int(rng.integers(cfg.vehicles[0], cfg.vehicles[1] + 1))
     rho = float(rng.uniform(*cfg.cv_rate)) if cfg.cv_rate[0] < cfg.cv_rate[1] else cfg.cv_rate[0]
     emv_lane = int(rng.integers(cfg.lanes)) if cfg.emv_lane is None else cfg.emv_lane
+    if cfg.traffic == "jam":
+        return _sample_jam(cfg, rng, n, rho, emv_lane)
     base = (np.arange(n) + 0.5) * cfg.road_length / max(n, 1)
     front = base + rng.normal(0.0, cfg.position_noise, n) if cfg.position_noise else base
     lane = rng.integers(cfg.lanes, size=n)
@@ -110,3 +159,43 @@ def sample_episode(cfg: ScenarioConfig, rng: np.random.Generator) -> EpisodeSpec
         emv_lane=emv_lane,
         cv_rate=rho,
     )
+
+
+def _sample_jam(
+    cfg: ScenarioConfig, rng: np.random.Generator, n: int, rho: float, emv_lane: int
+) -> EpisodeSpec:
+    """``sample_episode`` for ``traffic="jam"``: a queue over the segment and downstream."""
+    front, lane, f_front, f_lane, f_length = _queue(cfg, rng, n)
+    if cfg.position_noise:
+        front = front + rng.normal(0.0, cfg.position_noise, n)
+    speed = truncated_normal(rng, cfg.speed_mean, cfg.speed_std, *cfg.speed_range, n)
+    length = truncated_normal(rng, cfg.length_mean, cfg.length_std, *cfg.length_range, n)
+    front = resolve_overlaps(
+        np.clip(front, 0.0, cfg.road_length), lane, length, cfg.road_length, cfg.min_gap
+    )
+    is_cv = np.zeros(n, dtype=bool)
+    is_cv[rng.choice(n, size=min(n, round(rho * n)), replace=False)] = True
+    f_speed = truncated_normal(rng, cfg.speed_mean, cfg.speed_std, *cfg.speed_range,
+                               len(f_front))  # fmt: skip
+    return EpisodeSpec(
+        front=front,
+        lane=lane.astype(int),
+        speed=speed,
+        length=length,
+        is_cv=is_cv,
+        emv_lane=emv_lane,
+        cv_rate=rho,
+        filler_front=f_front,
+        filler_lane=f_lane.astype(int),
+        filler_length=f_length,
+        filler_speed=f_speed,
+    )
+
+
+def sample_drivers(spec: EpisodeSpec, rng: np.random.Generator) -> EpisodeSpec:
+    """``spec`` with one siren-compliance draw per background vehicle.
+
+    Drawn from a generator of its own (the env seeds it from the episode's SUMO seed), so
+    the paper scenario's episodes are the same draws as before compliance existed.
+    """
+    return replace(spec, compliance_draw=rng.uniform(size=spec.n_vehicles))

@@ -21,7 +21,16 @@ Control of connected vehicles (``cv_mode="controlled"``):
   towards higher SUMO lane indices) or right, with lane-change mode 512 (no autonomous
   changes, TraCI requests still checked for safety by SUMO).
 
-With ``cv_mode="sumo"`` CVs are left to SUMO exactly like human-driven vehicles.
+* lateral command ``lat`` in [-1, 1] (sublane model only): target lateral offset inside
+  the current lane, ``lat`` x the room to the lane edge ((lane_width - width) / 2; > 0 is
+  left), reached with ``changeSublane`` at SUMO's lateral speed; NaN keeps the offset.
+
+With ``cv_mode="sumo"`` CVs are left to SUMO exactly like human-driven vehicles (and
+answer the siren like them, ``sim.siren``).
+
+Per step, before SUMO advances, the complying human drivers react to the siren
+(``sim.siren``) and the EMV steers into the freest lateral gap (``sim.emv_driver``) when
+the scenario asks for them.
 """
 
 from __future__ import annotations
@@ -40,18 +49,17 @@ from sb3_corridor.sim.backend import (
     traci_errors,
 )
 from sb3_corridor.sim.config import ScenarioConfig
-from sb3_corridor.sim.network import (
-    DOWNSTREAM_EDGE,
-    SEGMENT_EDGE,
-    UPSTREAM_EDGE,
-    build_network,
-)
+from sb3_corridor.sim.emv_driver import GapSeekingDriver
+from sb3_corridor.sim.network import UPSTREAM_EDGE, build_network, route_edges
 from sb3_corridor.sim.scenario import EpisodeSpec
+from sb3_corridor.sim.siren import SirenResponse
 
 EMV_ID = "emv"
 CV_MODES = ("controlled", "sumo")
 LANE_CHANGE_MODE_TRACI_ONLY = 512  # no autonomous changes; TraCI requests safety-checked
 LANE_COMMAND_THRESHOLD = 0.5
+LATERAL_DEADBAND = 0.05  # [m] lateral offset errors below this are not corrected
+EMV_MAX_SPEED_LAT = 1.5  # [m/s] the EMV's lateral speed (sublane model)
 
 
 class CollisionWarning(UserWarning):
@@ -72,7 +80,10 @@ class Snapshot:
     speed: np.ndarray  # [m/s]
     accel: np.ndarray  # [m/s^2]
     lane: np.ndarray  # int lane index, 0 = rightmost
+    lat: np.ndarray  # [m] lateral offset from the lane centre (> 0 left; 0 without sublanes)
     length: np.ndarray  # [m]
+    width: np.ndarray  # [m]
+    free_speed: np.ndarray  # [m/s] desired speed (the reference of background delay)
     max_speed: np.ndarray  # [m/s] each vehicle's own cap
     present: np.ndarray  # bool
     is_cv: np.ndarray  # bool
@@ -106,7 +117,11 @@ class CorridorSimulation:
             self._tc.VAR_ACCELERATION,
             self._tc.VAR_LANE_INDEX,
         )
+        if config.uses_sublanes:
+            self._vars = (*self._vars, self._tc.VAR_LANEPOSITION_LAT)
         self._spec: EpisodeSpec | None = None
+        self._siren: SirenResponse | None = None
+        self._emv_driver: GapSeekingDriver | None = None
         self._ids: list[str] = []
         self._cv_rows: np.ndarray = np.zeros(0, dtype=int)
         self._t0 = 0.0
@@ -156,10 +171,10 @@ class CorridorSimulation:
             "--insertion-checks",
             "none",
         ]
+        if cfg.uses_sublanes:
+            args += ["--lateral-resolution", str(cfg.lateral_resolution)]
         if cfg.bluelight:
             args += [
-                "--lateral-resolution",
-                str(cfg.lateral_resolution),
                 "--device.bluelight.explicit",
                 EMV_ID,
                 "--device.bluelight.reactiondist",
@@ -191,13 +206,19 @@ class CorridorSimulation:
     def _insert(self, spec: EpisodeSpec) -> None:
         cfg, api = self.config, self.api
         self._spec = spec
-        api.route.add("r_bg", [SEGMENT_EDGE, DOWNSTREAM_EDGE])
-        api.route.add("r_emv", [UPSTREAM_EDGE, SEGMENT_EDGE, DOWNSTREAM_EDGE])
+        edges = route_edges(cfg)
+        api.route.add("r_bg", edges)
+        api.route.add("r_emv", [UPSTREAM_EDGE, *edges])
+        api.route.add("r_fill", edges[1:])
         vt = api.vehicletype
         vt.copy("DEFAULT_VEHTYPE", "hv")
         vt.setMaxSpeed("hv", cfg.speed_limit)
         vt.setImperfection("hv", cfg.hv_sigma)
         vt.setMinGap("hv", cfg.min_gap)
+        if cfg.uses_sublanes:
+            vt.setWidth("hv", cfg.vehicle_width)
+            vt.setMinGapLat("hv", cfg.min_gap_lat)
+            vt.setMaxSpeedLat("hv", cfg.max_speed_lat)
         vt.copy("hv", "cv")
         vt.setAccel("cv", cfg.cv_accel)
         vt.setMaxSpeed("cv", cfg.cv_speed_cap)
@@ -212,6 +233,11 @@ class CorridorSimulation:
         vt.setMinGap("emv", cfg.min_gap)
         vt.setImperfection("emv", 0.0)
         vt.setColor("emv", (255, 0, 0, 255))
+        if cfg.uses_sublanes:
+            vt.setMinGapLat("emv", cfg.min_gap_lat)
+            vt.setMaxSpeedLat("emv", EMV_MAX_SPEED_LAT)
+        if cfg.emv_lateral == "gap":
+            vt.setLateralAlignment("emv", "arbitrary")
         veh = api.vehicle
         emv_pos = cfg.upstream_length + cfg.emv_depart_pos  # position on the upstream edge
         veh.add(
@@ -224,6 +250,7 @@ class CorridorSimulation:
             departSpeed=f"{cfg.emv_depart_speed:.3f}",
         )
         veh.setSpeedFactor(EMV_ID, cfg.emv_speed / cfg.speed_limit)
+        jam = cfg.traffic == "jam"
         ids = [EMV_ID]
         for k in range(spec.n_vehicles):
             vid = f"v{k}"
@@ -237,13 +264,28 @@ class CorridorSimulation:
                 departSpeed=f"{spec.speed[k]:.3f}",
             )
             veh.setLength(vid, float(spec.length[k]))
-            # desired speed = sampled initial speed (see ScenarioConfig docstring)
-            veh.setSpeedFactor(vid, float(spec.speed[k]) / cfg.speed_limit)
+            # desired speed = sampled initial speed (see ScenarioConfig docstring); in a
+            # jam everyone wants the limit and the queue ahead slows them down
+            veh.setSpeedFactor(vid, 1.0 if jam else float(spec.speed[k]) / cfg.speed_limit)
             ids.append(vid)
+        for k in range(len(spec.filler_front)):
+            fid = f"f{k}"
+            veh.add(
+                fid,
+                "r_fill",
+                typeID="hv",
+                depart="now",
+                departLane=str(int(spec.filler_lane[k])),
+                departPos=f"{spec.filler_front[k] - cfg.road_length:.3f}",
+                departSpeed=f"{spec.filler_speed[k]:.3f}",
+            )
+            veh.setLength(fid, float(spec.filler_length[k]))
+            veh.setSpeedFactor(fid, 1.0)
         self._ids = ids
         n = len(ids)
         api.simulation.step()
         missing = set(ids) - set(veh.getIDList())
+        missing |= {f"f{k}" for k in range(len(spec.filler_front))} - set(veh.getIDList())
         if missing:
             raise SumoError(f"SUMO did not insert vehicles {sorted(missing)} at t=0")
         for vid in ids:
@@ -262,6 +304,16 @@ class CorridorSimulation:
         )
         is_emv = np.zeros(n, dtype=bool)
         is_emv[0] = True
+        width = np.full(n, cfg.vehicle_width)
+        width[0] = cfg.emv_width
+        free_speed = np.concatenate(
+            [[cfg.emv_speed], np.full(n - 1, cfg.speed_limit) if jam else spec.speed]
+        )
+        human = ~spec.is_cv if self.cv_mode == "controlled" else np.ones(n - 1, dtype=bool)
+        draws = spec.compliance_draw if len(spec.compliance_draw) else np.ones(n - 1)
+        complying = 1 + np.flatnonzero(human & (draws < cfg.hv_compliance))
+        self._siren = SirenResponse(cfg, complying) if len(complying) else None
+        self._emv_driver = GapSeekingDriver(cfg) if cfg.emv_lateral == "gap" else None
         self._snap = Snapshot(
             time=0.0,
             x=np.zeros(n),
@@ -269,7 +321,10 @@ class CorridorSimulation:
             speed=np.zeros(n),
             accel=np.zeros(n),
             lane=np.zeros(n, dtype=int),
+            lat=np.zeros(n),
             length=length,
+            width=width,
+            free_speed=free_speed,
             max_speed=max_speed,
             present=np.ones(n, dtype=bool),
             is_cv=np.concatenate([[False], spec.is_cv]),
@@ -281,7 +336,9 @@ class CorridorSimulation:
         """Refresh the snapshot from this step's subscription results (one API call)."""
         snap = self._snap
         results = self.api.vehicle.getAllSubscriptionResults()
-        pos_v, spd_v, acc_v, lane_v = self._vars
+        pos_v, spd_v, acc_v, lane_v = self._vars[:4]
+        lat_v = self._vars[4] if len(self._vars) > 4 else None
+        lat = snap.lat
         y_off = self.config.lanes * self.config.lane_width  # lane 0's right edge is at -y_off
         x, y, speed, accel, lane, present = (
             snap.x,
@@ -302,6 +359,8 @@ class CorridorSimulation:
             speed[row] = res[spd_v]
             accel[row] = res[acc_v]
             lane[row] = res[lane_v]
+            if lat_v is not None:
+                lat[row] = res[lat_v]
         snap.time = self.api.simulation.getTime() - self._t0
         collisions = self.api.simulation.getCollisions()
         snap.collisions = [(c.collider, c.victim) for c in collisions]
@@ -329,17 +388,25 @@ class CorridorSimulation:
         accel: np.ndarray | None = None,
         lane_cmd: np.ndarray | None = None,
         active: np.ndarray | None = None,
+        lat_cmd: np.ndarray | None = None,
     ) -> Snapshot:
         """Apply CV commands (one row per CV, see ``cv_rows``) and advance one step.
 
         :param accel: [m/s^2] acceleration commands, clipped to [-cv_decel, cv_accel]
         :param lane_cmd: lane commands in [-1, 1]
         :param active: bool mask of CVs whose command is applied (default: all present)
+        :param lat_cmd: lateral offset commands in [-1, 1] (sublane model only)
         """
         snap = self.snapshot
         try:
             if self.cv_mode == "controlled" and accel is not None and len(self._cv_rows):
                 self._apply(snap, accel, lane_cmd, active)
+                if lat_cmd is not None and self.config.uses_sublanes:
+                    self._apply_lateral(snap, lat_cmd, lane_cmd, active)
+            if self._siren is not None:
+                self._siren.step(self.api, self._ids, snap)
+            if self._emv_driver is not None and snap.present[0]:
+                self._emv_driver.step(self.api, EMV_ID, snap, snap.width)
             self.api.simulation.step()
             self._read_state()
         except self._errors as err:
@@ -385,6 +452,31 @@ class CorridorSimulation:
                 target_lane = int(lane[row]) + (1 if cmd > 0 else -1)
                 if 0 <= target_lane < lanes:
                     veh.changeLane(ids[row], target_lane, dt)
+
+    def _apply_lateral(
+        self,
+        snap: Snapshot,
+        lat_cmd: np.ndarray,
+        lane_cmd: np.ndarray | None,
+        active: np.ndarray | None,
+    ) -> None:
+        cfg = self.config
+        room = (cfg.lane_width - cfg.vehicle_width) / 2
+        veh = self.api.vehicle
+        lat_list = np.asarray(lat_cmd, dtype=float).tolist()
+        lane_list = None if lane_cmd is None else np.asarray(lane_cmd, dtype=float).tolist()
+        act_list = None if active is None else np.asarray(active, dtype=bool).tolist()
+        for k, row in enumerate(self._cv_rows.tolist()):
+            if not snap.present[row] or (act_list is not None and not act_list[k]):
+                continue
+            cmd = lat_list[k]
+            if cmd != cmd:  # NaN: keep the offset
+                continue
+            if lane_list is not None and abs(lane_list[k]) > LANE_COMMAND_THRESHOLD:
+                continue  # a lane change this step takes precedence
+            err = min(max(cmd, -1.0), 1.0) * room - snap.lat[row]
+            if abs(err) > LATERAL_DEADBAND:
+                veh.changeSublane(self._ids[row], err)
 
     def _die(self) -> None:
         """Forget a SUMO that failed so the next reset starts a fresh one."""

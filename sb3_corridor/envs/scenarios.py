@@ -1,0 +1,84 @@
+"""Named scenario presets: the one place a scenario family is defined.
+
+A preset is a flat mapping of env options (``EnvConfig.from_kwargs`` keys: scenario and
+env fields side by side); ``EnvConfig.from_kwargs(scenario="congested", lanes=3)`` starts
+from the preset and lets every other option override it. ``--scenario NAME`` on the CLIs
+does the same.
+
+``paper``
+    The paper's scenario (Appendix B) and the field defaults: background traffic slow by
+    *desire* (N(4.5, 1) m/s), an empty road beyond the segment, lane-based corridor, HVs
+    that ignore the siren, exact knowledge of the EMV. A constant "full throttle" policy
+    removes most of the avoidable delay there (``reports/benchmark.md``): it is kept for
+    the paper's tables, not as a benchmark.
+``congested`` (= ``congested-medium``), ``congested-light``, ``congested-heavy``
+    Traffic slowed by traffic: every background vehicle wants the speed limit, the
+    vehicles start as a queue over the segment and the 300 m downstream edge (same
+    density), and a 200 m bottleneck edge after it (speed limit ``bottleneck_speed``)
+    keeps the queue congested for the whole episode, so no vehicle leaves the segment
+    faster than the traffic ahead lets it. Sublane model (0.25 m), vehicles 1.8 m wide,
+    an EMV that steers into the freest lateral gap, human drivers that move to their lane
+    edge on hearing the siren with probability 0.5, CVs that know the EMV from its V2X
+    broadcasts only. The three density levels differ in segment vehicles and bottleneck
+    speed (the congested branch of the fundamental diagram; measured speeds and
+    densities in ``docs/scenarios.md``).
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+from sb3_corridor.sim.config import ConfigError
+
+_CONGESTED: dict[str, Any] = {
+    "traffic": "jam",
+    "lanes": 2,
+    "road_length": 200.0,
+    "upstream_length": 100.0,
+    "downstream_length": 300.0,
+    "bottleneck_length": 200.0,
+    "speed_mean": 4.5,
+    "speed_std": 0.5,
+    "speed_range": [3.0, 6.0],
+    "position_noise": 1.0,
+    "sublane": True,
+    "lateral_resolution": 0.25,
+    "vehicle_width": 1.8,
+    "min_gap_lat": 0.3,
+    "emv_lateral": "gap",
+    "hv_compliance": 0.5,
+    "siren_range": 25.0,
+    "siren_reaction_time": 1.0,
+    "v2x": True,
+    "v2x_range": 300.0,
+    "v2x_latency": 0.1,
+    "v2x_loss": 0.0,
+    "max_vehicles": 48,
+}
+
+# segment vehicles (2 lanes x 200 m) and bottleneck speed of each congestion level
+DENSITY_LEVELS: dict[str, dict[str, Any]] = {
+    "light": {"vehicles": "24-27", "bottleneck_speed": 6.5, "speed_mean": 6.5,
+              "speed_range": [5.0, 8.0]},
+    "medium": {"vehicles": "28-31", "bottleneck_speed": 5.0, "speed_mean": 5.0,
+               "speed_range": [3.5, 6.5]},
+    "heavy": {"vehicles": "32-35", "bottleneck_speed": 3.5, "speed_mean": 3.5,
+              "speed_range": [2.0, 5.0]},
+}  # fmt: skip
+
+SCENARIOS: dict[str, dict[str, Any]] = {
+    "paper": {},
+    "congested": {**_CONGESTED, **DENSITY_LEVELS["medium"]},
+    **{f"congested-{k}": {**_CONGESTED, **v} for k, v in DENSITY_LEVELS.items()},
+}
+DEFAULT_SCENARIO = "paper"
+
+
+def scenario_options(name: str) -> dict[str, Any]:
+    """The env options of preset ``name`` (a copy); unknown names are a ``ConfigError``."""
+    try:
+        return dict(SCENARIOS[name])
+    except (KeyError, TypeError):
+        raise ConfigError(
+            f"scenario must be one of {', '.join(SCENARIOS)}, got {name!r}"
+        ) from None

@@ -1,0 +1,65 @@
+"""Human drivers' response to the EMV's siren (``hv_compliance``), through TraCI.
+
+SUMO's bluelight device makes *every* vehicle near the EMV react; field studies report
+that only 16-84 % of drivers form a rescue lane correctly. So each human-driven vehicle
+complies with probability ``hv_compliance`` (one draw per driver and episode, see
+``sim.scenario.sample_drivers``). A complying driver hears the siren once the EMV's front
+is within ``siren_range`` behind its rear bumper (or alongside), and after
+``siren_reaction_time`` moves to its lane's outer edge: the leftmost lane's drivers to
+the left, everyone else to the right (the rescue lane between the leftmost lane and the
+rest), by switching SUMO's lateral alignment (sublane model). When the EMV has passed it
+returns to the lane centre. Non-complying drivers do nothing special.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from sb3_corridor.sim.config import ScenarioConfig
+
+PASSED_MARGIN = 5.0  # [m] the EMV's rear this far past a driver's front: back to the centre
+
+
+class SirenResponse:
+    """Per-episode state machine of the complying human drivers.
+
+    :param config: scenario (siren range, reaction time, lanes)
+    :param rows: snapshot rows of the complying human-driven vehicles
+    """
+
+    def __init__(self, config: ScenarioConfig, rows: np.ndarray) -> None:
+        self.config = config
+        self.rows = np.asarray(rows, dtype=int)
+        self.heard_at = np.full(len(self.rows), np.nan)
+        self.stage = np.zeros(len(self.rows), dtype=np.int8)  # 0 wait, 1 at the edge, 2 done
+
+    def step(self, api, ids: list[str], snap) -> None:
+        """Issue this step's alignment changes (before ``simulation.step``)."""
+        cfg, t = self.config, snap.time
+        x_emv, emv_rear = snap.x[0], snap.x[0] - snap.length[0]
+        veh = api.vehicle
+        for k, row in enumerate(self.rows.tolist()):
+            stage = self.stage[k]
+            if stage == 2 or not snap.present[row]:
+                continue
+            front = snap.x[row]
+            if stage == 1:
+                if emv_rear > front + PASSED_MARGIN:
+                    veh.setLateralAlignment(ids[row], "center")
+                    self.stage[k] = 2
+                continue
+            gap = (front - snap.length[row]) - x_emv  # EMV front to this rear bumper
+            if np.isnan(self.heard_at[k]):
+                if front > x_emv and gap <= cfg.siren_range:
+                    self.heard_at[k] = t
+                else:
+                    continue
+            if t - self.heard_at[k] >= cfg.siren_reaction_time - 1e-9:
+                leftmost = int(snap.lane[row]) == cfg.lanes - 1 and cfg.lanes > 1
+                veh.setLateralAlignment(ids[row], "left" if leftmost else "right")
+                self.stage[k] = 1
+
+    @property
+    def n_reacted(self) -> int:
+        """Drivers that have moved to the edge so far."""
+        return int((self.stage > 0).sum())
