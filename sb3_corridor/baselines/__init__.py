@@ -1,6 +1,6 @@
-"""Non-learning reference policies: nocontrol, bluelight, heuristic, empty."""
+"""Non-learning reference policies: nocontrol, siren, bluelight, throttle, heuristic, empty."""
 
-from sb3_corridor.baselines.heuristic import HeuristicPolicy
+from sb3_corridor.baselines.heuristic import HeuristicPolicy, RescueLanePolicy
 from sb3_corridor.baselines.registry import BASELINES, Baseline, get_baseline
 
-__all__ = ["BASELINES", "Baseline", "HeuristicPolicy", "get_baseline"]
+__all__ = ["BASELINES", "Baseline", "HeuristicPolicy", "RescueLanePolicy", "get_baseline"]

@@ -8,6 +8,15 @@ keeps going at the normal traffic speed and never changes lane.
 
 It is a fixed rule over the same two maneuvers as the env's ``yield`` action mode, i.e.
 what a learned yield / no-yield policy (MAAC) can at least rediscover.
+
+With the sublane model (the ``congested`` scenario) the rule forms a **rescue lane**
+instead (:class:`RescueLanePolicy`, ``lateral`` action mode): a CV whose V2X information
+puts the EMV behind it within ``reaction_distance`` moves to the edge of its lane away
+from the corridor (the leftmost lane's CVs to the left edge, all others to the right);
+within ``slow_distance`` of the EMV it slows towards ``hold_speed`` so that the lateral
+move completes and the EMV passes a slow vehicle; once the EMV is ahead it returns to the
+lane centre and follows the traffic again (full acceleration command, SUMO's car
+following caps it). A CV without EMV information drives on.
 """
 
 from __future__ import annotations
@@ -48,3 +57,54 @@ class HeuristicPolicy:
             & (view.emv_behind <= self.reaction_distance)
             & (scenario.lanes > 1)
         )
+
+
+@dataclass(frozen=True)
+class RescueLanePolicy:
+    """Rule rescue lane with lateral moves (``lateral`` action mode, sublane model).
+
+    :param reaction_distance: [m] react when the EMV is at most this far behind
+    :param slow_distance: [m] slow down when the EMV is at most this far behind
+    :param hold_speed: [m/s] do not slow below this
+    :param slow_accel: [m/s^2] deceleration while slowing
+    """
+
+    reaction_distance: float = 100.0
+    slow_distance: float = 30.0
+    hold_speed: float = 1.0
+    slow_accel: float = -2.0
+
+    def act(
+        self, obs: np.ndarray, layout: ObservationLayout, scenario: ScenarioConfig
+    ) -> np.ndarray:
+        """Actions (n, 3) = [accel, lane, lateral] for a batch of observations (n, size)."""
+        view = LocalView.decode(obs, layout, scenario)
+        behind = view.emv_known & (view.emv_behind > 0)
+        react = view.active & behind & (view.emv_behind <= self.reaction_distance)
+        slow = react & (view.emv_behind <= self.slow_distance) & (view.speed > self.hold_speed)
+        leftmost = (view.lane >= scenario.lanes - 1) & (scenario.lanes > 1)
+        lateral = np.where(react, np.where(leftmost, 1.0, -1.0), 0.0)
+        accel = np.where(slow, self.slow_accel, scenario.cv_accel)
+        out = np.stack([accel, np.zeros(len(obs)), lateral], axis=1).astype(np.float32)
+        out[~view.active] = 0.0
+        return out
+
+
+@dataclass(frozen=True)
+class CorridorHeuristic:
+    """The rule heuristic of a scenario: the rescue lane with sublanes, else lane-based."""
+
+    lane_based: HeuristicPolicy = field(default_factory=HeuristicPolicy)
+    rescue_lane: RescueLanePolicy = field(default_factory=RescueLanePolicy)
+
+    def act(
+        self, obs: np.ndarray, layout: ObservationLayout, scenario: ScenarioConfig
+    ) -> np.ndarray:
+        """Actions of the rule that fits ``scenario`` (see ``needs_lateral``)."""
+        rule = self.rescue_lane if needs_lateral(scenario) else self.lane_based
+        return rule.act(obs, layout, scenario)
+
+
+def needs_lateral(scenario: ScenarioConfig) -> bool:
+    """Whether the heuristic forms a rescue lane (``lateral`` action mode) here."""
+    return scenario.sublane

@@ -3,12 +3,22 @@
 =============  ===========================================================================
 name           what it is
 =============  ===========================================================================
-``nocontrol``  every vehicle, CVs included, follows SUMO (Krauss + LC2013): the worst case
+``nocontrol``  every vehicle, CVs included, follows SUMO (Krauss + LC2013 / SL2015) and
+               nobody reacts to the siren: the worst case
+``siren``      every background vehicle is a human driver (CVs included) who complies with
+               the siren with probability ``hv_compliance`` (``sim.siren``)
 ``bluelight``  SUMO's own rescue-lane device (``device.bluelight``) on the EMV, sublane
-               model on; all vehicles follow SUMO
-``heuristic``  :class:`~sb3_corridor.baselines.heuristic.HeuristicPolicy` drives the CVs
+               model on; all vehicles follow SUMO and every one reacts (no compliance draw)
+``throttle``   every CV commands full acceleration and keeps its lane and offset: the
+               anti-gaming sentinel (on ``paper`` it removes most of the delay by
+               outrunning the EMV; a benchmark where it does well is broken)
+``heuristic``  rule-based CVs (:mod:`sb3_corridor.baselines.heuristic`): lane-based
+               corridor, or a rescue lane with lateral moves under the sublane model
 ``empty``      the EMV alone on the road: the physical floor of T_EMV
 =============  ===========================================================================
+
+HVs comply with the siren (``hv_compliance``) under every policy except ``nocontrol``
+and ``bluelight``; learned policies run like ``heuristic`` and ``throttle``.
 
 A baseline is a change to the environment configuration plus (optionally) an action rule;
 the evaluation runs it through the same ``CorridorParallelEnv`` as a learned policy.
@@ -22,7 +32,7 @@ from typing import Any
 
 import numpy as np
 
-from sb3_corridor.baselines.heuristic import HeuristicPolicy
+from sb3_corridor.baselines.heuristic import CorridorHeuristic, needs_lateral
 from sb3_corridor.envs.config import EnvConfig
 from sb3_corridor.envs.observation import ObservationLayout
 from sb3_corridor.sim.config import ScenarioConfig
@@ -51,22 +61,46 @@ class Baseline:
         return config.replace(**changes) if changes else config
 
 
+def _throttle(obs: np.ndarray, layout: ObservationLayout, scenario: ScenarioConfig) -> np.ndarray:
+    """Full acceleration, no lane change (``control`` action mode)."""
+    out = np.zeros((len(obs), 2), dtype=np.float32)
+    out[:, 0] = scenario.cv_accel
+    return out
+
+
+def _heuristic_overrides(config: EnvConfig) -> dict[str, Any]:
+    return {"action_mode": "lateral"} if needs_lateral(config.scenario) else {}
+
+
 BASELINES: dict[str, Baseline] = {
     b.name: b
     for b in (
         Baseline(
-            "nocontrol", "all vehicles follow SUMO (no coordination)", lambda c: {"cv_mode": "sumo"}
+            "nocontrol",
+            "all vehicles follow SUMO, nobody reacts to the siren",
+            lambda c: {"cv_mode": "sumo", "hv_compliance": 0.0},
+        ),
+        Baseline(
+            "siren",
+            "every driver is human and complies with the siren with prob. hv_compliance",
+            lambda c: {"cv_mode": "sumo"},
         ),
         Baseline(
             "bluelight",
-            "SUMO device.bluelight rescue lane (sublane model)",
-            lambda c: {"cv_mode": "sumo", "bluelight": True},
+            "SUMO device.bluelight rescue lane (sublane model), everyone reacts",
+            lambda c: {"cv_mode": "sumo", "bluelight": True, "hv_compliance": 0.0},
+        ),
+        Baseline(
+            "throttle",
+            "every CV at full acceleration in its lane (anti-gaming sentinel)",
+            lambda c: {"action_mode": "control"},
+            _throttle,
         ),
         Baseline(
             "heuristic",
-            "rule-based CVs: move over when safe, else slow and hold",
-            lambda c: {},
-            HeuristicPolicy().act,
+            "rule-based CVs: lane-based corridor, or a rescue lane with sublanes",
+            _heuristic_overrides,
+            CorridorHeuristic().act,
         ),
         # keep the slot count of the user's scenario so observation shapes match
         Baseline(

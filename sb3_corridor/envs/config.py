@@ -68,9 +68,11 @@ class EnvConfig:
                 "action_mode 'lateral' needs the sublane model: set sublane: true "
                 "(or scenario: congested)"
             )
-        if not isinstance(self.planner_interval, int) or isinstance(
-            self.planner_interval, bool
-        ) or self.planner_interval < 1:
+        if (
+            not isinstance(self.planner_interval, int)
+            or isinstance(self.planner_interval, bool)
+            or self.planner_interval < 1
+        ):
             raise ConfigError(
                 f"planner_interval must be an int >= 1, got {self.planner_interval!r}"
             )
@@ -127,7 +129,10 @@ class EnvConfig:
         if isinstance(kwargs.get("scenario"), str):
             from sb3_corridor.envs.scenarios import scenario_options
 
-            kwargs = {**scenario_options(kwargs.pop("scenario")), **kwargs}
+            preset = scenario_options(kwargs.pop("scenario"))
+            if "vehicles" in kwargs and "density" not in kwargs:
+                preset.pop("density", None)  # an explicit vehicle count replaces the density
+            kwargs = {**preset, **kwargs}
         env_names = {f.name for f in fields(cls)}
         scen_names = ScenarioConfig.field_names()
         unknown = set(kwargs) - env_names - scen_names
@@ -145,7 +150,13 @@ class EnvConfig:
         return cls(scenario=scenario, **kwargs)
 
     def replace(self, **kwargs: Any) -> EnvConfig:
-        """A validated copy with flat changes (scenario or env fields)."""
+        """A validated copy with flat changes (scenario or env fields).
+
+        A scenario *name* among the changes starts from that preset instead
+        (``from_kwargs``); nothing of this config is kept then.
+        """
+        if isinstance(kwargs.get("scenario"), str):
+            return EnvConfig.from_kwargs(**kwargs)
         base = {f.name: getattr(self, f.name) for f in fields(self)}
         if any(k in ScenarioConfig.field_names() for k in kwargs):
             base["scenario"] = self.scenario.replace(

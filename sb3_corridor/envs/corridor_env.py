@@ -137,7 +137,9 @@ class CorridorParallelEnv(ParallelEnv):
         self._metrics.start(snap)
         if self.config.scenario.v2x:
             n_cvs = len(self._sim.cv_rows)
-            self._v2x = V2XChannel(self.config.scenario, n_cvs, np.random.default_rng([sumo_seed, 2]))
+            self._v2x = V2XChannel(
+                self.config.scenario, n_cvs, np.random.default_rng([sumo_seed, 2])
+            )
         self.last_episode_metrics = None
         self.agents = list(self.possible_agents)
         self._t = 0

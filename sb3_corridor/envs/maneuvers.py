@@ -46,6 +46,7 @@ class LocalView:
     emv_behind: np.ndarray  # [m] > 0: the EMV is behind the ego
     in_emv_lane: np.ndarray
     local: np.ndarray  # (n, 19) raw local observation
+    emv_known: np.ndarray  # the CV has EMV information (always, without V2X)
 
     @classmethod
     def decode(
@@ -53,6 +54,7 @@ class LocalView:
     ) -> LocalView:
         """Decode flat observations (n, size)."""
         local = obs[:, layout.local].astype(float)
+        known = obs[:, layout.v2x_age][:, 0] < 1.0 if layout.v2x else np.ones(len(obs), dtype=bool)
         return cls(
             active=obs[:, layout.active][:, 0] > 0.5,
             speed=local[:, V] * scenario.speed_limit,
@@ -60,6 +62,7 @@ class LocalView:
             emv_behind=-local[:, DX_EMV] * scenario.road_length,
             in_emv_lane=np.abs(local[:, DLANE_EMV]) < 0.5,
             local=local,
+            emv_known=known,
         )
 
 

@@ -19,8 +19,10 @@ does the same.
     faster than the traffic ahead lets it. Sublane model (0.25 m), vehicles 1.8 m wide,
     an EMV that steers into the freest lateral gap, human drivers that move to their lane
     edge on hearing the siren with probability 0.5, CVs that know the EMV from its V2X
-    broadcasts only. The three density levels differ in segment vehicles and bottleneck
-    speed (the congested branch of the fundamental diagram; measured speeds and
+    broadcasts only. The three density levels differ in density (vehicles per km and
+    lane: 65-72.5 / 78-85 / 86-93, i.e. 26-29 / 31-34 / 34-37 vehicles on the default
+    200 m x 2 lanes; ``density`` scales the count with ``lanes`` and ``road_length``) and
+    bottleneck speed (the congested branch of the fundamental diagram; measured speeds and
     densities in ``docs/scenarios.md``).
 """
 
@@ -53,16 +55,16 @@ _CONGESTED: dict[str, Any] = {
     "v2x_range": 300.0,
     "v2x_latency": 0.1,
     "v2x_loss": 0.0,
-    "max_vehicles": 48,
+    "max_vehicles": 72,  # fits 3 lanes or a 400 m segment at the heavy level
 }
 
 # segment vehicles (2 lanes x 200 m) and bottleneck speed of each congestion level
 DENSITY_LEVELS: dict[str, dict[str, Any]] = {
-    "light": {"vehicles": "24-27", "bottleneck_speed": 6.5, "speed_mean": 6.5,
+    "light": {"density": "65-72.5", "bottleneck_speed": 6.5, "speed_mean": 6.5,
               "speed_range": [5.0, 8.0]},
-    "medium": {"vehicles": "28-31", "bottleneck_speed": 5.0, "speed_mean": 5.0,
+    "medium": {"density": "78-85", "bottleneck_speed": 5.0, "speed_mean": 5.0,
                "speed_range": [3.5, 6.5]},
-    "heavy": {"vehicles": "32-35", "bottleneck_speed": 3.5, "speed_mean": 3.5,
+    "heavy": {"density": "86-93", "bottleneck_speed": 3.5, "speed_mean": 3.5,
               "speed_range": [2.0, 5.0]},
 }  # fmt: skip
 
@@ -79,6 +81,4 @@ def scenario_options(name: str) -> dict[str, Any]:
     try:
         return dict(SCENARIOS[name])
     except (KeyError, TypeError):
-        raise ConfigError(
-            f"scenario must be one of {', '.join(SCENARIOS)}, got {name!r}"
-        ) from None
+        raise ConfigError(f"scenario must be one of {', '.join(SCENARIOS)}, got {name!r}") from None

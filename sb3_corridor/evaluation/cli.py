@@ -20,6 +20,7 @@ from typing import Any
 from sb3_corridor.baselines import BASELINES
 from sb3_corridor.envs.config import EnvConfig
 from sb3_corridor.envs.options import load_preset, parse_env_kwargs
+from sb3_corridor.envs.scenarios import SCENARIOS
 from sb3_corridor.sim.config import ConfigError
 
 DEFAULT_POLICIES = ("nocontrol", "bluelight", "heuristic", "empty")
@@ -43,7 +44,10 @@ def build_parser() -> argparse.ArgumentParser:
         f"path(s); default: {' '.join(DEFAULT_POLICIES)}",
     )
     p.add_argument("--episodes", type=int, default=100, help="episodes per policy (default 100)")
-    p.add_argument("--vehicles", help="background vehicles per episode, N or LO-HI (default 9-12)")
+    p.add_argument(
+        "--vehicles",
+        help="background vehicles per episode, N or LO-HI (default: the scenario's, 9-12 on paper)",
+    )
     p.add_argument("--cv-rate", help="CV penetration rho in [0, 1], a value or LO-HI (default 1.0)")
     p.add_argument("--seed", type=int, default=0, help="root of the seed list (default 0)")
     p.add_argument("--road-length", type=float, help="segment length L [m] (default 200)")
@@ -54,6 +58,12 @@ def build_parser() -> argparse.ArgumentParser:
         type=int,
         help="padded vehicle rows of the observation for baselines (default 32); a "
         "saved model always runs with the value it was trained with",
+    )
+    p.add_argument(
+        "--scenario",
+        choices=tuple(SCENARIOS),
+        help="named scenario preset (default paper; see sb3_corridor.envs.scenarios); "
+        "--config, --env-kwargs and the flags override it",
     )
     p.add_argument(
         "--config",
@@ -84,7 +94,8 @@ def build_parser() -> argparse.ArgumentParser:
 
 def config_from_args(args: argparse.Namespace) -> EnvConfig:
     """Validated env config from CLI arguments (raises ``ConfigError``)."""
-    kwargs: dict[str, Any] = load_preset(args.config) if args.config else {}
+    kwargs: dict[str, Any] = {"scenario": args.scenario} if args.scenario else {}
+    kwargs.update(load_preset(args.config) if args.config else {})
     kwargs.update(parse_env_kwargs(args.env_kwargs))
     kwargs["backend"] = args.backend
     for name in ("vehicles", "cv_rate", "road_length", "emv_speed", "lanes", "max_vehicles"):

@@ -27,7 +27,13 @@ from sb3_corridor.envs.config import EnvConfig
 from sb3_corridor.envs.corridor_env import CorridorParallelEnv
 from sb3_corridor.evaluation.stats import summarize
 
-METRIC_KEYS = ("t_emv", "t_corridor", "emv_blocked_time", "traffic_efficiency")
+METRIC_KEYS = (
+    "t_emv",
+    "t_corridor",
+    "emv_blocked_time",
+    "traffic_efficiency",
+    "background_delay",
+)
 
 
 def check_policy(policy: str) -> str:
@@ -102,10 +108,16 @@ def model_env_config(model, config: EnvConfig) -> EnvConfig:
     except ValueError:
         raise ValueError("policy: the model was not trained on the corridor env") from None
     try:
-        m = layout_from_space(model.observation_space).max_vehicles
+        layout = layout_from_space(model.observation_space)
     except ValueError:
         raise ValueError("policy: the model was not trained on corridor observations") from None
-    return config.replace(action_mode=mode, max_vehicles=m)
+    if layout.v2x != config.scenario.v2x:
+        raise ValueError(
+            f"policy: the model was trained {'with' if layout.v2x else 'without'} V2X "
+            f"observations and the scenario has v2x: {str(config.scenario.v2x).lower()}; "
+            "evaluate it on a scenario like the one it was trained on"
+        )
+    return config.replace(action_mode=mode, max_vehicles=layout.max_vehicles)
 
 
 def run_episode(env: CorridorParallelEnv, runner: _PolicyRunner, seed: int) -> dict[str, Any]:

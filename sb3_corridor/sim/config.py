@@ -108,6 +108,9 @@ class ScenarioConfig:
     time_limit: float = 120.0  # [s] episode truncation
     # --- background traffic (paper Appendix B) ---
     vehicles: tuple[int, int] = (9, 12)  # CVs + HVs, uniform integer range, inclusive
+    # [veh/km/lane] range; when set it defines ``vehicles`` (rounded) for this road's
+    # length and lanes, so a 3-lane or 400 m variant keeps the density (congested)
+    density: tuple[float, float] | None = None
     cv_rate: tuple[float, float] = (1.0, 1.0)  # rho range: share of CVs among them
     position_noise: float = 5.0  # [m] std of the noise on even spacing
     speed_mean: float = 4.5  # [m/s] initial (and desired) speed distribution
@@ -164,6 +167,17 @@ class ScenarioConfig:
 
     def __post_init__(self) -> None:
         set_ = object.__setattr__  # frozen dataclass: normalise ranges once
+        if self.density is not None:
+            set_(self, "density", parse_range(self.density, "density", float))
+            _check(self.density[0] >= 0, "density", "a range of numbers >= 0", self.density)
+            _check(
+                _is_number(self.road_length) and _is_number(self.lanes),
+                "road_length",
+                "a number",
+                self.road_length,
+            )
+            per_km = self.road_length * self.lanes / 1000.0
+            set_(self, "vehicles", tuple(round(d * per_km) for d in self.density))
         set_(self, "vehicles", parse_range(self.vehicles, "vehicles", int))
         set_(self, "cv_rate", parse_range(self.cv_rate, "cv_rate", float))
         set_(self, "speed_range", parse_range(self.speed_range, "speed_range", float))
@@ -373,6 +387,8 @@ class ScenarioConfig:
         unknown = set(changes) - set(data)
         if unknown:
             raise ConfigError(f"unknown scenario field(s) {sorted(unknown)}; known: {sorted(data)}")
+        if "vehicles" in changes and "density" not in changes:
+            data["density"] = None  # an explicit vehicle count replaces the density
         data.update(changes)
         return ScenarioConfig(**data)
 

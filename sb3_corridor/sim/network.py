@@ -58,7 +58,7 @@ def _geometry_key(cfg: ScenarioConfig) -> tuple:
 def route_edges(cfg: ScenarioConfig) -> list[str]:
     """The edges every vehicle drives along, from the segment on."""
     edges = [SEGMENT_EDGE, DOWNSTREAM_EDGE]
-    return edges + [BOTTLENECK_EDGE] if cfg.bottleneck_length > 0 else edges
+    return [*edges, BOTTLENECK_EDGE] if cfg.bottleneck_length > 0 else edges
 
 
 def build_network(cfg: ScenarioConfig, cache_dir: Path | None = None) -> Path:
