@@ -46,7 +46,8 @@ def rollout(env: CorridorParallelEnv, seed: int, policy=None, record=None) -> di
 
 
 def make_snapshot(
-    x, lane, speed=None, length=None, is_cv=None, accel=None, lane_width=3.5, present=None
+    x, lane, speed=None, length=None, is_cv=None, accel=None, lane_width=3.5, present=None,
+    lat=None, width=None,
 ) -> Snapshot:
     """A synthetic snapshot (row 0 = EMV) for pure tests without SUMO."""
     x = np.asarray(x, dtype=float)
@@ -57,11 +58,14 @@ def make_snapshot(
     return Snapshot(
         time=0.0,
         x=x,
-        y=(lane + 0.5) * lane_width,
+        y=(lane + 0.5) * lane_width + (0.0 if lat is None else np.asarray(lat, dtype=float)),
         speed=np.asarray(speed if speed is not None else np.full(n, 5.0), dtype=float),
         accel=np.asarray(accel if accel is not None else np.zeros(n), dtype=float),
         lane=lane,
+        lat=np.zeros(n) if lat is None else np.asarray(lat, dtype=float),
         length=np.asarray(length if length is not None else np.full(n, 4.5), dtype=float),
+        width=np.full(n, 1.8) if width is None else np.asarray(width, dtype=float),
+        free_speed=np.full(n, 13.89),
         max_speed=np.full(n, 13.89),
         present=np.ones(n, dtype=bool) if present is None else np.asarray(present, dtype=bool),
         is_cv=np.asarray(is_cv if is_cv is not None else [False] + [True] * (n - 1)),
