@@ -46,8 +46,16 @@ def rollout(env: CorridorParallelEnv, seed: int, policy=None, record=None) -> di
 
 
 def make_snapshot(
-    x, lane, speed=None, length=None, is_cv=None, accel=None, lane_width=3.5, present=None,
-    lat=None, width=None,
+    x,
+    lane,
+    speed=None,
+    length=None,
+    is_cv=None,
+    accel=None,
+    lane_width=3.5,
+    present=None,
+    lat=None,
+    width=None,
 ) -> Snapshot:
     """A synthetic snapshot (row 0 = EMV) for pure tests without SUMO."""
     x = np.asarray(x, dtype=float)

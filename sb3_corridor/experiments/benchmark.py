@@ -112,6 +112,11 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--seed", type=int, default=1, help="root of the evaluation seed list")
     p.add_argument("--jobs", type=int, default=2, help="worker processes (default 2)")
     p.add_argument("--out", default="reports", help="report folder (default reports)")
+    p.add_argument(
+        "--cached-only",
+        action="store_true",
+        help="evaluate nothing: report only the columns whose cells are all cached",
+    )
     args = p.parse_args(argv)
     if args.episodes < 1 or args.jobs < 1:
         p.error("--episodes and --jobs must be >= 1")
@@ -125,6 +130,8 @@ def main(argv: list[str] | None = None) -> int:
         keys = {pol: cell_key(pol, config, seeds) for pol in policies}
         found = {pol: cache.get(key) for pol, key in keys.items()}
         missing = [pol for pol, hit in found.items() if hit is None]
+        if missing and args.cached_only:
+            continue
         if missing:  # one worker pool per column, not per cell
             fresh = evaluate_policies(missing, config, seeds, n_jobs=args.jobs, isolate=True,
                                       progress=False)  # fmt: skip
