@@ -16,6 +16,7 @@ so the same seed gives the same episode and a higher loss drops a superset of me
 from __future__ import annotations
 
 import math
+from collections import deque
 
 import numpy as np
 
@@ -39,7 +40,8 @@ class V2XChannel:
         self.config = config
         self.rng = rng
         self.lag = math.ceil(config.v2x_latency / config.step_length - 1e-9)
-        self._sent: list[tuple[float, np.ndarray, np.ndarray]] = []  # (time, state, in range)
+        # (time, state, in range) of the last lag + 1 broadcasts
+        self._sent: deque[tuple[float, np.ndarray, np.ndarray]] = deque(maxlen=self.lag + 1)
         self.known = np.zeros(n_cvs, dtype=bool)
         self.state = np.zeros((n_cvs, _FIELDS))  # the EMV as last received
         self.sent_at = np.full(n_cvs, -np.inf)
@@ -53,7 +55,7 @@ class V2XChannel:
         drop = self.rng.uniform(size=len(rows)) < self.config.v2x_loss  # drawn every step
         if len(self._sent) <= self.lag:
             return
-        t_send, state, reach = self._sent[-1 - self.lag]
+        t_send, state, reach = self._sent[0]
         got = reach & ~drop
         self.known |= got
         self.state[got] = state

@@ -170,12 +170,8 @@ class ScenarioConfig:
         if self.density is not None:
             set_(self, "density", parse_range(self.density, "density", float))
             _check(self.density[0] >= 0, "density", "a range of numbers >= 0", self.density)
-            _check(
-                _is_number(self.road_length) and _is_number(self.lanes),
-                "road_length",
-                "a number",
-                self.road_length,
-            )
+            _check(_is_number(self.road_length), "road_length", "a number > 0", self.road_length)
+            _check(isinstance(self.lanes, int), "lanes", "an int in [1, 8]", self.lanes)
             per_km = self.road_length * self.lanes / 1000.0
             set_(self, "vehicles", tuple(round(d * per_km) for d in self.density))
         set_(self, "vehicles", parse_range(self.vehicles, "vehicles", int))

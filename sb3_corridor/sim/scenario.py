@@ -142,6 +142,21 @@ def sample_episode(cfg: ScenarioConfig, rng: np.random.Generator) -> EpisodeSpec
     base = (np.arange(n) + 0.5) * cfg.road_length / max(n, 1)
     front = base + rng.normal(0.0, cfg.position_noise, n) if cfg.position_noise else base
     lane = rng.integers(cfg.lanes, size=n)
+    return _vehicles(cfg, rng, front, lane, rho, emv_lane)
+
+
+def _vehicles(
+    cfg: ScenarioConfig,
+    rng: np.random.Generator,
+    front: np.ndarray,
+    lane: np.ndarray,
+    rho: float,
+    emv_lane: int,
+    **filler: np.ndarray,
+) -> EpisodeSpec:
+    """Speeds, lengths, gap-resolved positions and the CV subset of the segment's vehicles
+    at drawn ``front`` / ``lane`` (one draw order for both traffic modes)."""
+    n = len(front)
     speed = truncated_normal(rng, cfg.speed_mean, cfg.speed_std, *cfg.speed_range, n)
     length = truncated_normal(rng, cfg.length_mean, cfg.length_std, *cfg.length_range, n)
     front = resolve_overlaps(
@@ -158,6 +173,7 @@ def sample_episode(cfg: ScenarioConfig, rng: np.random.Generator) -> EpisodeSpec
         is_cv=is_cv,
         emv_lane=emv_lane,
         cv_rate=rho,
+        **filler,
     )
 
 
@@ -168,28 +184,12 @@ def _sample_jam(
     front, lane, f_front, f_lane, f_length = _queue(cfg, rng, n)
     if cfg.position_noise:
         front = front + rng.normal(0.0, cfg.position_noise, n)
-    speed = truncated_normal(rng, cfg.speed_mean, cfg.speed_std, *cfg.speed_range, n)
-    length = truncated_normal(rng, cfg.length_mean, cfg.length_std, *cfg.length_range, n)
-    front = resolve_overlaps(
-        np.clip(front, 0.0, cfg.road_length), lane, length, cfg.road_length, cfg.min_gap
-    )
-    is_cv = np.zeros(n, dtype=bool)
-    is_cv[rng.choice(n, size=min(n, round(rho * n)), replace=False)] = True
     f_speed = truncated_normal(rng, cfg.speed_mean, cfg.speed_std, *cfg.speed_range,
                                len(f_front))  # fmt: skip
-    return EpisodeSpec(
-        front=front,
-        lane=lane.astype(int),
-        speed=speed,
-        length=length,
-        is_cv=is_cv,
-        emv_lane=emv_lane,
-        cv_rate=rho,
-        filler_front=f_front,
-        filler_lane=f_lane.astype(int),
-        filler_length=f_length,
-        filler_speed=f_speed,
-    )
+    return _vehicles(
+        cfg, rng, front, lane, rho, emv_lane, filler_front=f_front,
+        filler_lane=f_lane.astype(int), filler_length=f_length, filler_speed=f_speed,
+    )  # fmt: skip
 
 
 def sample_drivers(spec: EpisodeSpec, rng: np.random.Generator) -> EpisodeSpec:

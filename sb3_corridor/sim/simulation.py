@@ -215,7 +215,7 @@ class CorridorSimulation:
         vt.setMaxSpeed("hv", cfg.speed_limit)
         vt.setImperfection("hv", cfg.hv_sigma)
         vt.setMinGap("hv", cfg.min_gap)
-        if cfg.uses_sublanes:
+        if cfg.sublane:  # bluelight alone keeps SUMO's defaults (the paper's tables)
             vt.setWidth("hv", cfg.vehicle_width)
             vt.setMinGapLat("hv", cfg.min_gap_lat)
             vt.setMaxSpeedLat("hv", cfg.max_speed_lat)
@@ -233,7 +233,7 @@ class CorridorSimulation:
         vt.setMinGap("emv", cfg.min_gap)
         vt.setImperfection("emv", 0.0)
         vt.setColor("emv", (255, 0, 0, 255))
-        if cfg.uses_sublanes:
+        if cfg.sublane:
             vt.setMinGapLat("emv", cfg.min_gap_lat)
             vt.setMaxSpeedLat("emv", EMV_MAX_SPEED_LAT)
         if cfg.emv_lateral == "gap":
@@ -400,9 +400,7 @@ class CorridorSimulation:
         snap = self.snapshot
         try:
             if self.cv_mode == "controlled" and accel is not None and len(self._cv_rows):
-                self._apply(snap, accel, lane_cmd, active)
-                if lat_cmd is not None and self.config.uses_sublanes:
-                    self._apply_lateral(snap, lat_cmd, lane_cmd, active)
+                self._apply(snap, accel, lane_cmd, active, lat_cmd)
             if self._siren is not None:
                 self._siren.step(self.api, self._ids, snap)
             if self._emv_driver is not None and snap.present[0]:
@@ -423,9 +421,11 @@ class CorridorSimulation:
         accel: np.ndarray,
         lane_cmd: np.ndarray | None,
         active: np.ndarray | None,
+        lat_cmd: np.ndarray | None = None,
     ) -> None:
         # A plain loop: with at most a few dozen CVs it beats ~15 tiny NumPy calls.
         cfg = self.config
+        room = (cfg.lane_width - cfg.vehicle_width) / 2  # lateral offset range
         lo, hi, dt, lanes = -cfg.cv_decel, cfg.cv_accel, cfg.step_length, cfg.lanes
         veh = self.api.vehicle
         ids, present, speed, vmax, lane = (
@@ -438,6 +438,8 @@ class CorridorSimulation:
         acc_list = np.asarray(accel, dtype=float).tolist()
         lane_list = None if lane_cmd is None else np.asarray(lane_cmd, dtype=float).tolist()
         act_list = None if active is None else np.asarray(active, dtype=bool).tolist()
+        lateral = lat_cmd is not None and cfg.uses_sublanes
+        lat_list = np.asarray(lat_cmd, dtype=float).tolist() if lateral else None
         for k, row in enumerate(self._cv_rows.tolist()):
             if not present[row] or (act_list is not None and not act_list[k]):
                 continue
@@ -445,38 +447,16 @@ class CorridorSimulation:
             if a == a:  # NaN = no speed command for this CV this step
                 target = speed[row] + min(max(a, lo), hi) * dt
                 veh.setSpeed(ids[row], min(max(target, 0.0), vmax[row]))
-            if lane_list is None:
-                continue
-            cmd = lane_list[k]  # NaN compares False: no lane change
+            cmd = lane_list[k] if lane_list is not None else 0.0  # NaN: no lane change
             if cmd > LANE_COMMAND_THRESHOLD or cmd < -LANE_COMMAND_THRESHOLD:
                 target_lane = int(lane[row]) + (1 if cmd > 0 else -1)
                 if 0 <= target_lane < lanes:
                     veh.changeLane(ids[row], target_lane, dt)
-
-    def _apply_lateral(
-        self,
-        snap: Snapshot,
-        lat_cmd: np.ndarray,
-        lane_cmd: np.ndarray | None,
-        active: np.ndarray | None,
-    ) -> None:
-        cfg = self.config
-        room = (cfg.lane_width - cfg.vehicle_width) / 2
-        veh = self.api.vehicle
-        lat_list = np.asarray(lat_cmd, dtype=float).tolist()
-        lane_list = None if lane_cmd is None else np.asarray(lane_cmd, dtype=float).tolist()
-        act_list = None if active is None else np.asarray(active, dtype=bool).tolist()
-        for k, row in enumerate(self._cv_rows.tolist()):
-            if not snap.present[row] or (act_list is not None and not act_list[k]):
-                continue
-            cmd = lat_list[k]
-            if cmd != cmd:  # NaN: keep the offset
-                continue
-            if lane_list is not None and abs(lane_list[k]) > LANE_COMMAND_THRESHOLD:
-                continue  # a lane change this step takes precedence
-            err = min(max(cmd, -1.0), 1.0) * room - snap.lat[row]
-            if abs(err) > LATERAL_DEADBAND:
-                veh.changeSublane(self._ids[row], err)
+                continue  # a lane change this step takes precedence over a lateral move
+            if lat_list is not None and lat_list[k] == lat_list[k]:  # NaN keeps the offset
+                err = min(max(lat_list[k], -1.0), 1.0) * room - snap.lat[row]
+                if abs(err) > LATERAL_DEADBAND:
+                    veh.changeSublane(ids[row], err)
 
     def _die(self) -> None:
         """Forget a SUMO that failed so the next reset starts a fresh one."""

@@ -29,11 +29,9 @@ def test_scenario_name_selects_preset_and_other_options_override_it():
     assert cfg.scenario.traffic == "jam" and cfg.scenario.sublane and cfg.scenario.v2x
     assert cfg.scenario.lanes == 3 and cfg.scenario.hv_compliance == 0.2
     # density is per km and lane: 3 lanes carry 1.5x the vehicles of 2 lanes
-    two = congested().scenario.vehicles
-    assert (
-        cfg.scenario.vehicles == tuple(round(v * 1.5) for v in two)
-        or abs(cfg.scenario.vehicles[1] - 1.5 * two[1]) <= 1
-    )
+    lo, hi = cfg.scenario.density
+    assert cfg.scenario.vehicles == (round(lo * 0.2 * 3), round(hi * 0.2 * 3))
+    assert congested().scenario.vehicles == (round(lo * 0.2 * 2), round(hi * 0.2 * 2))
     assert congested(vehicles="20-22").scenario.vehicles == (20, 22)
     assert EnvConfig.from_kwargs(scenario="paper") == EnvConfig()
     levels = [EnvConfig.from_kwargs(scenario=f"congested-{k}").scenario.vehicles[0]
