@@ -26,7 +26,6 @@ from sb3_corridor.sim.config import ScenarioConfig
 TIE_MARGIN = 1.0  # [m] free distances this close to the best count as equally good
 DEADBAND = 0.05  # [m] lateral errors below this are not corrected
 SIDE_MARGIN = 0.0  # [m] extra lateral clearance kept from vehicles beside the EMV
-GUARD_CLEARANCE = 0.1  # [m] lateral clearance below which the speed guard sees a leader
 GUARD_DECEL = 4.5  # [m/s^2] braking the speed guard plans with (SUMO's default decel)
 GUARD_GAP = 2.0  # [m] stop this far behind the first vehicle in the EMV's path
 SIDE_AHEAD = 2.0  # [m] a vehicle whose rear is less than this ahead counts as beside
@@ -109,9 +108,11 @@ class GapSeekingDriver:
             self.target = float(choice)
             if abs(choice - y) > DEADBAND:
                 api.vehicle.changeSublane(emv_id, float(choice - y))
-        # speed guard: able to stop before the first vehicle in the EMV's own (widened)
-        # path; SUMO's car following misses leaders that overlap it by a few centimetres
-        here = float(self.free_distance(snap, widths, np.array([y]), GUARD_CLEARANCE)[0])
+        # speed guard: able to stop before the first vehicle closer than min_gap_lat to
+        # the EMV's path; SUMO 1.28's car following misses such leaders and then reports
+        # a collision when they are side by side (measured: 3 in 100 heuristic episodes
+        # at 33 % CV with a 0.1 m guard clearance)
+        here = float(self.free_distance(snap, widths, np.array([y]))[0])
         v_safe = math.sqrt(2.0 * GUARD_DECEL * max(here - GUARD_GAP, 0.0))
         limited = v_safe < self.config.emv_speed
         if limited or self._limited:
