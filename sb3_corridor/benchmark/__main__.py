@@ -17,6 +17,13 @@ def main(argv: list[str] | None = None) -> int:
     )
     parser.add_argument("--json", metavar="FILE", help="also write the result as JSON")
     parser.add_argument(
+        "--scenario",
+        default="paper",
+        choices=("paper", "congested"),
+        help="env: the scenario family measured (default paper: 6 / 12 / 18 vehicles; "
+        "congested: its three density levels)",
+    )
+    parser.add_argument(
         "--min-steps", type=int, default=3000,
         help="env: steps measured per configuration (default 3000)",
     )  # fmt: skip
@@ -60,7 +67,7 @@ def main(argv: list[str] | None = None) -> int:
     if args.target == "env":
         from sb3_corridor.benchmark import env as bench
 
-        result = bench.run(min_steps=args.min_steps)
+        result = bench.run(min_steps=args.min_steps, scenario=args.scenario)
     elif args.target == "layers":
         from sb3_corridor.benchmark import layers as bench
 

@@ -6,6 +6,11 @@ wrapper around SUMO pays. ``env`` is ``CorridorParallelEnv.step`` with zero acce
 for every slot (a speed command is still sent to every CV each step, and every vehicle's
 state is read back). Reset time is excluded from both. ratio = env step time / raw step
 time.
+
+``--scenario congested`` measures the three congestion levels instead of vehicle counts,
+on the same network for both (sublane model, the downstream queue and bottleneck; the
+filler vehicles are simulated in ``raw`` too, and the env's work includes the siren
+response, the EMV's lateral driver and the V2X channel).
 """
 
 from __future__ import annotations
@@ -57,17 +62,29 @@ def _time_raw(env: CorridorParallelEnv, seeds: list[int], min_steps: int) -> tup
     return total, steps
 
 
+def _configurations(scenario: str, vehicles: tuple[int, ...]) -> list[tuple[str, dict]]:
+    """(label, env options) of every measured configuration."""
+    if scenario == "paper":
+        return [(str(n), {"vehicles": (n, n)}) for n in vehicles]
+    from sb3_corridor.envs.scenarios import SCENARIOS
+
+    family = [name for name in SCENARIOS if name.startswith(f"{scenario}-")] or [scenario]
+    return [(name, {"scenario": name}) for name in family]
+
+
 def run(
     vehicles: tuple[int, ...] = DEFAULT_VEHICLES,
     cv_rate: float = 0.67,
     min_steps: int = 3000,
     episodes: int = 5,
+    scenario: str = "paper",
 ) -> dict[str, Any]:
-    """Measure env and raw steps/s per vehicle count; returns ``{"rows": [...]}``."""
+    """Measure env and raw steps/s per configuration; returns ``{"rows": [...]}``."""
     rows = []
     seeds = list(range(episodes))
-    for n in vehicles:
-        env = CorridorParallelEnv(vehicles=(n, n), cv_rate=cv_rate)
+    for label, options in _configurations(scenario, vehicles):
+        env = CorridorParallelEnv(cv_rate=cv_rate, **options)
+        lo, hi = env.config.scenario.vehicles
         try:
             _time_env(env, seeds[:1], 50)  # warm-up (network build, JIT, imports)
             env_s, env_n = _time_env(env, seeds, min_steps)
@@ -81,8 +98,9 @@ def run(
         env_rate, raw_rate = env_n / env_s, raw_n / raw_s
         rows.append(
             {
-                "vehicles": n,
-                "cvs": round(n * cv_rate),
+                "config": label,
+                "vehicles": lo if lo == hi else f"{lo}-{hi}",
+                "cvs": round(hi * cv_rate),
                 "env_steps_per_s": round(env_rate, 1),
                 "raw_steps_per_s": round(raw_rate, 1),
                 "ratio": round(raw_rate / env_rate, 2),
@@ -93,10 +111,13 @@ def run(
 
 def format_rows(result: dict[str, Any]) -> str:
     """A plain-text table of :func:`run`'s result."""
-    lines = [f"{'vehicles':>8} {'CVs':>4} {'env steps/s':>12} {'raw steps/s':>12} {'ratio':>6}"]
+    lines = [
+        f"{'config':>16} {'vehicles':>8} {'CVs':>4} {'env steps/s':>12} {'raw steps/s':>12} "
+        f"{'ratio':>6}"
+    ]
     for r in result["rows"]:
         lines.append(
-            f"{r['vehicles']:>8} {r['cvs']:>4} {r['env_steps_per_s']:>12.0f} "
+            f"{r['config']:>16} {r['vehicles']:>8} {r['cvs']:>4} {r['env_steps_per_s']:>12.0f} "
             f"{r['raw_steps_per_s']:>12.0f} {r['ratio']:>6.2f}"
         )
     return "\n".join(lines)

@@ -20,6 +20,14 @@ def test_env_benchmark_json(tmp_path):
         assert r["ratio"] == pytest.approx(r["raw_steps_per_s"] / r["env_steps_per_s"], abs=0.02)
 
 
+def test_env_benchmark_on_the_congested_levels(tmp_path):
+    out = tmp_path / "bench.json"
+    assert main(["env", "--scenario", "congested", "--min-steps", "30", "--json", str(out)]) == 0
+    rows = json.loads(out.read_text())["rows"]
+    assert [r["config"] for r in rows] == ["congested-light", "congested-medium", "congested-heavy"]
+    assert all(r["env_steps_per_s"] > 0 and r["raw_steps_per_s"] > 0 for r in rows)
+
+
 def test_layers_benchmark_json(tmp_path):
     out = tmp_path / "layers.json"
     assert main(["layers", "--min-time", "0.01", "--json", str(out)]) == 0
