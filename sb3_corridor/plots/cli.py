@@ -9,7 +9,8 @@ Examples::
         --policy logs/compare/mappo/quick_1/best_model.zip
 
 ``episode`` plays one evaluation episode (no training) and draws its time-space diagram,
-the strategy timeline and the planner's attention (hierarchical GAT models) and a
+top views of the road as the EMV passes (``road.png``: lateral positions to scale, where a
+rescue lane shows), the strategy timeline and the planner's attention (hierarchical GAT models) and a
 bird's-eye GIF; the recorded episode is kept as ``episode.npz`` next to the figures.
 PNG / GIF files go to ``--out`` (default ``plots``).
 """
@@ -40,7 +41,14 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--models", default="logs", help="folder of training runs (curves)")
     p.add_argument("--reports", default="reports", help="experiment reports (sweeps)")
     p.add_argument("--policy", help="baseline name or model zip (episode)")
-    p.add_argument("--vehicles", default="9-12", help="episode: background vehicles")
+    p.add_argument(
+        "--scenario",
+        default="paper",
+        help="episode: named scenario preset (paper, congested...; default paper)",
+    )
+    p.add_argument(
+        "--vehicles", help="episode: background vehicles (default: the scenario's; 9-12 on paper)"
+    )
     p.add_argument("--cv-rate", default="0.67", help="episode: CV penetration")
     p.add_argument("--seed", type=int, default=1, help="episode seed (default 1)")
     p.add_argument("--out", default="plots", help="output folder (default plots)")
@@ -122,12 +130,18 @@ def plot_episode(args: argparse.Namespace, out: Path) -> list[Path]:
 
     if not args.policy:
         raise ConfigError("episode: --policy (a baseline name or a model zip) is required")
-    config = EnvConfig.from_kwargs(vehicles=args.vehicles, cv_rate=args.cv_rate)
+    options = {"scenario": args.scenario, "cv_rate": args.cv_rate}
+    if args.vehicles is not None or args.scenario == "paper":
+        options["vehicles"] = args.vehicles or "9-12"
+    config = EnvConfig.from_kwargs(**options)
     traj = record_episode(args.policy, config, args.seed)
     save_episode(traj, out / "episode.npz")
     name = Path(args.policy).stem if args.policy.endswith(".zip") else args.policy
     title = f"{name}: T_EMV {float(traj['metric_t_emv']):.1f} s (seed {args.seed})"
-    made = [figures.time_space(traj, out / "time_space.png", title)]
+    made = [
+        figures.time_space(traj, out / "time_space.png", title),
+        figures.road_snapshots(traj, out / "road.png", title),
+    ]
     if (traj["strategy"] >= 0).any():
         made.append(figures.strategy_timeline(traj, out / "strategies.png"))
     if args.policy.endswith(".zip"):

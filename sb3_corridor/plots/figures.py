@@ -147,6 +147,43 @@ def sweep(table: dict[str, Any], path: str | Path, xlabel: str) -> Path:
     return _save(fig, path)
 
 
+def road_snapshots(
+    traj: dict[str, np.ndarray], path: str | Path, title: str = "", panels: int = 4
+) -> Path:
+    """Top views of the road at the moments the EMV's front passes evenly spaced points of
+    the segment: every vehicle drawn to scale at its lateral position, so a rescue lane
+    (or a cleared lane) opening ahead of the EMV and the EMV passing through it are seen."""
+    length, lanes = float(traj["road_length"]), int(traj["lanes"])
+    width = float(traj["lane_width"])
+    sizes = traj.get("length"), traj.get("width")
+    n = traj["x"].shape[1]
+    lengths = sizes[0] if sizes[0] is not None else np.full(n, 4.5)
+    widths = sizes[1] if sizes[1] is not None else np.full(n, 1.8)
+    emv_x = np.where(traj["present"][:, 0], traj["x"][:, 0], -np.inf)
+    marks = np.linspace(0.0, length, panels + 2)[1:-1]
+    frames = [int(np.argmax(emv_x >= m)) if (emv_x >= m).any() else len(emv_x) - 1
+              for m in marks]  # fmt: skip
+    fig, axes = plt.subplots(panels, 1, figsize=(11, (0.55 * lanes + 0.5) * panels),
+                             sharex=True, squeeze=False)  # fmt: skip
+    for ax, i in zip(axes[:, 0], frames, strict=True):
+        ax.set(xlim=(-10, length + 10), ylim=(0, lanes * width), yticks=[])
+        for k in range(1, lanes):
+            ax.axhline(k * width, color="k", lw=0.6, ls="--")
+        for j in [*range(1, n), 0]:
+            if not traj["present"][i, j]:
+                continue
+            color = EMV if j == 0 else (CV if traj["is_cv"][j] else HV)
+            x0, y0 = traj["x"][i, j] - lengths[j], traj["y"][i, j] - widths[j] / 2
+            ax.add_patch(patches.Rectangle((x0, y0), lengths[j], widths[j], color=color))
+        ax.set_ylabel(f"t = {traj['t'][i]:.1f} s", rotation=0, ha="right", va="center")
+    axes[-1, 0].set_xlabel("x [m] (segment; driving direction ->)")
+    handles = [patches.Patch(color=c, label=n) for c, n in ((EMV, "EMV"), (CV, "CV"), (HV, "HV"))]
+    axes[0, 0].legend(handles=handles, loc="upper left", fontsize=8, ncol=3,
+                      bbox_to_anchor=(0.0, 1.6))  # fmt: skip
+    axes[0, 0].set_title(title or "The road as the EMV passes")
+    return _save(fig, path)
+
+
 def birds_eye_gif(traj: dict[str, np.ndarray], path: str | Path, every: int = 2) -> Path:
     """Animated top view of the episode (GIF): EMV red, CVs green, HVs grey."""
     length, lanes = float(traj["road_length"]), int(traj["lanes"])

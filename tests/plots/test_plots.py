@@ -34,6 +34,22 @@ def test_episode_figures_from_a_baseline(tmp_path):
     assert float(traj["metric_t_emv"]) >= 200 / 12 - 1e-9
 
 
+def test_congested_episode_records_the_lateral_positions(tmp_path):
+    res = _plot("episode", "--scenario", "congested", "--policy", "heuristic", "--cv-rate", "1",
+                "--out", str(tmp_path))  # fmt: skip
+    assert res.returncode == 0, res.stderr[-800:]
+    assert (tmp_path / "road.png").stat().st_size > 1000
+    from sb3_corridor.plots.recording import load_episode
+
+    traj = load_episode(tmp_path / "episode.npz")
+    lane_width = float(traj["lane_width"])
+    centre = (traj["lane"] + 0.5) * lane_width
+    # CVs ahead of the EMV moved off their lane centre (the rescue lane)
+    off = np.abs(traj["y"] - centre)[:, traj["cv_rows"]]
+    assert off.max() > 0.7
+    assert traj["width"][0] > traj["width"][1]  # the EMV is the wide one
+
+
 @pytest.mark.parametrize(
     ("args", "needle"),
     [
