@@ -10,8 +10,8 @@ Examples::
 
 ``episode`` plays one evaluation episode (no training) and draws its time-space diagram,
 top views of the road as the EMV passes (``road.png``: lateral positions to scale, where a
-rescue lane shows), the strategy timeline and the planner's attention (hierarchical GAT models) and a
-bird's-eye GIF; the recorded episode is kept as ``episode.npz`` next to the figures.
+rescue lane shows), the strategy timeline and the planner's attention (hierarchical GAT
+models) and a bird's-eye GIF; the recorded episode is kept as ``episode.npz`` next to the figures.
 PNG / GIF files go to ``--out`` (default ``plots``).
 """
 

@@ -16,8 +16,8 @@ def record_episode(policy: str, config: EnvConfig, seed: int) -> dict[str, np.nd
     """Play ``policy`` (baseline name or model zip) on ``seed``; returns arrays over steps.
 
     Keys: ``t`` (T,), ``x``, ``y``, ``speed``, ``lane``, ``present`` (T, N + 1; row 0 the
-    EMV), ``is_cv``, ``length``, ``width`` (N + 1,), ``cv_rows`` (K,), ``strategy`` / ``corridor`` (T, slots; -1
-    without a hierarchical policy), ``obs`` (T, slots, size) and the episode metrics under
+    EMV), ``is_cv``, ``length``, ``width`` (N + 1,), ``cv_rows`` (K,), ``strategy`` /
+    ``corridor`` (T, slots; -1 without a hierarchical policy), ``obs`` (T, slots, size) and the episode metrics under
     ``metric_<name>``.
     """
     runner = _PolicyRunner(check_policy(policy))
