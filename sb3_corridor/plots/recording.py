@@ -17,8 +17,8 @@ def record_episode(policy: str, config: EnvConfig, seed: int) -> dict[str, np.nd
 
     Keys: ``t`` (T,), ``x``, ``y``, ``speed``, ``lane``, ``present`` (T, N + 1; row 0 the
     EMV), ``is_cv``, ``length``, ``width`` (N + 1,), ``cv_rows`` (K,), ``strategy`` /
-    ``corridor`` (T, slots; -1 without a hierarchical policy), ``obs`` (T, slots, size) and the episode metrics under
-    ``metric_<name>``.
+    ``corridor`` (T, slots; -1 without a hierarchical policy), ``obs`` (T, slots, size)
+    and the episode metrics under ``metric_<name>``.
     """
     runner = _PolicyRunner(check_policy(policy))
     env = CorridorParallelEnv(runner.env_config(config))
