@@ -54,3 +54,38 @@ paper:
     # each evaluation (20 episodes in a fresh worker process) stops training for ~25 s on
     # 2 cores: every 50k steps that is 144 of them (~1 h), every 250k 29 (~12 min)
     freq: 250000
+
+# --scenario congested: blocks 'congested' <- 'congested-<preset>' apply instead of the
+# paper presets (whose vehicle counts do not fit a jam). Curriculum over density
+# (veh/km/lane, turned into the road's vehicle counts) and penetration, as the paper's
+# over vehicles and penetration; model selection on the whole range (all three density
+# levels' vehicle counts at the medium bottleneck, 0-100 % CV). The learned policies do
+# not issue lateral commands yet: their CVs change lanes and speed, the humans comply.
+congested:
+  env_kwargs:
+    max_vehicles: 72          # the congested preset's padding (3 lanes / 400 m fit)
+  curriculum:
+    - {start: 0.0, density: 65-72.5, cv_rate: 0.67-1.0}
+    - {start: 0.3, density: 78-85, cv_rate: 0.33-0.67}
+    - {start: 0.7, density: 86-93, cv_rate: 0.0-0.33}
+  eval:
+    env_kwargs: {density: 65-93, cv_rate: 0.0-1.0}
+
+congested-quick:
+  n_timesteps: 4.0e5
+  n_envs: 2
+  n_steps: 64
+  batch_size: 1536
+  n_epochs: 5
+  curriculum:
+    - {start: 0.0, density: 65-72.5, cv_rate: 0.67-1.0}
+    - {start: 0.4, density: 78-85, cv_rate: 0.33-1.0}
+  eval:
+    freq: 100000
+    episodes: 10
+  save_freq: 50000
+
+congested-paper:
+  n_timesteps: 7.2e6
+  eval:
+    freq: 250000

@@ -13,6 +13,9 @@ stage  budget share   vehicles     CV rate
 Stages are given as fractions of the run's timestep budget, so short runs scale them.
 The callback writes the active stage's ranges to the env's ``schedule_file`` (atomic
 rename), which every env re-reads at its next reset, in whatever process it lives.
+A stage may give ``density`` (veh/km/lane, the ``congested`` scenarios) instead of
+``vehicles``; it is turned into the vehicle range of the run's road when the stages are
+parsed (``parse_stages(..., scenario)``).
 ``--no-curriculum`` is one stage covering the whole range (the ablation).
 """
 
@@ -26,7 +29,7 @@ from typing import Any
 import numpy as np
 from stable_baselines3.common.callbacks import BaseCallback
 
-from sb3_corridor.sim.config import ConfigError, parse_range
+from sb3_corridor.sim.config import ConfigError, ScenarioConfig, parse_range
 
 
 @dataclass(frozen=True)
@@ -38,18 +41,24 @@ class Stage:
     cv_rate: tuple[float, float]
 
     @classmethod
-    def from_dict(cls, data: dict[str, Any]) -> Stage:
+    def from_dict(cls, data: dict[str, Any], scenario: ScenarioConfig | None = None) -> Stage:
+        """A stage from YAML; ``density`` needs the run's ``scenario`` (road and lanes)."""
         try:
             start = float(data["start"])
         except (KeyError, TypeError, ValueError):
             raise ConfigError(f"curriculum stage needs a numeric 'start', got {data!r}") from None
         if not 0.0 <= start < 1.0:
             raise ConfigError(f"curriculum stage start must be in [0, 1), got {start}")
-        return cls(
-            start,
-            parse_range(data["vehicles"], "vehicles", int),
-            parse_range(data["cv_rate"], "cv_rate", float),
-        )
+        if ("vehicles" in data) == ("density" in data):
+            raise ConfigError(f"curriculum stage needs 'vehicles' or 'density', got {data!r}")
+        if "cv_rate" not in data:
+            raise ConfigError(f"curriculum stage needs 'cv_rate', got {data!r}")
+        if "density" in data:
+            base = scenario or ScenarioConfig()
+            vehicles = base.replace(density=data["density"]).vehicles
+        else:
+            vehicles = parse_range(data["vehicles"], "vehicles", int)
+        return cls(start, vehicles, parse_range(data["cv_rate"], "cv_rate", float))
 
 
 PAPER_STAGES = (
@@ -70,11 +79,16 @@ def uniform_stage(stages: tuple[Stage, ...]) -> tuple[Stage, ...]:
     )
 
 
-def parse_stages(raw: list[dict[str, Any]] | None) -> tuple[Stage, ...]:
-    """Stages from YAML (a list of {start, vehicles, cv_rate}); ``None``: the paper's."""
+def parse_stages(
+    raw: list[dict[str, Any]] | None, scenario: ScenarioConfig | None = None
+) -> tuple[Stage, ...]:
+    """Stages from YAML (a list of {start, vehicles or density, cv_rate}); ``None``: the
+    paper's."""
     if not raw:
         return PAPER_STAGES
-    stages = tuple(sorted((Stage.from_dict(d) for d in raw), key=lambda s: s.start))
+    if not all(isinstance(d, dict) for d in raw):
+        raise ConfigError(f"curriculum: expected a list of stage mappings, got {raw!r}")
+    stages = tuple(sorted((Stage.from_dict(d, scenario) for d in raw), key=lambda s: s.start))
     if stages[0].start != 0.0:
         raise ConfigError("the first curriculum stage must start at 0")
     return stages

@@ -166,7 +166,7 @@ def policy_labels(policies: list[str]) -> dict[str, str]:
 
 def main(argv: list[str] | None = None) -> int:
     """Entry point; returns the process exit code."""
-    from sb3_corridor.evaluation.runner import check_policy, evaluate_policies
+    from sb3_corridor.evaluation.runner import check_policy, evaluate_policies, runner_config
     from sb3_corridor.evaluation.stats import episode_seeds
 
     parser = build_parser()
@@ -179,6 +179,8 @@ def main(argv: list[str] | None = None) -> int:
         config = config_from_args(args)
         for policy in args.policy:
             check_policy(policy)
+            # a model that does not fit the scenario fails here, in one line, not in a worker
+            runner_config(policy, config)
     except (ConfigError, ValueError) as err:
         parser.error(str(err))
     seeds = episode_seeds(args.seed, args.episodes)

@@ -11,7 +11,8 @@ Examples::
     python -m sb3_corridor.train --algo trpo --preset quick               #   curriculum
     python -m sb3_corridor.train --algo mappo --preset quick -params gae_lambda:0  # w/o GAE
 
-Outputs go to ``<log-folder>/<algo>/<preset>_<N>/``: ``final_model.zip``,
+Outputs go to ``<log-folder>/<algo>/<preset>_<N>/`` (``<scenario>-<preset>_<N>`` for a
+scenario other than paper): ``final_model.zip``,
 ``best_model.zip`` (periodic evaluation on fixed seeds, in its own process),
 ``checkpoints/``, ``run_state.json``, ``config.yml``, ``monitor.csv``, ``evaluations.json``
 and tensorboard logs (``tb/``).
@@ -36,6 +37,7 @@ ALGO_POLICIES = {"mappo": None, "trpo": None, "maac": ("maac",), "qmix": ("qmix"
 
 def build_parser() -> argparse.ArgumentParser:
     """The argument parser (rl-zoo3 flag names where they exist)."""
+    from sb3_corridor.envs.scenarios import SCENARIOS
     from sb3_corridor.policies import POLICY_ALIASES
 
     p = argparse.ArgumentParser(
@@ -57,6 +59,12 @@ def build_parser() -> argparse.ArgumentParser:
         "-conf", "--conf-file", help="hyperparameter YAML (default hyperparams/<algo>.yml)"
     )
     p.add_argument("--preset", help="hyperparameter block to apply over 'default' (quick, paper)")
+    p.add_argument(
+        "--scenario",
+        choices=tuple(SCENARIOS),
+        help="named scenario preset (default paper); other than paper, the yml's "
+        "'<scenario>' and '<scenario>-<preset>' blocks apply (e.g. congested-quick)",
+    )
     p.add_argument(
         "--env-kwargs",
         nargs="+",
@@ -131,6 +139,7 @@ def run_dir_for(log_folder: str, algo: str, name: str, resume: str | None) -> tu
 
 # flags that shape a run; a resumed run keeps what its config.yml says (-n may extend it)
 RUN_FLAGS = {
+    "scenario": "--scenario",
     "policy": "--policy",
     "seed": "--seed",
     "n_envs": "--n-envs",
@@ -175,8 +184,10 @@ def settings_from_args(
     from sb3_corridor.envs.options import parse_env_kwargs
     from sb3_corridor.training.hyperparams import load_hyperparams, split_params
 
-    params = load_hyperparams(args.algo, args.preset, args.conf_file)
+    scenario = args.scenario or "paper"
+    params = load_hyperparams(args.algo, args.preset, args.conf_file, scenario)
     run, algo_kwargs = split_params(params)
+    run["scenario"] = scenario
     for key, value in parse_env_kwargs(args.hyperparams, "hyperparams").items():
         if key in run:
             parser.error(f"hyperparams: {key!r} is a run setting; use its own flag")
@@ -208,9 +219,10 @@ def main(argv: list[str] | None = None) -> int:
     for name in ("n_timesteps", "n_envs", "eval_freq", "eval_episodes", "save_freq", "num_threads"):
         _positive(parser, name.replace("_", "-"), getattr(args, name))
     try:
-        run_dir, resuming = run_dir_for(
-            args.log_folder, args.algo, args.preset or "default", args.resume
-        )
+        name = args.preset or "default"
+        if args.scenario not in (None, "paper"):
+            name = f"{args.scenario}-{name}"  # never mixed with the paper runs
+        run_dir, resuming = run_dir_for(args.log_folder, args.algo, name, args.resume)
         if resuming and (run_dir / "config.yml").exists():
             check_resume_flags(parser, args)
             algo, seed, run, algo_kwargs = saved_settings(run_dir)
@@ -231,10 +243,12 @@ def main(argv: list[str] | None = None) -> int:
     except ConfigError as err:
         parser.error(str(err))
     best = run_dir / "best_model.zip"
+    scenario = training.run.get("scenario", "paper")
+    where = "--vehicles 9-12" if scenario == "paper" else f"--scenario {scenario}"
     print(
         f"\nrun folder: {run_dir}\nbest model: {best}\nevaluate it with:\n"
-        f"  python -m sb3_corridor.evaluate --policy {best} nocontrol heuristic empty "
-        f"--vehicles 9-12 --cv-rate 0.67"
+        f"  python -m sb3_corridor.evaluate --policy {best} nocontrol throttle heuristic empty "
+        f"{where} --cv-rate 0.67"
     )
     return 0
 

@@ -1,5 +1,9 @@
 """Read ``hyperparams/<algo>.yml`` (zoo style) and merge default <- preset <- overrides.
 
+For a scenario other than ``paper`` (``--scenario congested``) the blocks are ``default``
+<- ``<scenario>`` <- ``<scenario>-<preset>``: a scenario brings its own curriculum,
+evaluation range and presets, since the paper presets' vehicle counts do not fit it.
+
 A file with ``shared_with: <other>`` takes its run settings (``RUN_KEYS``: budget,
 simulations, curriculum, evaluation, env options, checkpoints) from ``<other>.yml``'s
 block of the same name (its ``default`` if it has none), then applies its own blocks on
@@ -20,6 +24,7 @@ from sb3_corridor.sim.config import ConfigError
 _REPO_HYPERPARAMS = Path(__file__).resolve().parents[2] / "hyperparams"
 HYPERPARAMS_DIR = _REPO_HYPERPARAMS if _REPO_HYPERPARAMS.is_dir() else Path("hyperparams")
 RUN_KEYS = {
+    "scenario",
     "policy",
     "n_timesteps",
     "n_envs",
@@ -41,21 +46,30 @@ def _merge(base: dict[str, Any], over: dict[str, Any]) -> dict[str, Any]:
     return out
 
 
+def block_names(preset: str | None, scenario: str = "paper") -> list[str]:
+    """The blocks merged over ``default``, in order, for ``preset`` on ``scenario``."""
+    if scenario == "paper":
+        return [preset] if preset else []
+    return [scenario, f"{scenario}-{preset}"] if preset else [scenario]
+
+
 def load_hyperparams(
-    algo: str, preset: str | None = None, conf_file: str | None = None
+    algo: str, preset: str | None = None, conf_file: str | None = None, scenario: str = "paper"
 ) -> dict[str, Any]:
-    """The merged hyperparameters of ``algo`` for ``preset`` (``None``: ``default`` only)."""
+    """The merged hyperparameters of ``algo`` for ``preset`` (``None``: ``default`` only)
+    on ``scenario``."""
     path = Path(conf_file) if conf_file else HYPERPARAMS_DIR / f"{algo}.yml"
     blocks = _read(path)
-    params = _block(blocks, preset, path)
+    names = block_names(preset, scenario)
     shared = blocks.get("shared_with")
     if shared:
         base_path = path.with_name(f"{shared}.yml")
         base_blocks = _read(base_path)
-        # a preset only this file has (e.g. 'tuned') runs on the base file's default
-        base = _block(base_blocks, preset if preset in base_blocks else None, base_path)
-        params = _merge({k: v for k, v in base.items() if k in RUN_KEYS}, params)
-    return params
+        # a block only this file has (e.g. 'tuned') runs on the base file's other blocks
+        base = _block(base_blocks, [n for n in names if n in base_blocks], base_path)
+        own = _block(blocks, [n for n in names if n in blocks or n not in base_blocks], path)
+        return _merge({k: v for k, v in base.items() if k in RUN_KEYS}, own)
+    return _block(blocks, names, path)
 
 
 def preset_block(algo: str, preset: str | None, conf_file: str | None = None) -> dict[str, Any]:
@@ -78,15 +92,15 @@ def _read(path: Path) -> dict[str, Any]:
     return blocks
 
 
-def _block(blocks: dict[str, Any], preset: str | None, path: Path) -> dict[str, Any]:
+def _block(blocks: dict[str, Any], names: list[str], path: Path) -> dict[str, Any]:
     params = blocks["default"]
-    if preset:
-        if preset not in blocks:
+    for name in names:
+        if name not in blocks:
             raise ConfigError(
-                f"preset: {preset!r} is not a block of {path}; "
+                f"preset: {name!r} is not a block of {path}; "
                 f"choose from {sorted(k for k in blocks if k not in ('default', 'shared_with'))}"
             )
-        params = _merge(params, blocks[preset])
+        params = _merge(params, blocks[name])
     return params
 
 

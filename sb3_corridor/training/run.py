@@ -19,27 +19,29 @@ from sb3_corridor.callbacks import (
 from sb3_corridor.callbacks.checkpoint import REPLAY_FILE
 from sb3_corridor.callbacks.curriculum import parse_stages, uniform_stage
 from sb3_corridor.envs.config import EnvConfig
+from sb3_corridor.envs.scenarios import DEFAULT_SCENARIO
 from sb3_corridor.envs.vec import make_vec_env
 from sb3_corridor.evaluation.stats import episode_seeds
 from sb3_corridor.policies import POLICY_ALIASES, action_mode_for
-from sb3_corridor.sim.config import ConfigError
+from sb3_corridor.sim.config import ConfigError, ScenarioConfig
 
 # env action mode of the algorithms that bring their own network (not a CorridorPolicy)
 OWN_ACTION_MODE = {"maac": "yield", "qmix": "discrete"}
 EVAL_SEED_ROOT = 10_000  # evaluation seeds never overlap training episodes' seeds
 
 
-def resolve_curriculum(spec: Any) -> tuple:
-    """Stages from the yml ``curriculum`` value (``paper``, ``none``, list, {uniform: ...})."""
+def resolve_curriculum(spec: Any, scenario: ScenarioConfig | None = None) -> tuple:
+    """Stages from the yml ``curriculum`` value (``paper``, ``none``, list, {uniform: ...});
+    ``scenario`` turns stage densities into vehicle ranges."""
     if isinstance(spec, dict) and "uniform" in spec:
         inner = spec["uniform"]
-        return uniform_stage(resolve_curriculum(inner if inner != "none" else "paper"))
+        return uniform_stage(resolve_curriculum(inner if inner != "none" else "paper", scenario))
     if spec in (None, "paper"):
         return parse_stages(None)
     if spec == "none":
         return ()
     if isinstance(spec, list):
-        return parse_stages(spec)
+        return parse_stages(spec, scenario)
     raise ConfigError(f"curriculum must be 'paper', 'none' or a list of stages, got {spec!r}")
 
 
@@ -47,8 +49,8 @@ class TrainingRun:
     """Build (or resume) a run in ``run_dir`` from merged hyperparameters.
 
     :param algo: algorithm name (``mappo``, ``maac``, ``qmix``, ``trpo``)
-    :param run: run settings (policy, n_timesteps, n_envs, env_kwargs, curriculum, eval,
-        save_freq, num_threads)
+    :param run: run settings (scenario, policy, n_timesteps, n_envs, env_kwargs, curriculum,
+        eval, save_freq, num_threads); ``scenario`` names the preset the env options apply on
     :param algo_kwargs: keyword arguments of the algorithm class
     :param run_dir: output folder
     :param seed: random seed
@@ -68,11 +70,15 @@ class TrainingRun:
         self.algo, self.run, self.algo_kwargs = algo, run, algo_kwargs
         self.run_dir, self.seed, self.verbose = Path(run_dir), seed, verbose
         self.total = int(float(run["n_timesteps"]))
-        self.stages = resolve_curriculum(run.get("curriculum", "paper"))
         self.state = read_state(self.run_dir) if resume else None
         if resume and self.state is None:
             raise ConfigError(f"resume: {self.run_dir} has no checkpoint to resume from")
         env_kwargs = dict(run.get("env_kwargs") or {})
+        scenario = run.get("scenario", DEFAULT_SCENARIO)
+        if scenario != DEFAULT_SCENARIO:  # the preset first, the run's env options over it
+            env_kwargs = {"scenario": scenario, **env_kwargs}
+        base = EnvConfig.from_kwargs(**env_kwargs).scenario
+        self.stages = resolve_curriculum(run.get("curriculum", "paper"), base)
         policy = run["policy"]
         env_kwargs.setdefault(
             "action_mode",

@@ -23,6 +23,7 @@ import argparse
 import sys
 from pathlib import Path
 
+from sb3_corridor.envs.scenarios import SCENARIOS
 from sb3_corridor.sim.config import ConfigError
 from sb3_corridor.training.cli import ALGOS
 
@@ -45,6 +46,12 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--eval-episodes", type=int, default=10, help="episodes per evaluation")
     p.add_argument("--n-envs", type=int, help="simulations per trial (default: from yml)")
     p.add_argument("--env-kwargs", nargs="+", default=[], metavar="KEY:VALUE")
+    p.add_argument(
+        "--scenario",
+        default="paper",
+        choices=tuple(SCENARIOS),
+        help="named scenario preset trials train on (default paper)",
+    )
     p.add_argument("--study-name", help="default: <algo>_<preset>")
     p.add_argument("--storage", help="RDB URL (postgresql://..., sqlite:///...) or journal file")
     p.add_argument("--sampler", choices=("tpe", "random"), default="tpe")
@@ -73,10 +80,14 @@ def main(argv: list[str] | None = None) -> int:
         value = getattr(args, name)
         if value < (0 if name == "n_trials" else 1):
             parser.error(f"--{name.replace('_', '-')} must be >= {0 if name == 'n_trials' else 1}")
-    name = args.study_name or f"{args.algo}_{args.preset or 'default'}"
+    default_name = f"{args.algo}_{args.preset or 'default'}"
+    if args.scenario != "paper":
+        default_name = f"{args.algo}_{args.scenario}_{args.preset or 'default'}"
+    name = args.study_name or default_name
     study_dir = str(Path(args.log_folder) / "tune" / args.algo / name)
     try:
-        load_hyperparams(args.algo, args.preset, args.conf_file)  # fail early on a bad preset
+        # fail early on a bad preset
+        load_hyperparams(args.algo, args.preset, args.conf_file, args.scenario)
         settings = TuneSettings(
             algo=args.algo,
             study_dir=study_dir,
@@ -85,6 +96,7 @@ def main(argv: list[str] | None = None) -> int:
             eval_episodes=args.eval_episodes,
             preset=args.preset,
             conf_file=args.conf_file,
+            scenario=args.scenario,
             n_envs=args.n_envs,
             env_kwargs=parse_env_kwargs(args.env_kwargs),
             seed=args.seed,

@@ -29,6 +29,7 @@ class TuneSettings:
     eval_episodes: int
     preset: str | None = None
     conf_file: str | None = None
+    scenario: str = "paper"
     n_envs: int | None = None
     env_kwargs: dict[str, Any] = field(default_factory=dict)
     seed: int = 0
@@ -37,8 +38,9 @@ class TuneSettings:
 def objective(trial: optuna.Trial, settings: TuneSettings) -> float:
     """Train with the trial's hyperparameters; returns the best evaluation score."""
     run, algo_kwargs = split_params(
-        load_hyperparams(settings.algo, settings.preset, settings.conf_file)
+        load_hyperparams(settings.algo, settings.preset, settings.conf_file, settings.scenario)
     )
+    run["scenario"] = settings.scenario
     sampled_algo, sampled_env = SAMPLERS[settings.algo](trial)
     algo_kwargs.update(sampled_algo)
     run["env_kwargs"] = {**(run.get("env_kwargs") or {}), **settings.env_kwargs, **sampled_env}

@@ -39,6 +39,7 @@ def _train(*args, **kw):
         (["--env-kwargs", "lanes:0"], "lanes must be"),
         (["--policy", "transformer"], "invalid choice"),
         (["--resume", "/nonexistent/run"], "no checkpoint to resume"),
+        (["--scenario", "jammed"], "invalid choice"),
     ],
 )
 def test_bad_arguments(args, needle, tmp_path):
@@ -147,10 +148,46 @@ def test_a_failed_resume_exits_and_leaves_no_simulation_behind(tmp_path):
 def test_baselines_share_the_method_s_budget_and_curriculum(algo):
     from sb3_corridor.training.hyperparams import RUN_KEYS, load_hyperparams
 
-    for preset in (None, "quick", "paper"):
-        ours, method = load_hyperparams(algo, preset), load_hyperparams("mappo", preset)
-        for key in RUN_KEYS - {"policy", "num_threads"}:  # compute, not a condition
-            assert ours.get(key) == method.get(key), (algo, preset, key)
+    for scenario in ("paper", "congested"):
+        for preset in (None, "quick", "paper"):
+            ours = load_hyperparams(algo, preset, scenario=scenario)
+            method = load_hyperparams("mappo", preset, scenario=scenario)
+            for key in RUN_KEYS - {"policy", "num_threads"}:  # compute, not a condition
+                assert ours.get(key) == method.get(key), (algo, scenario, preset, key)
     assert load_hyperparams(algo)["policy"] == {"maac": "maac", "qmix": "qmix"}.get(
         algo, "hier-gat"
     )
+
+
+def test_congested_blocks_replace_the_paper_presets():
+    from sb3_corridor.callbacks.curriculum import parse_stages
+    from sb3_corridor.envs.config import EnvConfig
+    from sb3_corridor.sim.config import ConfigError
+    from sb3_corridor.training.hyperparams import load_hyperparams
+
+    quick = load_hyperparams("mappo", "quick", scenario="congested")
+    assert all("density" in stage for stage in quick["curriculum"])
+    assert quick["n_timesteps"] == load_hyperparams("mappo", "quick")["n_timesteps"]
+    scenario = EnvConfig.from_kwargs(scenario="congested", lanes=3).scenario
+    stages = parse_stages(quick["curriculum"], scenario)
+    # density is per km and lane: 200 m x 3 lanes = 0.6 lane-km
+    assert stages[0].vehicles == (round(65 * 0.6), round(72.5 * 0.6))
+    with pytest.raises(ConfigError, match="'vehicles' or 'density'"):
+        parse_stages([{"start": 0.0, "cv_rate": 0.5}])
+    with pytest.raises(ConfigError, match="not a block"):
+        load_hyperparams("mappo", "tiny", scenario="congested")
+
+
+@pytest.mark.slow
+def test_a_congested_run_trains_and_names_its_folder(tmp_path):
+    import yaml
+
+    res = _train(*TINY, "--scenario", "congested", "-n", "1500", "--eval-freq", "1000",
+                 "--save-freq", "1000", "-f", str(tmp_path))  # fmt: skip
+    assert res.returncode == 0, res.stderr[-1500:]
+    run = tmp_path / "mappo" / "congested-quick_1"
+    config = yaml.safe_load((run / "config.yml").read_text())
+    assert config["scenario"] == "congested" and config["env"]["traffic"] == "jam"
+    assert config["eval_env"]["cv_rate"] == [0.0, 1.0]
+    assert (run / "best_model.zip").exists()
+    assert "--scenario congested" in res.stdout
