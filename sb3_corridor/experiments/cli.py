@@ -5,6 +5,7 @@ Examples::
     python -m sb3_corridor.experiments penetration --models logs --episodes 100
     python -m sb3_corridor.experiments all --models logs/compare --jobs 2
     python -m sb3_corridor.experiments compute --models logs
+    python -m sb3_corridor.experiments benchmark --episodes 100      # reports/benchmark.md
 
 ``--models`` is searched for run folders (``config.yml`` + ``best_model.zip``, as
 ``python -m sb3_corridor.train`` writes them); each is recognised as a table row
@@ -38,7 +39,13 @@ def build_parser() -> argparse.ArgumentParser:
         description=__doc__,
         formatter_class=argparse.RawDescriptionHelpFormatter,
     )
-    p.add_argument("experiment", choices=[*EXPERIMENTS, "all"], help="which table(s)")
+    p.add_argument(
+        "experiment",
+        choices=[*EXPERIMENTS, "all", "benchmark"],
+        help="which table(s) of the paper (on the paper scenario, with the runs trained on "
+        "it); benchmark: the baselines on congested and paper "
+        "(python -m sb3_corridor.experiments benchmark --help)",
+    )
     p.add_argument("--models", default="logs", help="folder searched for trained runs")
     p.add_argument("--episodes", type=int, default=100, help="episodes per cell (default 100)")
     p.add_argument("--seed", type=int, default=1, help="root of the evaluation seed list")
@@ -150,6 +157,10 @@ def run_compute(found: dict[str, list[Path]], argv: list[str]) -> dict[str, Any]
 
 def main(argv: list[str] | None = None) -> int:
     argv = sys.argv[1:] if argv is None else argv
+    if argv[:1] == ["benchmark"]:
+        from sb3_corridor.experiments.benchmark import main as benchmark
+
+        return benchmark(argv[1:])
     parser = build_parser()
     args = parser.parse_args(argv)
     for name in ("episodes", "jobs"):

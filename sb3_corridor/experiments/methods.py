@@ -42,6 +42,7 @@ METHODS: dict[str, Method] = {
         Method("empty", "physical floor (EMV alone)", "empty"),
         Method("nocontrol", "No Control", "nocontrol"),
         Method("bluelight", "SUMO bluelight", "bluelight"),
+        Method("throttle", "full throttle (sentinel)", "throttle"),
         Method("heuristic", "rule heuristic", "heuristic"),
         Method("maac", "MAAC"),
         Method("qmix", "QMIX"),
@@ -121,8 +122,9 @@ def rows_of(method: str, found: dict[str, list[Path]]) -> list[str]:
     return sorted(keys, key=lambda k: -run_budget(found[k][0]))
 
 
-def discover(models_dir: str | Path) -> dict[str, list[Path]]:
-    """``{row key: [best_model.zip of each run]}`` for every finished run under a folder.
+def discover(models_dir: str | Path, scenario: str = "paper") -> dict[str, list[Path]]:
+    """``{row key: [best_model.zip of each run]}`` for every finished run under a folder
+    that was trained on ``scenario`` (a run without a ``scenario`` is a paper run).
 
     Optuna trial runs (under a ``tune/`` folder) are skipped. A run counts when it
     finished (its folder has ``config.yml``, ``best_model.zip`` and ``final_model.zip``);
@@ -140,6 +142,8 @@ def discover(models_dir: str | Path) -> dict[str, list[Path]]:
         if not (model.exists() and (cfg.parent / "final_model.zip").exists()):
             continue
         data = yaml.safe_load(cfg.read_text()) or {}
+        if data.get("scenario", "paper") != scenario:
+            continue  # trained on another scenario: not a row of these tables
         key = method_of(data)
         if key is None:
             warnings.warn(

@@ -2,9 +2,9 @@
 
 Every column is a set of scenario overrides on the default road (2 lanes, 200 m, EMV
 12 m/s); every cell is evaluated on the same fixed seed list (``evaluation.stats``), so
-rows are paired. Baseline rows (physical floor, no control, SUMO bluelight, the rule
-heuristic) are in every evaluated table: they are what "delay removed" is measured
-against and what the paper lacks.
+rows are paired. Baseline rows (physical floor, no control, SUMO bluelight, the
+``throttle`` sentinel, the rule heuristic) are in every evaluated table: they are what
+"delay removed" is measured against and what the paper lacks.
 """
 
 from __future__ import annotations
@@ -12,7 +12,8 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 from typing import Any
 
-BASELINE_ROWS = ("empty", "nocontrol", "bluelight", "heuristic")
+# throttle: the anti-gaming sentinel (every CV at full acceleration in its lane)
+BASELINE_ROWS = ("empty", "nocontrol", "bluelight", "throttle", "heuristic")
 MAIN_ROWS = ("maac", "qmix", "gnn-flat", "gnn-mappo")
 ABLATION_ROWS = (
     "gnn-mappo",

@@ -75,9 +75,9 @@ def test_cells_are_cached_and_the_report_regenerates(tmp_path, capsys):
     args = argparse.Namespace(episodes=2, seed=3, jobs=2, out=str(tmp_path))
     first = run_table(spec, {}, args, ["tiny"])
     assert "cached" not in capsys.readouterr().out
-    assert len(list((tmp_path / "cells").glob("*.json"))) == 4  # the 4 baseline rows
+    assert len(list((tmp_path / "cells").glob("*.json"))) == 5  # the 5 baseline rows
     second = run_table(spec, {}, args, ["tiny"])
-    assert capsys.readouterr().out.count("cached") == 4  # nothing evaluated again
+    assert capsys.readouterr().out.count("cached") == 5  # nothing evaluated again
     assert first["rows"] == second["rows"]
     rows = first["rows"]
     floor = rows["empty"]["light"]["t_emv"]["mean"]
@@ -141,6 +141,11 @@ def test_runs_of_different_budgets_are_separate_rows(tmp_path):
 
     quick = [run("quick_1", 4e5, 0), run("quick_2", 4e5, 1)]
     assert discover(tmp_path) == {"gnn-mappo": quick}
+    jam = run("congested-quick_1", 4e5, 0)
+    cfg = yaml.safe_load((jam.parent / "config.yml").read_text())
+    (jam.parent / "config.yml").write_text(yaml.safe_dump({**cfg, "scenario": "congested"}))
+    assert discover(tmp_path) == {"gnn-mappo": quick}  # a congested run is no paper row
+    assert discover(tmp_path, "congested") == {"gnn-mappo": [jam]}
     paper = run("paper_1", 7.2e6, 0)
     found = discover(tmp_path)
     assert found == {"gnn-mappo": [paper], "gnn-mappo@4e+05": quick}
@@ -222,3 +227,32 @@ def test_the_report_lists_unfinished_episodes():
     assert not any(line.startswith("- rule heuristic:") for line in text.splitlines())
     table["rows"]["trpo"]["cv100"] = done
     assert "Unfinished episodes" not in render(table)
+
+
+def test_benchmark_puts_the_learned_paper_rows_beside_throttle(tmp_path):
+    import argparse
+    import json
+
+    from sb3_corridor.experiments.benchmark import _learned_paper_rows
+
+    stat = {"mean": 20.0, "std": 1.0, "ci95": [19.0, 21.0], "n": 100}
+    cell = {"t_emv": stat, "t_corridor": {"mean": 3.0}, "collision_pct": 0.0, "unfinished": 0,
+            "runs": 3}  # fmt: skip
+    nocontrol = {**cell, "t_emv": {**stat, "mean": 30.0}}
+    report = {
+        "episodes": 100, "seed": 1,
+        "columns": [{"key": "cv67", "env": {"vehicles": "9-12", "cv_rate": 0.67}}],
+        "rows": {"nocontrol": {"cv67": nocontrol}, "gnn-mappo": {"cv67": cell}},
+        "budgets": {"gnn-mappo": 7.2e6},
+    }  # fmt: skip
+    (tmp_path / "penetration.json").write_text(json.dumps(report))
+    col = {"env": {"scenario": "paper", "vehicles": "9-12", "cv_rate": 0.67}}
+    args = argparse.Namespace(out=str(tmp_path), episodes=100, seed=1)
+    rows = _learned_paper_rows(col, args, 30.0, 16.67)
+    assert len(rows) == 1 and "GNN-MAPPO (ours) (3 x 7.2e+06" in rows[0]
+    assert "| 75 % |" in rows[0]  # (30 - 20) / (30 - 16.67)
+    # other seeds or another scenario: no rows
+    assert _learned_paper_rows(col, argparse.Namespace(out=str(tmp_path), episodes=50,
+                                                       seed=1), 30.0, 16.67) == []  # fmt: skip
+    assert _learned_paper_rows({"env": {"scenario": "congested", "cv_rate": 0.67}}, args,
+                               30.0, 16.67) == []  # fmt: skip
