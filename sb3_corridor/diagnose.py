@@ -3,10 +3,14 @@
 ``yield-signal MODEL``: does a MAAC (yield / no-yield) model's own critic give its actor a
 signal? See :mod:`sb3_corridor.evaluation.yield_signal`.
 
-Example::
+``traffic``: the density, speed and flow each scenario produces on the segment
+(:mod:`sb3_corridor.evaluation.traffic_state`), i.e. its point on the fundamental diagram.
+
+Examples::
 
     python -m sb3_corridor.diagnose yield-signal logs/compare/maac/quick_1/final_model.zip \\
         --rollouts 100 --vehicles 9-12 --cv-rate 0.67-1.0
+    python -m sb3_corridor.diagnose traffic --episodes 50
 """
 
 from __future__ import annotations
@@ -28,8 +32,15 @@ def main(argv: list[str] | None = None) -> int:
         description=__doc__,
         formatter_class=argparse.RawDescriptionHelpFormatter,
     )
-    p.add_argument("target", choices=["yield-signal"], help="what to diagnose")
-    p.add_argument("model", help="saved model .zip (MAAC)")
+    p.add_argument("target", choices=["yield-signal", "traffic"], help="what to diagnose")
+    p.add_argument("model", nargs="?", help="yield-signal: saved model .zip (MAAC)")
+    p.add_argument(
+        "--scenarios",
+        nargs="+",
+        default=["paper", "congested-light", "congested", "congested-heavy"],
+        help="traffic: named scenarios measured (default: paper and the congested levels)",
+    )
+    p.add_argument("--episodes", type=int, default=50, help="traffic: episodes each (50)")
     p.add_argument("--rollouts", type=int, default=50, help="rollouts collected (default 50)")
     p.add_argument("--vehicles", default="9-12", help="background vehicles, N or LO-HI (9-12)")
     p.add_argument("--cv-rate", default="0.67-1.0", help="CV penetration, value or LO-HI")
@@ -42,6 +53,10 @@ def main(argv: list[str] | None = None) -> int:
         p.error(f"--rollouts must be >= 1, got {args.rollouts}")
     if args.n_envs < 1:
         p.error(f"--n-envs must be >= 1, got {args.n_envs}")
+    if args.target == "traffic":
+        return _traffic(p, args)
+    if args.model is None:
+        p.error("yield-signal: the model (.zip) is required")
     try:
         config = EnvConfig.from_kwargs(vehicles=args.vehicles, cv_rate=args.cv_rate)
         summary = yield_signal.measure(
@@ -53,6 +68,23 @@ def main(argv: list[str] | None = None) -> int:
     if args.json:
         with open(args.json, "w") as fh:
             json.dump(summary, fh, indent=2)
+    return 0
+
+
+def _traffic(p: argparse.ArgumentParser, args: argparse.Namespace) -> int:
+    from sb3_corridor.envs.scenarios import SCENARIOS
+    from sb3_corridor.evaluation import traffic_state
+
+    if args.episodes < 1:
+        p.error(f"--episodes must be >= 1, got {args.episodes}")
+    unknown = [s for s in args.scenarios if s not in SCENARIOS]
+    if unknown:
+        p.error(f"scenarios: unknown {unknown}; choose from {', '.join(SCENARIOS)}")
+    rows = traffic_state.measure_scenarios(args.scenarios, args.episodes, args.seed)
+    print(traffic_state.format_rows(rows))
+    if args.json:
+        with open(args.json, "w") as fh:
+            json.dump(rows, fh, indent=2)
     return 0
 
 

@@ -290,3 +290,28 @@ def test_congested_same_seed_same_episode(make_env):
     env = make_env(get_baseline("heuristic").env_config(congested(cv_rate=0.5, v2x_loss=0.3)))
     pol = _policy("heuristic", env)
     assert rollout(env, 4, pol) == rollout(env, 4, pol)
+
+
+@pytest.mark.slow
+def test_congested_levels_lie_on_the_congested_branch():
+    from sb3_corridor.evaluation.traffic_state import measure_scenarios
+
+    light, heavy = measure_scenarios(["congested-light", "congested-heavy"], episodes=3)
+    assert heavy["density"] > light["density"] + 10  # veh/km/lane
+    assert heavy["speed"] < light["speed"] - 1.0  # m/s: denser is slower
+    assert heavy["flow"] < light["flow"]  # past capacity, flow falls as density rises
+    for row in (light, heavy):  # measured close to the configured density
+        lo, hi = row["density_set"]
+        assert lo - 8 <= row["density"] <= hi + 2
+
+
+def test_diagnose_traffic_rejects_an_unknown_scenario():
+    import subprocess
+    import sys
+
+    res = subprocess.run(
+        [sys.executable, "-m", "sb3_corridor.diagnose", "traffic", "--scenarios", "jammed"],
+        capture_output=True, text=True, timeout=120,
+    )  # fmt: skip
+    assert res.returncode == 2 and "unknown ['jammed']" in res.stderr
+    assert "Traceback" not in res.stderr
