@@ -315,3 +315,14 @@ def test_diagnose_traffic_rejects_an_unknown_scenario():
     )  # fmt: skip
     assert res.returncode == 2 and "unknown ['jammed']" in res.stderr
     assert "Traceback" not in res.stderr
+
+
+@pytest.mark.slow
+def test_congested_passes_the_pettingzoo_seed_test():
+    from pettingzoo.test import parallel_seed_test
+
+    from sb3_corridor.envs.corridor_env import CorridorParallelEnv
+
+    # two simulations alive at once: libsumo allows one per process, so use traci here
+    config = congested(cv_rate=0.67, v2x_loss=0.3, action_mode="lateral", backend="traci")
+    parallel_seed_test(lambda: CorridorParallelEnv(config), num_cycles=60)
