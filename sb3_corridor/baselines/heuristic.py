@@ -12,11 +12,11 @@ what a learned yield / no-yield policy (MAAC) can at least rediscover.
 With the sublane model (the ``congested`` scenario) the rule forms a **rescue lane**
 instead (:class:`RescueLanePolicy`, ``lateral`` action mode): a CV whose V2X information
 puts the EMV behind it within ``reaction_distance`` moves to the edge of its lane away
-from the corridor (the leftmost lane's CVs to the left edge, all others to the right);
-within ``slow_distance`` of the EMV it slows towards ``hold_speed`` so that the lateral
-move completes and the EMV passes a slow vehicle; once the EMV is ahead it returns to the
-lane centre and follows the traffic again (full acceleration command, SUMO's car
-following caps it). A CV without EMV information drives on.
+from the corridor (the leftmost lane's CVs to the left edge, all others to the right) and
+keeps following the traffic (full acceleration command, SUMO's car following caps it);
+one still boxed in (not at its edge) when the EMV is within ``slow_distance`` slows
+towards ``hold_speed``; once the EMV is ahead it returns to the lane centre. A CV without
+EMV information drives on.
 """
 
 from __future__ import annotations
@@ -63,14 +63,18 @@ class HeuristicPolicy:
 class RescueLanePolicy:
     """Rule rescue lane with lateral moves (``lateral`` action mode, sublane model).
 
-    :param reaction_distance: [m] react when the EMV is at most this far behind
-    :param slow_distance: [m] slow down when the EMV is at most this far behind
+    :param reaction_distance: [m] react when the EMV is at most this far behind (its V2X
+        broadcasts reach 300 m; a rule reacting at 100 m instead removed 19 / 36 % of the
+        avoidable delay at 33 / 67 % CV on ``congested``, at 200 m 52 / 65 %, 40 episodes)
+    :param slow_distance: [m] a CV still boxed in this close to the EMV slows down
+    :param boxed_tolerance: [m] farther than this from its lateral target counts as boxed in
     :param hold_speed: [m/s] do not slow below this
     :param slow_accel: [m/s^2] deceleration while slowing
     """
 
-    reaction_distance: float = 100.0
+    reaction_distance: float = 200.0
     slow_distance: float = 30.0
+    boxed_tolerance: float = 0.3
     hold_speed: float = 1.0
     slow_accel: float = -2.0
 
@@ -81,9 +85,11 @@ class RescueLanePolicy:
         view = LocalView.decode(obs, layout, scenario)
         behind = view.emv_known & (view.emv_behind > 0)
         react = view.active & behind & (view.emv_behind <= self.reaction_distance)
-        slow = react & (view.emv_behind <= self.slow_distance) & (view.speed > self.hold_speed)
         leftmost = (view.lane >= scenario.lanes - 1) & (scenario.lanes > 1)
         lateral = np.where(react, np.where(leftmost, 1.0, -1.0), 0.0)
+        room = (scenario.lane_width - scenario.vehicle_width) / 2
+        boxed = react & (np.abs(view.lat - lateral * room) > self.boxed_tolerance)
+        slow = boxed & (view.emv_behind <= self.slow_distance) & (view.speed > self.hold_speed)
         accel = np.where(slow, self.slow_accel, scenario.cv_accel)
         out = np.stack([accel, np.zeros(len(obs)), lateral], axis=1).astype(np.float32)
         out[~view.active] = 0.0

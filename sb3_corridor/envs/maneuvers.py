@@ -47,6 +47,7 @@ class LocalView:
     in_emv_lane: np.ndarray
     local: np.ndarray  # (n, 19) raw local observation
     emv_known: np.ndarray  # the CV has EMV information (always, without V2X)
+    lat: np.ndarray  # [m] lateral offset from the ego lane's centre (> 0 left)
 
     @classmethod
     def decode(
@@ -55,14 +56,20 @@ class LocalView:
         """Decode flat observations (n, size)."""
         local = obs[:, layout.local].astype(float)
         known = obs[:, layout.v2x_age][:, 0] < 1.0 if layout.v2x else np.ones(len(obs), dtype=bool)
+        # the ego's own node row holds its lateral position (y from the right road edge)
+        ego = obs[:, layout.ego_index][:, 0].astype(int)
+        nodes = obs[:, layout.nodes].reshape(len(obs), layout.max_vehicles, -1)
+        y = nodes[np.arange(len(obs)), ego, 1].astype(float) * scenario.lane_width
+        lane = np.rint(local[:, LANE] * scenario.lanes)
         return cls(
             active=obs[:, layout.active][:, 0] > 0.5,
             speed=local[:, V] * scenario.speed_limit,
-            lane=np.rint(local[:, LANE] * scenario.lanes),
+            lane=lane,
             emv_behind=-local[:, DX_EMV] * scenario.road_length,
             in_emv_lane=np.abs(local[:, DLANE_EMV]) < 0.5,
             local=local,
             emv_known=known,
+            lat=y - (lane + 0.5) * scenario.lane_width,
         )
 
 

@@ -7,8 +7,9 @@ complies with probability ``hv_compliance`` (one draw per driver and episode, se
 is within ``siren_range`` behind its rear bumper (or alongside), and after
 ``siren_reaction_time`` moves to its lane's outer edge: the leftmost lane's drivers to
 the left, everyone else to the right (the rescue lane between the leftmost lane and the
-rest), by switching SUMO's lateral alignment (sublane model). When the EMV has passed it
-returns to the lane centre. Non-complying drivers do nothing special.
+rest), by switching SUMO's lateral alignment (sublane model); a driver who changes lane
+meanwhile takes the new lane's side. When the EMV has passed it returns to the lane
+centre. Non-complying drivers do nothing special.
 """
 
 from __future__ import annotations
@@ -32,6 +33,7 @@ class SirenResponse:
         self.rows = np.asarray(rows, dtype=int)
         self.heard_at = np.full(len(self.rows), np.nan)
         self.stage = np.zeros(len(self.rows), dtype=np.int8)  # 0 wait, 1 at the edge, 2 done
+        self.side = [""] * len(self.rows)  # the alignment set while at the edge
 
     def step(self, api, ids: list[str], snap) -> None:
         """Issue this step's alignment changes (before ``simulation.step``)."""
@@ -47,6 +49,8 @@ class SirenResponse:
                 if emv_rear > front + PASSED_MARGIN:
                     veh.setLateralAlignment(ids[row], "center")
                     self.stage[k] = 2
+                else:  # a driver who changed lane keeps to the edge away from the corridor
+                    self._align(veh, ids[row], k, int(snap.lane[row]))
                 continue
             gap = (front - snap.length[row]) - x_emv  # EMV front to this rear bumper
             if np.isnan(self.heard_at[k]):
@@ -55,9 +59,16 @@ class SirenResponse:
                 else:
                     continue
             if t - self.heard_at[k] >= cfg.siren_reaction_time - 1e-9:
-                leftmost = int(snap.lane[row]) == cfg.lanes - 1 and cfg.lanes > 1
-                veh.setLateralAlignment(ids[row], "left" if leftmost else "right")
+                self._align(veh, ids[row], k, int(snap.lane[row]))
                 self.stage[k] = 1
+
+    def _align(self, veh, vid: str, k: int, lane: int) -> None:
+        """Align driver ``k`` to its lane's edge away from the corridor (if not already)."""
+        cfg = self.config
+        side = "left" if lane == cfg.lanes - 1 and cfg.lanes > 1 else "right"
+        if side != self.side[k]:
+            veh.setLateralAlignment(vid, side)
+            self.side[k] = side
 
     @property
     def n_reacted(self) -> int:

@@ -238,6 +238,19 @@ def test_rescue_lane_rule_moves_to_the_edge_away_from_the_corridor():
     assert (RescueLanePolicy().act(obs, enc.layout, cfg)[:, 2] == 0).all()
 
 
+def test_rescue_lane_rule_slows_only_when_boxed_in():
+    from sb3_corridor.envs.observation import ObservationEncoder
+
+    cfg = congested().scenario
+    enc = ObservationEncoder(cfg, 8)
+    # two CVs in lane 0, 20 m ahead of the EMV: one centred (boxed in), one at its edge
+    snap = make_snapshot([0.0, 26.5, 27.0], [0, 0, 1], lat=[0.0, 0.0, 0.85])
+    obs, _ = enc.encode(snap, np.array([1, 2]), np.array([True, True]), 2)
+    obs[:, enc.layout.v2x_age] = 0.05
+    act = RescueLanePolicy().act(obs, enc.layout, cfg)
+    assert act[0, 0] < 0 and act[1, 0] == cfg.cv_accel  # only the boxed-in one slows
+
+
 def test_baselines_set_compliance_and_action_mode():
     base = congested()
     assert get_baseline("nocontrol").env_config(base).scenario.hv_compliance == 0.0
