@@ -9,10 +9,10 @@ body, widened by ``min_gap_lat`` on both sides, overlaps the EMV's there; capped
 preferring the nearest of those within ``TIE_MARGIN`` of the best. A cleared lane (the
 paper's corridor) and a rescue lane between lanes are both found.
 
-A lateral move never sweeps through a vehicle beside the EMV (its body, widened by
-``min_gap_lat`` + ``SIDE_MARGIN``): SUMO checks TraCI sublane changes for safety, but
-measured with SUMO 1.28 it still let the EMV brush a vehicle alongside (2 collisions in
-20 ``siren`` episodes before this rule, 0 after).
+A lateral move never sweeps through a vehicle beside the EMV (its body widened by
+``min_gap_lat``): SUMO checks TraCI sublane changes for safety, but measured with SUMO
+1.28 it still let the EMV brush a vehicle alongside (2 collisions in 20 ``siren``
+episodes before this rule, 0 after).
 """
 
 from __future__ import annotations
@@ -25,7 +25,6 @@ from sb3_corridor.sim.config import ScenarioConfig
 
 TIE_MARGIN = 1.0  # [m] free distances this close to the best count as equally good
 DEADBAND = 0.05  # [m] lateral errors below this are not corrected
-SIDE_MARGIN = 0.0  # [m] extra lateral clearance kept from vehicles beside the EMV
 GUARD_DECEL = 4.5  # [m/s^2] braking the speed guard plans with (SUMO's default decel)
 GUARD_GAP = 2.0  # [m] stop this far behind the first vehicle in the EMV's path
 SIDE_AHEAD = 2.0  # [m] a vehicle whose rear is less than this ahead counts as beside
@@ -35,7 +34,6 @@ class GapSeekingDriver:
     """Chooses the EMV's lateral target each step.
 
     :param config: scenario (road width, widths, lateral gap, lookahead)
-    :param emv_width: [m]
     """
 
     def __init__(self, config: ScenarioConfig) -> None:
@@ -51,18 +49,11 @@ class GapSeekingDriver:
         self.target = float("nan")
         self._limited = False
 
-    def free_distance(
-        self,
-        snap,
-        widths: np.ndarray,
-        centres: np.ndarray | None = None,
-        clearance: float | None = None,
-    ) -> np.ndarray:
+    def free_distance(self, snap, centres: np.ndarray | None = None) -> np.ndarray:
         """Free distance ahead [m] of every candidate lateral centre (or of ``centres``),
-        keeping ``clearance`` (default ``min_gap_lat``) to the side of other vehicles."""
+        keeping ``min_gap_lat`` to the side of other vehicles."""
         cfg = self.config
         centres = self.candidates if centres is None else centres
-        clearance = cfg.min_gap_lat if clearance is None else clearance
         x_e = snap.x[0]
         rear = snap.x - snap.length
         others = snap.present.copy()
@@ -71,11 +62,11 @@ class GapSeekingDriver:
         if not ahead.any():
             return np.full(len(centres), cfg.emv_lookahead)
         dist = np.maximum(rear[ahead] - x_e, 0.0)
-        half = (widths[ahead] + cfg.emv_width) / 2 + clearance
+        half = (snap.width[ahead] + cfg.emv_width) / 2 + cfg.min_gap_lat
         overlap = np.abs(centres[:, None] - snap.y[ahead][None, :]) < half[None, :]
         return np.where(overlap, dist[None, :], cfg.emv_lookahead).min(axis=1)
 
-    def reachable(self, snap, widths: np.ndarray) -> np.ndarray:
+    def reachable(self, snap) -> np.ndarray:
         """Candidates the EMV can move to without sweeping through a vehicle beside it."""
         cfg = self.config
         x_e, len_e, y = snap.x[0], snap.length[0], snap.y[0]
@@ -86,7 +77,7 @@ class GapSeekingDriver:
         beside = others & (snap.x > reach_back) & (snap.x - snap.length < x_e + SIDE_AHEAD)
         if not beside.any():
             return np.ones(len(self.candidates), dtype=bool)
-        half = (widths[beside] + cfg.emv_width) / 2 + cfg.min_gap_lat + SIDE_MARGIN
+        half = (snap.width[beside] + cfg.emv_width) / 2 + cfg.min_gap_lat
         y_j = snap.y[beside][None, :]
         lo, hi = y_j - half[None, :], y_j + half[None, :]
         c = self.candidates[:, None]
@@ -98,10 +89,12 @@ class GapSeekingDriver:
         blocked = np.where(inside, towards, sweeps)
         return ~blocked.any(axis=1)
 
-    def step(self, api, emv_id: str, snap, widths: np.ndarray) -> None:
+    def step(self, api, emv_id: str, snap) -> None:
         """Steer the EMV towards the freest lateral position (before ``simulation.step``)."""
-        free = np.where(self.reachable(snap, widths), self.free_distance(snap, widths), -1.0)
         y = snap.y[0]
+        # the candidates and, last, the EMV's own lateral position (for the speed guard)
+        everywhere = self.free_distance(snap, np.append(self.candidates, y))
+        free, here = np.where(self.reachable(snap), everywhere[:-1], -1.0), everywhere[-1]
         if free.max() >= 0:  # else boxed in beside other vehicles: hold the lateral position
             good = free >= free.max() - TIE_MARGIN
             choice = self.candidates[good][np.argmin(np.abs(self.candidates[good] - y))]
@@ -112,7 +105,6 @@ class GapSeekingDriver:
         # the EMV's path; SUMO 1.28's car following misses such leaders and then reports
         # a collision when they are side by side (measured: 3 in 100 heuristic episodes
         # at 33 % CV with a 0.1 m guard clearance)
-        here = float(self.free_distance(snap, widths, np.array([y]))[0])
         v_safe = math.sqrt(2.0 * GUARD_DECEL * max(here - GUARD_GAP, 0.0))
         limited = v_safe < self.config.emv_speed
         if limited or self._limited:

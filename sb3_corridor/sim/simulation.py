@@ -404,7 +404,7 @@ class CorridorSimulation:
             if self._siren is not None:
                 self._siren.step(self.api, self._ids, snap)
             if self._emv_driver is not None and snap.present[0]:
-                self._emv_driver.step(self.api, EMV_ID, snap, snap.width)
+                self._emv_driver.step(self.api, EMV_ID, snap)
             self.api.simulation.step()
             self._read_state()
         except self._errors as err:

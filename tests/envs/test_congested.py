@@ -191,7 +191,7 @@ def test_emv_driver_steers_into_a_rescue_lane_between_edge_aligned_cars():
                          width=[cfg.emv_width, 1.8, 1.8])  # fmt: skip
     driver = GapSeekingDriver(cfg)
     api = _Recorder()
-    driver.step(api, "emv", snap, snap.width)
+    driver.step(api, "emv", snap)
     assert abs(driver.target - cfg.lane_width) < 0.3  # the lane boundary
     assert api.calls[0][0] == "changeSublane" and api.calls[0][2] > 0
 
@@ -201,7 +201,7 @@ def test_emv_driver_never_moves_into_a_vehicle_beside_it():
     # a centred car in lane 1 right beside the EMV (which is near the boundary)
     snap = make_snapshot([50.0, 48.0], [0, 1], lat=[1.0, 0.0], width=[cfg.emv_width, 1.8])
     driver = GapSeekingDriver(cfg)
-    ok = driver.reachable(snap, snap.width)
+    ok = driver.reachable(snap)
     edge = snap.y[1] - (1.8 + cfg.emv_width) / 2 - cfg.min_gap_lat  # clearance kept
     assert not ok[driver.candidates > edge].any()
     assert ok[driver.candidates < snap.y[0]].all()  # moving away stays possible
