@@ -4,8 +4,9 @@
 SUMO as in ``nocontrol``) with only ``simulation.step()`` per step: the floor any Python
 wrapper around SUMO pays. ``env`` is ``CorridorParallelEnv.step`` with zero acceleration
 for every slot (a speed command is still sent to every CV each step, and every vehicle's
-state is read back). Reset time is excluded from both. ratio = env step time / raw step
-time.
+state is read back). Reset time is excluded from both (and reported apart for the env:
+``reset_ms``, a SUMO reload plus the insertion of every vehicle). ratio = env step time /
+raw step time.
 
 ``--scenario congested`` measures the three congestion levels instead of vehicle counts,
 on the same network for both (sublane model, the downstream queue and bottleneck; the
@@ -25,19 +26,24 @@ from sb3_corridor.envs import CorridorParallelEnv
 DEFAULT_VEHICLES = (6, 12, 18)
 
 
-def _time_env(env: CorridorParallelEnv, seeds: list[int], min_steps: int) -> tuple[float, int]:
+def _time_env(
+    env: CorridorParallelEnv, seeds: list[int], min_steps: int
+) -> tuple[float, int, float]:
+    """(step seconds, steps, mean reset seconds) of zero-acceleration episodes."""
     zero = np.zeros(2, dtype=np.float32)
-    total, steps = 0.0, 0
+    total, steps, resets = 0.0, 0, []
     while steps < min_steps:
         for seed in seeds:
+            t = time.perf_counter()
             env.reset(seed=seed)
+            resets.append(time.perf_counter() - t)
             actions = dict.fromkeys(env.agents, zero)
             t = time.perf_counter()
             while env.agents:
                 env.step(actions)
                 steps += 1
             total += time.perf_counter() - t
-    return total, steps
+    return total, steps, float(np.mean(resets))
 
 
 def _time_raw(env: CorridorParallelEnv, seeds: list[int], min_steps: int) -> tuple[float, int]:
@@ -87,7 +93,7 @@ def run(
         lo, hi = env.config.scenario.vehicles
         try:
             _time_env(env, seeds[:1], 50)  # warm-up (network build, JIT, imports)
-            env_s, env_n = _time_env(env, seeds, min_steps)
+            env_s, env_n, reset_s = _time_env(env, seeds, min_steps)
         finally:
             env.close()
         raw_env = CorridorParallelEnv(env.config.replace(cv_mode="sumo"))
@@ -104,6 +110,7 @@ def run(
                 "env_steps_per_s": round(env_rate, 1),
                 "raw_steps_per_s": round(raw_rate, 1),
                 "ratio": round(raw_rate / env_rate, 2),
+                "reset_ms": round(1000 * reset_s, 1),
             }
         )
     return {"rows": rows}
@@ -113,11 +120,11 @@ def format_rows(result: dict[str, Any]) -> str:
     """A plain-text table of :func:`run`'s result."""
     lines = [
         f"{'config':>16} {'vehicles':>8} {'CVs':>4} {'env steps/s':>12} {'raw steps/s':>12} "
-        f"{'ratio':>6}"
+        f"{'ratio':>6} {'reset ms':>9}"
     ]
     for r in result["rows"]:
         lines.append(
             f"{r['config']:>16} {r['vehicles']:>8} {r['cvs']:>4} {r['env_steps_per_s']:>12.0f} "
-            f"{r['raw_steps_per_s']:>12.0f} {r['ratio']:>6.2f}"
+            f"{r['raw_steps_per_s']:>12.0f} {r['ratio']:>6.2f} {r['reset_ms']:>9.1f}"
         )
     return "\n".join(lines)
