@@ -64,8 +64,8 @@ class RescueLanePolicy:
     """Rule rescue lane with lateral moves (``lateral`` action mode, sublane model).
 
     :param reaction_distance: [m] react when the EMV is at most this far behind (its V2X
-        broadcasts reach 300 m; a rule reacting at 100 m instead removed 19 / 36 % of the
-        avoidable delay at 33 / 67 % CV on ``congested``, at 200 m 52 / 65 %, 40 episodes)
+        broadcasts reach 300 m; reacting at 100 m and slowing within 30 m removed far less
+        of the delay at partial penetration: ``reports/findings.md``)
     :param slow_distance: [m] a CV still boxed in this close to the EMV slows down
     :param boxed_tolerance: [m] farther than this from its lateral target counts as boxed in
     :param hold_speed: [m/s] do not slow below this
