@@ -244,8 +244,8 @@ def write_index(out: str | Path) -> Path:
         try:
             t = json.loads(js.read_text())
             meta = t["meta"]
-        except (json.JSONDecodeError, KeyError):
-            continue
+        except (json.JSONDecodeError, KeyError, TypeError):
+            continue  # not a report of ours
         lines.append(
             f"| [{t['title']}]({js.stem}.md) | {t['paper']} | {meta['date']} | "
             f"{meta['commit']}{'+' if meta['dirty'] else ''} | {meta['machine']} | "

@@ -256,3 +256,13 @@ def test_benchmark_puts_the_learned_paper_rows_beside_throttle(tmp_path):
                                                        seed=1), 30.0, 16.67) == []  # fmt: skip
     assert _learned_paper_rows({"env": {"scenario": "congested", "cv_rate": 0.67}}, args,
                                30.0, 16.67) == []  # fmt: skip
+
+
+def test_the_index_skips_json_that_is_not_a_report(tmp_path):
+    import json
+
+    from sb3_corridor.experiments.report import write_index
+
+    (tmp_path / "other.json").write_text(json.dumps([1, 2]))
+    text = write_index(tmp_path).read_text()
+    assert "other" not in text and text.startswith("# Reports")
