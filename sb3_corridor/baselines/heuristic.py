@@ -15,8 +15,8 @@ puts the EMV behind it within ``reaction_distance`` moves to the edge of its lan
 from the corridor (the leftmost lane's CVs to the left edge, all others to the right) and
 keeps following the traffic (full acceleration command, SUMO's car following caps it);
 one still boxed in (not at its edge) when the EMV is within ``slow_distance`` slows
-towards ``hold_speed``; once the EMV is ahead it returns to the lane centre. A CV without
-EMV information drives on.
+towards ``hold_speed``; once the EMV is ``resume_margin`` ahead it returns to the lane
+centre. A CV without EMV information drives on.
 """
 
 from __future__ import annotations
@@ -66,6 +66,9 @@ class RescueLanePolicy:
     :param reaction_distance: [m] react when the EMV is at most this far behind (its V2X
         broadcasts reach 300 m; reacting at 100 m and slowing within 30 m removed far less
         of the delay at partial penetration: ``reports/findings.md``)
+    :param resume_margin: [m] back to the lane centre once the EMV's front is this far
+        ahead of the CV's (returning as soon as it is level made a later V2X message,
+        i.e. losing some, look better: ``reports/findings.md``)
     :param slow_distance: [m] a CV still boxed in this close to the EMV slows down
     :param boxed_tolerance: [m] farther than this from its lateral target counts as boxed in
     :param hold_speed: [m/s] do not slow below this
@@ -73,6 +76,7 @@ class RescueLanePolicy:
     """
 
     reaction_distance: float = 200.0
+    resume_margin: float = 10.0
     slow_distance: float = 30.0
     boxed_tolerance: float = 0.3
     hold_speed: float = 1.0
@@ -83,12 +87,13 @@ class RescueLanePolicy:
     ) -> np.ndarray:
         """Actions (n, 3) = [accel, lane, lateral] for a batch of observations (n, size)."""
         view = LocalView.decode(obs, layout, scenario)
-        behind = view.emv_known & (view.emv_behind > 0)
-        react = view.active & behind & (view.emv_behind <= self.reaction_distance)
+        not_passed = view.emv_known & (view.emv_behind > -self.resume_margin)
+        react = view.active & not_passed & (view.emv_behind <= self.reaction_distance)
         leftmost = (view.lane >= scenario.lanes - 1) & (scenario.lanes > 1)
         lateral = np.where(react, np.where(leftmost, 1.0, -1.0), 0.0)
         room = (scenario.lane_width - scenario.vehicle_width) / 2
-        boxed = react & (np.abs(view.lat - lateral * room) > self.boxed_tolerance)
+        off_target = np.abs(view.lat - lateral * room) > self.boxed_tolerance
+        boxed = react & (view.emv_behind > 0) & off_target
         slow = boxed & (view.emv_behind <= self.slow_distance) & (view.speed > self.hold_speed)
         accel = np.where(slow, self.slow_accel, scenario.cv_accel)
         out = np.stack([accel, np.zeros(len(obs)), lateral], axis=1).astype(np.float32)

@@ -251,6 +251,20 @@ def test_rescue_lane_rule_slows_only_when_boxed_in():
     assert act[0, 0] < 0 and act[1, 0] == cfg.cv_accel  # only the boxed-in one slows
 
 
+def test_rescue_lane_rule_resumes_only_once_the_emv_is_clear_ahead():
+    from sb3_corridor.envs.observation import ObservationEncoder
+
+    cfg = congested().scenario
+    enc = ObservationEncoder(cfg, 8)
+    # the EMV's front 5 m and 15 m past two CVs' fronts
+    snap = make_snapshot([50.0, 45.0, 35.0], [0, 0, 0], lat=[0.0, -0.85, -0.85])
+    obs, _ = enc.encode(snap, np.array([1, 2]), np.array([True, True]), 2)
+    obs[:, enc.layout.v2x_age] = 0.05
+    act = RescueLanePolicy().act(obs, enc.layout, cfg)
+    assert act[0, 2] == -1.0 and act[1, 2] == 0.0  # level: stay at the edge; past: centre
+    assert (act[:, 0] == cfg.cv_accel).all()  # nobody slows for an EMV that is past
+
+
 def test_baselines_set_compliance_and_action_mode():
     base = congested()
     assert get_baseline("nocontrol").env_config(base).scenario.hv_compliance == 0.0
