@@ -59,9 +59,9 @@ def _fmt(stat: dict[str, Any]) -> str:
     return f"{stat['mean']:.2f} [{lo:.2f}, {hi:.2f}]"
 
 
-def render(results: list[dict[str, Any]], args: argparse.Namespace, argv: list[str]) -> str:
-    """The Markdown report."""
-    prov = provenance(argv)
+def render(results: list[dict[str, Any]], args: argparse.Namespace, prov: dict[str, Any]) -> str:
+    """The Markdown report (``prov``: ``experiments.report.provenance``)."""
+    argv = prov["argv"]
     lines = [
         "# Benchmark: non-learning policies on `congested` and `paper`",
         "",
@@ -182,7 +182,9 @@ def main(argv: list[str] | None = None) -> int:
         results.append({"section": section, "label": label, "env": env, "rows": rows})
     bar.close()
     out = Path(args.out)
-    (out / "benchmark.md").write_text(render(results, args, argv))
+    # taken before anything is written: the report's own files must not count as changes
+    prov = {**provenance(argv), "command": f"{BENCHMARK_COMMAND} {' '.join(argv)}".rstrip()}
+    (out / "benchmark.md").write_text(render(results, args, {**prov, "argv": argv}))
     slim = [{**c, "rows": [{k: v for k, v in r.items() if k != "per_episode"} for r in c["rows"]]}
             for c in results]  # fmt: skip
     report = {
@@ -192,7 +194,7 @@ def main(argv: list[str] | None = None) -> int:
         "episodes": args.episodes,
         "seed": args.seed,
         "columns": slim,
-        "meta": {**provenance(argv), "command": BENCHMARK_COMMAND + " " + " ".join(argv)},
+        "meta": prov,
     }
     (out / "benchmark.json").write_text(json.dumps(report, indent=1))
     write_index(out)
