@@ -67,8 +67,9 @@ class RescueLanePolicy:
         broadcasts reach 300 m; reacting at 100 m and slowing within 30 m removed far less
         of the delay at partial penetration: ``reports/findings.md``)
     :param resume_margin: [m] back to the lane centre once the EMV's front is this far
-        ahead of the CV's (returning as soon as it is level made a later V2X message,
-        i.e. losing some, look better: ``reports/findings.md``)
+        ahead of the CV's: clear of its rear, also when the information is a few
+        messages old (1.5 s at 12 m/s = 18 m). Returning as soon as it was level made
+        losing V2X messages look *better* (``reports/findings.md``)
     :param slow_distance: [m] a CV still boxed in this close to the EMV slows down
     :param boxed_tolerance: [m] farther than this from its lateral target counts as boxed in
     :param hold_speed: [m/s] do not slow below this
@@ -76,7 +77,7 @@ class RescueLanePolicy:
     """
 
     reaction_distance: float = 200.0
-    resume_margin: float = 10.0
+    resume_margin: float = 30.0
     slow_distance: float = 30.0
     boxed_tolerance: float = 0.3
     hold_speed: float = 1.0

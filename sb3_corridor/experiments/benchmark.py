@@ -182,9 +182,11 @@ def main(argv: list[str] | None = None) -> int:
         results.append({"section": section, "label": label, "env": env, "rows": rows})
     bar.close()
     out = Path(args.out)
-    # taken before anything is written: the report's own files must not count as changes
-    prov = {**provenance(argv), "command": f"{BENCHMARK_COMMAND} {' '.join(argv)}".rstrip()}
-    (out / "benchmark.md").write_text(render(results, args, {**prov, "argv": argv}))
+    # taken before anything is written: the report's own files must not count as changes;
+    # --cached-only renders the same cells, so the command shown is the one that makes them
+    shown = [a for a in argv if a != "--cached-only"]
+    prov = {**provenance(shown), "command": f"{BENCHMARK_COMMAND} {' '.join(shown)}".rstrip()}
+    (out / "benchmark.md").write_text(render(results, args, {**prov, "argv": shown}))
     slim = [{**c, "rows": [{k: v for k, v in r.items() if k != "per_episode"} for r in c["rows"]]}
             for c in results]  # fmt: skip
     report = {

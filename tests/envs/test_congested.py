@@ -256,8 +256,8 @@ def test_rescue_lane_rule_resumes_only_once_the_emv_is_clear_ahead():
 
     cfg = congested().scenario
     enc = ObservationEncoder(cfg, 8)
-    # the EMV's front 5 m and 15 m past two CVs' fronts
-    snap = make_snapshot([50.0, 45.0, 35.0], [0, 0, 0], lat=[0.0, -0.85, -0.85])
+    # the EMV's front 5 m and 35 m past two CVs' fronts (resume_margin 30 m)
+    snap = make_snapshot([50.0, 45.0, 15.0], [0, 0, 0], lat=[0.0, -0.85, -0.85])
     obs, _ = enc.encode(snap, np.array([1, 2]), np.array([True, True]), 2)
     obs[:, enc.layout.v2x_age] = 0.05
     act = RescueLanePolicy().act(obs, enc.layout, cfg)
