@@ -126,8 +126,10 @@ def step_statistics(
     cv_rows: np.ndarray,
     road_length: float,
     corridor_length: float,
-) -> tuple[int, int, float, float]:
-    """(vehicles in the corridor zone, CVs present, sum of their speeds, sum of |accel|).
+    free_speed: np.ndarray,
+) -> tuple[int, int, float, float, float]:
+    """(vehicles in the corridor zone, CVs present, sum of their speeds, sum of |accel|,
+    sum over present background vehicles of max(0, 1 - v / v_free)).
 
     The zone is the EMV's lane from its front to ``corridor_length`` ahead, cut at the
     segment end; a vehicle is in it when its front is ahead of the EMV's front and its
@@ -136,9 +138,13 @@ def step_statistics(
     x_emv = x[0]
     end = min(x_emv + corridor_length, road_length)
     n_block = 0
+    lag = 0.0
     for j in range(1, x.shape[0]):
-        if present[j] and lane[j] == lane[0] and x[j] > x_emv and x[j] - length[j] < end:
+        if not present[j]:
+            continue
+        if lane[j] == lane[0] and x[j] > x_emv and x[j] - length[j] < end:
             n_block += 1
+        lag += max(0.0, 1.0 - speed[j] / free_speed[j])
     n_cv = 0
     v_sum = 0.0
     a_sum = 0.0
@@ -147,4 +153,4 @@ def step_statistics(
             n_cv += 1
             v_sum += speed[r]
             a_sum += abs(accel[r])
-    return n_block, n_cv, v_sum, a_sum
+    return n_block, n_cv, v_sum, a_sum, lag

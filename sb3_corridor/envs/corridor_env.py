@@ -74,6 +74,7 @@ class CorridorParallelEnv(ParallelEnv):
         self.last_episode_metrics: dict[str, Any] | None = None
         self.action_type: ActionType = action_type(self.config.action_mode)
         self._action_space = self.action_type.space(self.config.scenario.lanes)
+        self.no_action = self.action_type.missing(self.config.scenario.lanes)
         self._v2x: V2XChannel | None = None
         self._maneuvers = Maneuvers(normal_speed=self.config.reward_constants.normal_speed)
         self._last_obs = np.zeros((n, self._encoder.layout.size), dtype=np.float32)

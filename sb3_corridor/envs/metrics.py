@@ -28,8 +28,6 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 
-import numpy as np
-
 from sb3_corridor.envs.reward import StepStatistics
 from sb3_corridor.sim.simulation import Snapshot, interpolate_crossing
 
@@ -81,9 +79,7 @@ class EpisodeMetrics:
             if snap.speed[0] < BLOCKED_SPEED_FRACTION * self.emv_speed:
                 self.blocked_time += dt
         self.n_collisions += len(snap.collisions)
-        bg = snap.present[1:]
-        lag = 1.0 - snap.speed[1:][bg] / snap.free_speed[1:][bg]
-        self.background_delay += dt * float(np.maximum(lag, 0.0).sum())
+        self.background_delay += dt * stats.background_lag
         if has_cvs:
             self._eff_sum += stats.mean_cv_speed / self.normal_speed
             self._eff_steps += 1

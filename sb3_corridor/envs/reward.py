@@ -88,19 +88,21 @@ class StepStatistics(NamedTuple):
     n_cv: int  # CVs still in the network
     mean_cv_speed: float  # [m/s] 0 without CVs
     mean_cv_abs_accel: float  # [m/s^2] 0 without CVs
+    background_lag: float = 0.0  # sum of max(0, 1 - v / v_free) over background vehicles
 
 
 def step_statistics(
     snap: Snapshot, scenario: ScenarioConfig, cv_rows: np.ndarray, corridor_length: float
 ) -> StepStatistics:
-    """Corridor-zone occupancy and CV speed / acceleration means of one snapshot."""
-    n_block, n_cv, v_sum, a_sum = _step_statistics(
+    """Corridor-zone occupancy, CV speed / acceleration means and the background
+    vehicles' lag behind their free-flow speed, of one snapshot."""
+    n_block, n_cv, v_sum, a_sum, lag = _step_statistics(
         snap.x, snap.length, snap.lane, snap.present, snap.speed, snap.accel,
-        cv_rows, scenario.road_length, corridor_length,
+        cv_rows, scenario.road_length, corridor_length, snap.free_speed,
     )  # fmt: skip
     if n_cv == 0:
-        return StepStatistics(n_block, 0, 0.0, 0.0)
-    return StepStatistics(n_block, n_cv, v_sum / n_cv, a_sum / n_cv)
+        return StepStatistics(n_block, 0, 0.0, 0.0, lag)
+    return StepStatistics(n_block, n_cv, v_sum / n_cv, a_sum / n_cv, lag)
 
 
 def reward_terms(

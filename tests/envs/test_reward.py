@@ -80,3 +80,20 @@ def test_terms_and_weighted_sum():
     expected = 5 * 0.5 + 2 * 0.6 + 1 * -10 + 0.5 * 1.0 + 0.2 * -0.15
     assert team_reward(terms, w) == pytest.approx(expected)
     assert RewardWeights.from_any([5, 2, 1, 0.5, 0.2]) == w
+
+
+def test_background_lag_matches_reference():
+    cfg = ScenarioConfig()
+    rng = np.random.default_rng(4)
+    for _ in range(100):
+        n = int(rng.integers(2, 20))
+        snap = make_snapshot(
+            x=rng.uniform(0, 200, n),
+            lane=rng.integers(0, 2, n),
+            speed=rng.uniform(0, 16, n),
+            present=np.concatenate([[True], rng.random(n - 1) > 0.2]),
+        )
+        bg = snap.present[1:]
+        ref = np.maximum(1.0 - snap.speed[1:][bg] / snap.free_speed[1:][bg], 0.0).sum()
+        stats = step_statistics(snap, cfg, np.arange(1, n), 50.0)
+        assert stats.background_lag == pytest.approx(ref)
