@@ -21,7 +21,7 @@ RUN_DIR = $$(ls -td logs/mappo/quick_*/ | head -n 1)
 run: $(STAMP)
 	$(PY) -m sb3_corridor.train --algo mappo --preset quick
 	for rate in 0.67 1.0; do \
-	  $(PY) -m sb3_corridor.evaluate --policy $(RUN_DIR)best_model.zip nocontrol bluelight \
+	  $(PY) -m sb3_corridor.evaluate --policy $(RUN_DIR)best_model.zip nocontrol bluelight throttle \
 	    heuristic empty --vehicles 9-12 --cv-rate $$rate --episodes 100 --seed 1 \
 	    --json $(RUN_DIR)eval_cv$$rate.json || exit 1; \
 	done

@@ -2,7 +2,7 @@
 
 Examples::
 
-    python -m sb3_corridor.evaluate                      # the four baselines, defaults
+    python -m sb3_corridor.evaluate                      # the baselines, defaults
     python -m sb3_corridor.evaluate --policy heuristic --episodes 100 --vehicles 9-12 \\
         --cv-rate 0.67 --seed 0 --json heuristic.json
     python -m sb3_corridor.evaluate --policy logs/mappo/.../best_model.zip nocontrol empty
@@ -23,7 +23,7 @@ from sb3_corridor.envs.options import load_preset, parse_env_kwargs
 from sb3_corridor.envs.scenarios import SCENARIOS
 from sb3_corridor.sim.config import ConfigError
 
-DEFAULT_POLICIES = ("nocontrol", "bluelight", "heuristic", "empty")
+DEFAULT_POLICIES = ("nocontrol", "siren", "bluelight", "throttle", "heuristic", "empty")
 
 
 def build_parser() -> argparse.ArgumentParser:

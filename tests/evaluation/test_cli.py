@@ -38,7 +38,7 @@ def test_baselines_table_and_json(tmp_path):
         "--no-progress",
     )
     assert res.returncode == 0, res.stderr
-    for name in ("nocontrol", "bluelight", "heuristic", "empty"):
+    for name in ("nocontrol", "siren", "bluelight", "throttle", "heuristic", "empty"):
         assert f"| {name} |" in res.stdout
     data = {r["policy"]: r for r in json.loads(out.read_text())}
     for r in data.values():
@@ -50,6 +50,7 @@ def test_baselines_table_and_json(tmp_path):
             "t_corridor",
             "collision_rate",
             "traffic_efficiency",
+            "background_delay",
         } <= set(r)
         assert set(r["t_emv"]) >= {"mean", "std", "ci95"}
         assert r["episodes"] == 6
@@ -58,6 +59,19 @@ def test_baselines_table_and_json(tmp_path):
     assert abs(data["empty"]["t_emv"]["mean"] - floor) < 0.5
     assert data["empty"]["collision_rate"] == 0.0 and data["nocontrol"]["collision_rate"] == 0.0
     assert data["heuristic"]["t_emv"]["mean"] < data["nocontrol"]["t_emv"]["mean"]
+
+
+def test_congested_on_three_lanes(tmp_path):
+    out = tmp_path / "res.json"
+    res = _run("--scenario", "congested", "--lanes", "3", "--policy", "empty", "nocontrol",
+               "throttle", "heuristic", "--cv-rate", "1.0", "--episodes", "3", "--json",
+               str(out), "--no-progress")  # fmt: skip
+    assert res.returncode == 0, res.stderr[-800:]
+    data = {r["policy"]: r for r in json.loads(out.read_text())}
+    assert data["heuristic"]["scenario"]["lanes"] == 3
+    assert data["heuristic"]["scenario"]["action_mode"] == "lateral"
+    assert data["heuristic"]["t_emv"]["mean"] < data["nocontrol"]["t_emv"]["mean"] - 8
+    assert data["nocontrol"]["background_delay"]["mean"] > 0
 
 
 def test_results_do_not_depend_on_worker_count(tmp_path):
