@@ -28,7 +28,7 @@ def _reference_blockers(snap, road_length=200.0, zone=50.0):
     )
 
 
-def test_corridor_zone_counts_match_reference():
+def test_corridor_zone_counts_and_background_lag_match_reference():
     cfg = ScenarioConfig()
     rng = np.random.default_rng(3)
     for _ in range(200):
@@ -37,10 +37,14 @@ def test_corridor_zone_counts_match_reference():
             x=np.concatenate([[rng.uniform(-50, 200)], rng.uniform(0, 260, n - 1)]),
             lane=rng.integers(0, 2, n),
             length=rng.uniform(2, 8, n),
+            speed=rng.uniform(0, 16, n),
             present=np.concatenate([[True], rng.random(n - 1) > 0.1]),
         )
         stats = step_statistics(snap, cfg, np.arange(1, n), 50.0)
         assert stats.n_block == _reference_blockers(snap)
+        bg = snap.present[1:]  # background lag: sum of max(0, 1 - v / v_free)
+        lag = np.maximum(1.0 - snap.speed[1:][bg] / snap.free_speed[1:][bg], 0.0).sum()
+        assert stats.background_lag == pytest.approx(lag)
 
 
 def test_zone_edges():
@@ -80,20 +84,3 @@ def test_terms_and_weighted_sum():
     expected = 5 * 0.5 + 2 * 0.6 + 1 * -10 + 0.5 * 1.0 + 0.2 * -0.15
     assert team_reward(terms, w) == pytest.approx(expected)
     assert RewardWeights.from_any([5, 2, 1, 0.5, 0.2]) == w
-
-
-def test_background_lag_matches_reference():
-    cfg = ScenarioConfig()
-    rng = np.random.default_rng(4)
-    for _ in range(100):
-        n = int(rng.integers(2, 20))
-        snap = make_snapshot(
-            x=rng.uniform(0, 200, n),
-            lane=rng.integers(0, 2, n),
-            speed=rng.uniform(0, 16, n),
-            present=np.concatenate([[True], rng.random(n - 1) > 0.2]),
-        )
-        bg = snap.present[1:]
-        ref = np.maximum(1.0 - snap.speed[1:][bg] / snap.free_speed[1:][bg], 0.0).sum()
-        stats = step_statistics(snap, cfg, np.arange(1, n), 50.0)
-        assert stats.background_lag == pytest.approx(ref)
