@@ -46,6 +46,12 @@ def build_parser() -> argparse.ArgumentParser:
         "it); benchmark: the baselines on congested and paper "
         "(python -m sb3_corridor.experiments benchmark --help)",
     )
+    p.add_argument(
+        "--scenario",
+        default="paper",
+        help="paper (the tables' scenario); the congested benchmark is "
+        "'python -m sb3_corridor.experiments benchmark'",
+    )
     p.add_argument("--models", default="logs", help="folder searched for trained runs")
     p.add_argument("--episodes", type=int, default=100, help="episodes per cell (default 100)")
     p.add_argument("--seed", type=int, default=1, help="root of the evaluation seed list")
@@ -166,6 +172,12 @@ def main(argv: list[str] | None = None) -> int:
     for name in ("episodes", "jobs"):
         if getattr(args, name) < 1:
             parser.error(f"--{name} must be >= 1, got {getattr(args, name)}")
+    if args.scenario != "paper":
+        parser.error(
+            f"scenario: the paper's tables are defined on 'paper' (their columns are the "
+            f"paper's vehicle counts); for {args.scenario!r} run "
+            "python -m sb3_corridor.experiments benchmark"
+        )
     try:
         found = discover(args.models)
     except FileNotFoundError as err:

@@ -266,3 +266,12 @@ def test_the_index_skips_json_that_is_not_a_report(tmp_path):
     (tmp_path / "other.json").write_text(json.dumps([1, 2]))
     text = write_index(tmp_path).read_text()
     assert "other" not in text and text.startswith("# Reports")
+
+
+def test_experiments_point_a_congested_table_to_the_benchmark(capsys):
+    from sb3_corridor.experiments.cli import main
+
+    with pytest.raises(SystemExit) as exc:
+        main(["penetration", "--scenario", "congested"])
+    assert exc.value.code == 2
+    assert "experiments benchmark" in capsys.readouterr().err
