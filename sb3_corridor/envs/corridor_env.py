@@ -83,6 +83,7 @@ class CorridorParallelEnv(ParallelEnv):
         self._schedule_mtime: int | None = None
         self._strategy = np.zeros(n)
         self._corridor = np.zeros(n)
+        self._acting = np.zeros(n, dtype=bool)  # slots active before the coming step
         size = self._encoder.layout.size
         self._obs_space = gymnasium.spaces.Box(-np.inf, np.inf, (size,), dtype=np.float32)
         self.state_space = gymnasium.spaces.Box(
@@ -146,7 +147,8 @@ class CorridorParallelEnv(ParallelEnv):
         self._t = 0
         self._strategy[:] = 0.0
         self._corridor[:] = 0.0
-        obs = self._observe(snap)
+        self._acting = self._active(snap)
+        obs = self._observe(snap, self._acting)
         return obs, {a: {} for a in self.agents}
 
     def step(self, actions: dict[str, np.ndarray]) -> tuple[dict, dict, dict, dict, dict]:
@@ -172,7 +174,8 @@ class CorridorParallelEnv(ParallelEnv):
         active = self._active(snap)
         obs = self._observe(snap, active)
         agents = self.possible_agents
-        rewards = {a: (reward if active[i] else 0.0) for i, a in enumerate(agents)}
+        acted, self._acting = self._acting, active
+        rewards = {a: (reward if acted[i] else 0.0) for i, a in enumerate(agents)}
         infos = {
             a: {"reward_terms": terms, "active": bool(active[i])} for i, a in enumerate(agents)
         }

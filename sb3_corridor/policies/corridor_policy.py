@@ -13,7 +13,16 @@ Architecture (paper Sec. III-C), all sizes configurable:
   local subgraph (vehicles within 30 m) -> ego embedding ‖ 32-d plan embedding -> MLP ->
   mean [4 tanh(.), tanh(.)] of a Gaussian over [acceleration, lane command].
 * **critic** (centralized, CTDE): a 3-layer encoder (128 d, 4 heads) on the global graph ->
-  mean ‖ max pool -> MLP [256, 256, 128] -> V.
+  mean ‖ max pool -> MLP [256, 256, 128] -> V. It is *agent-aware* (the MAPPO paper's
+  agent-specific global state): the pooled graph is joined by the encoder's embedding
+  of the slot's ego node, its 19-d local observation and, in the hierarchical variants,
+  its held plan (one-hot) and the decision-phase flag, so the slots of one step, whose
+  returns differ, get their own values. ``agent_aware_critic=False`` is the critic of
+  models saved before (pooled graph only); such models are recognised on load.
+  The value of an **inactive slot** (no CV, or its CV has left) is exactly 0: after its
+  exit the slot is paid nothing until the episode ends, so GAE bootstraps 0 there and
+  the exit step ends the slot's return (per-slot episode ends, for every algorithm that
+  reads these values: MAPPO, TRPO).
 
 Variants (``variant=``): ``hier-gat`` (the method), ``flat-gat`` (GNN-Flat: the
 planner-sized global encoder outputs the continuous action directly, no plan), ``gcn``
@@ -79,6 +88,20 @@ def _masked_max(h: torch.Tensor, mask: torch.Tensor) -> torch.Tensor:
     return torch.where(torch.isfinite(out), out, torch.zeros_like(out))
 
 
+def _keep_lr_scales(optimizer: torch.optim.Optimizer, *_: Any) -> None:
+    """Optimizer step pre-hook: every group's lr = the actor group's lr x its ``lr_scale``.
+
+    The actor group's scale is 1, so its lr is the schedule's under both conventions:
+    MAPPO's updater (which already scales) and SB3's ``update_learning_rate`` (which sets
+    one lr everywhere, e.g. in ``PPO.learn`` after ``PPO.load``); the critic keeps its
+    ``critic_lr_scale`` in both.
+    """
+    groups = optimizer.param_groups
+    base = groups[0]["lr"] / groups[0].get("lr_scale", 1.0)
+    for group in groups:
+        group["lr"] = base * group.get("lr_scale", 1.0)
+
+
 class CorridorPolicy(ActorCriticPolicy):
     """SB3 actor-critic policy for ``CorridorParallelEnv`` observations.
 
@@ -100,6 +123,9 @@ class CorridorPolicy(ActorCriticPolicy):
     :param action_output_gain: orthogonal-init gain of the strategy, corridor and control
         output layers (SB3's 0.01: every seed starts from a neutral policy); ``None`` keeps
         PyTorch's default init
+    :param agent_aware_critic: join the ego's embedding, local observation and held plan
+        to the critic's pooled graph (``False``: the pooled graph alone, as models saved
+        before this option; those are detected by :meth:`load_state_dict`)
     """
 
     default_variant = "hier-gat"
@@ -124,6 +150,7 @@ class CorridorPolicy(ActorCriticPolicy):
         deduplicate: bool = True,
         critic_lr_scale: float = 1.0,
         action_output_gain: float | None = ACTION_OUTPUT_GAIN,
+        agent_aware_critic: bool = True,
         **kwargs: Any,
     ) -> None:
         variant = variant or self.default_variant
@@ -153,6 +180,7 @@ class CorridorPolicy(ActorCriticPolicy):
         if action_output_gain is not None and not action_output_gain > 0:
             raise ValueError(f"action_output_gain must be > 0 or None, got {action_output_gain!r}")
         self.action_output_gain = action_output_gain
+        self.agent_aware_critic = bool(agent_aware_critic)
         self.layout = layout_from_space(observation_space)
         width = 4 if self.hierarchical else 2
         if action_space.shape != (width,):
@@ -183,13 +211,11 @@ class CorridorPolicy(ActorCriticPolicy):
             self.planner_encoder = self._encoder(a["planner_dims"], a["planner_heads"])
             self.critic_encoder = self._encoder(a["critic_dims"], a["critic_heads"])
             plan_out = self.planner_encoder.out_dim
-            critic_in = 2 * self.critic_encoder.out_dim
         else:
             self.planner_encoder = mlp((LOCAL_FEATURES, *a["mlp_dims"]))
             self.critic_encoder = mlp((m * (NODE_FEATURES + 1), *a["mlp_dims"]))
             plan_out = a["mlp_dims"][-1]
-            critic_in = a["mlp_dims"][-1]
-        self.value_head = mlp((critic_in, *a["critic_mlp"], 1), last_act=False)
+        self.value_head = mlp((self._critic_in(), *a["critic_mlp"], 1), last_act=False)
         if self.hierarchical:
             self.strategy_head = nn.Linear(plan_out, len(STRATEGIES))
             self.corridor_head = nn.Linear(plan_out, self.n_lanes)
@@ -208,15 +234,54 @@ class CorridorPolicy(ActorCriticPolicy):
         self.log_std = nn.Parameter(torch.full((2,), float(self.log_std_init)))
         self.register_buffer("control_scale", torch.tensor([4.0, 1.0]))
         self.value_norm = ValueNormalizer()  # identity until an algorithm updates it
+        self._make_optimizer(lr_schedule(1))
+
+    def _make_optimizer(self, lr: float) -> None:
+        """Two param groups, actor then critic, each with its ``lr_scale`` (the critic's is
+        ``critic_lr_scale``); MAPPO clips and schedules them separately."""
         critic = {id(p) for m in (self.critic_encoder, self.value_head) for p in m.parameters()}
         groups = [
             {"params": [p for p in self.parameters() if id(p) not in critic], "lr_scale": 1.0},
             {"params": [p for p in self.parameters() if id(p) in critic],
              "lr_scale": self.critic_lr_scale},
         ]  # fmt: skip
-        self.optimizer = self.optimizer_class(groups, lr=lr_schedule(1), **self.optimizer_kwargs)
+        self.optimizer = self.optimizer_class(groups, lr=lr, **self.optimizer_kwargs)
         for group in self.optimizer.param_groups:
-            group["lr"] = lr_schedule(1) * group["lr_scale"]
+            group["lr"] = lr * group["lr_scale"]
+        # SB3's own schedule (PPO.train / TRPO after PPO.load) sets one lr on every group
+        self.optimizer.register_step_pre_hook(_keep_lr_scales)
+
+    def _critic_in(self, agent_aware: bool | None = None) -> int:
+        """Input size of the value head (pooled graph [+ the slot's own features])."""
+        aware = self.agent_aware_critic if agent_aware is None else agent_aware
+        if self.encoder_kind == "mlp":
+            size = self.arch["mlp_dims"][-1]
+        else:
+            out = self.critic_encoder.out_dim
+            size = 2 * out + (out if aware else 0)  # mean ‖ max [‖ ego node]
+        if aware:
+            size += LOCAL_FEATURES
+            if self.hierarchical:
+                size += len(STRATEGIES) + self.n_lanes + 1  # held plan one-hot, decision
+        return size
+
+    def load_state_dict(self, state_dict, strict: bool = True, assign: bool = False):
+        """PyTorch's, recognising models saved with the pooled-graph-only critic.
+
+        Models saved before ``agent_aware_critic`` existed have a value head whose input is
+        the pooled graph alone; their critic is rebuilt that way (and the optimizer with
+        it, before SB3 loads the optimizer state) so that they load and act as before.
+        """
+        w = state_dict.get("value_head.0.weight")
+        legacy = self._critic_in(agent_aware=False)
+        if self.agent_aware_critic and w is not None and w.shape[1] == legacy:
+            self.agent_aware_critic = False
+            a = self.arch
+            device = self.value_head[0].weight.device
+            self.value_head = mlp((legacy, *a["critic_mlp"], 1), last_act=False).to(device)
+            lr = self.optimizer.param_groups[0]["lr"] / self.optimizer.param_groups[0]["lr_scale"]
+            self._make_optimizer(lr)
+        return super().load_state_dict(state_dict, strict=strict, assign=assign)
 
     def _init_action_outputs(self) -> None:
         """Start every seed from the same neutral policy: near-zero control mean,
@@ -247,6 +312,7 @@ class CorridorPolicy(ActorCriticPolicy):
             deduplicate=self.deduplicate,
             critic_lr_scale=self.critic_lr_scale,
             action_output_gain=self.action_output_gain,
+            agent_aware_critic=self.agent_aware_critic,
             **self.arch,
         )
         return data
@@ -277,17 +343,31 @@ class CorridorPolicy(ActorCriticPolicy):
 
     # ------------------------------------------------------------------ heads
     def _values(self, obs: torch.Tensor, graphs=None) -> torch.Tensor:
+        """V per row (denormalised); exactly 0 for inactive slots (see module)."""
+        lay = self.layout
         if self.encoder_kind == "mlp":
-            lay, m = self.layout, self.layout.max_vehicles
+            m = lay.max_vehicles
             state = torch.cat([obs[:, lay.nodes], obs[:, lay.mask]], dim=1)
-            state, inverse = unique_rows(state) if self.deduplicate else (state, None)
-            v = self.value_head(self.critic_encoder(state.reshape(-1, m * (NODE_FEATURES + 1))))
-            v = self.value_norm.denormalize(v)
-            return v if inverse is None else v[inverse]
-        g, inverse, _ = graphs if graphs is not None else self._global_graphs(obs)
-        h = self._encode(self.critic_encoder, g)
-        pooled = torch.cat([_masked_mean(h, g.mask), _masked_max(h, g.mask)], dim=-1)
-        return self.value_norm.denormalize(self.value_head(pooled))[inverse]
+            if self.deduplicate:
+                state, inverse = unique_rows(state)
+            else:
+                inverse = torch.arange(obs.shape[0], device=obs.device)
+            feats = [self.critic_encoder(state.reshape(-1, m * (NODE_FEATURES + 1)))[inverse]]
+        else:
+            g, inverse, _ = graphs if graphs is not None else self._global_graphs(obs)
+            h = self._encode(self.critic_encoder, g)
+            pooled = torch.cat([_masked_mean(h, g.mask), _masked_max(h, g.mask)], dim=-1)
+            feats = [pooled[inverse]]
+            if self.agent_aware_critic:
+                ego = obs[:, lay.ego_index][:, 0].round().long().clamp(0, h.shape[1] - 1)
+                feats.append(h[inverse, ego])
+        if self.agent_aware_critic:
+            feats.append(obs[:, lay.local])
+            if self.hierarchical:
+                held = torch.cat([obs[:, lay.strategy], obs[:, lay.corridor]], 1).round().long()
+                feats += [self._plan_onehot(held).to(obs.dtype), obs[:, lay.decision]]
+        v = self.value_norm.denormalize(self.value_head(torch.cat(feats, dim=1)))
+        return v * (obs[:, lay.active] > 0.5).to(v.dtype)
 
     def _actor(self, obs: torch.Tensor, graphs=None):
         """Build the distribution; returns (dist, controller_fn(plan) -> mean)."""
@@ -320,19 +400,22 @@ class CorridorPolicy(ActorCriticPolicy):
 
         def controller(plan: torch.Tensor, rows: torch.Tensor | None = None) -> torch.Tensor:
             """Control mean of each row's ``plan`` (rows of the batch: ``rows``, else all)."""
-            onehot = torch.cat(
-                [
-                    nn.functional.one_hot(
-                        plan[:, 0].clamp(0, len(STRATEGIES) - 1), len(STRATEGIES)
-                    ),
-                    nn.functional.one_hot(plan[:, 1].clamp(0, self.n_lanes - 1), self.n_lanes),
-                ],
-                dim=1,
-            ).to(z.dtype)
+            onehot = self._plan_onehot(plan).to(z.dtype)
             f = torch.cat([z if rows is None else z[rows], self.plan_embed(onehot)], dim=1)
             return torch.tanh(self.control_head(f)) * self.control_scale
 
         return dist, controller
+
+    def _plan_onehot(self, plan: torch.Tensor) -> torch.Tensor:
+        """One-hot strategy ‖ one-hot corridor lane of integer plans (B, 2)."""
+        top = len(STRATEGIES)
+        return torch.cat(
+            [
+                nn.functional.one_hot(plan[:, 0].clamp(0, top - 1), top),
+                nn.functional.one_hot(plan[:, 1].clamp(0, self.n_lanes - 1), self.n_lanes),
+            ],
+            dim=1,
+        )
 
     def _local_embedding(
         self, g: DenseGraph, raw: torch.Tensor, inverse: torch.Tensor, ego: torch.Tensor

@@ -135,3 +135,22 @@ def test_time_penalty_is_subtracted_every_step(make_env):
     _, rew, _, _, infos = env.step({})
     a = env.possible_agents[0]
     assert rew[a] == pytest.approx(infos[a]["reward_terms"]["emv_progress"] - 9.0)
+
+
+def test_a_cv_that_leaves_is_paid_for_its_exit_step_then_nothing(make_env):
+    # CVs at full throttle outrun the EMV and leave the segment before the episode ends
+    env = make_env(vehicles=6, cv_rate=1.0, n_agent_slots=6)
+    obs, _ = env.reset(seed=0)
+    full = {a: np.array([4.0, 0.0], np.float32) for a in env.possible_agents}
+    exits = 0
+    was = {a: bool(obs[a][0]) for a in env.possible_agents}
+    while env.agents:
+        _, rew, term, trunc, infos = env.step(full)
+        now = {a: infos[a]["active"] for a in env.possible_agents}
+        team = next((rew[a] for a in env.possible_agents if was[a]), 0.0)
+        for a in env.possible_agents:
+            # every slot that acted gets the team reward, its exit step included
+            assert rew[a] == (team if was[a] else 0.0)
+            exits += was[a] and not now[a] and not (any(term.values()) or any(trunc.values()))
+        was = now
+    assert exits >= 1

@@ -14,12 +14,25 @@ overrides ``_update_learning_rate`` and ``train``:
   ``V_clip = V_old + clip(V - V_old, ±clip_range_vf)``, in normalised units;
 * **separate learning rates**: actor ``learning_rate``, critic ``critic_learning_rate``
   (optimizer param groups scaled by ``lr_scale``);
+* **separate gradient clipping**: ``max_grad_norm`` is applied to the actor's and the
+  critic's parameter groups each (the reference's ``r_mappo.py``), so a large critic
+  gradient does not shrink the actor's step (``separate_grad_clip=False``: one clip over
+  both, as models trained before);
+* **Huber value loss** (the reference's ``use_huber_loss``, delta 10, in normalised
+  units; ``value_loss="mse"``: the squared error, as before);
 * **grouped minibatches** (``rollout_buffer_class``): the slots of one env step stay in
   one minibatch, so the planner and the critic run once per env step in the update too.
 
 Defaults are the paper's (Appendix A): GAE λ 0.95, γ 0.99, clip 0.2, value clip 0.2,
-entropy 0.01, grad-norm 0.5, 10 epochs, actor lr 3e-4, critic lr 1e-3. Log keys are SB3's.
-A MAPPO model is a PPO model: ``PPO.load`` reads it and ``predict`` works.
+entropy 0.01, grad-norm 0.5, 10 epochs, actor lr 3e-4, critic lr 1e-3. Log keys are SB3's
+(plus ``train/actor_grad_norm`` and ``train/critic_grad_norm``, before clipping).
+A MAPPO model is a PPO model: ``PPO.load`` reads it and ``predict`` works. To continue
+training use ``MAPPO.load``: it restores the learning rates, the value normalisation and
+the loss choices; SB3's ``PPO.train`` knows none of them.
+
+Per-slot episode ends need nothing here: the env pays each slot until its CV's exit
+step and the policy's value of an inactive slot is exactly 0, so SB3's GAE ends the
+slot's return at its exit (``policies.corridor_policy``).
 """
 
 from __future__ import annotations
@@ -36,12 +49,18 @@ from sb3_corridor.algos.buffers import GroupedRolloutBuffer
 from sb3_corridor.envs.vec import slots_per_env
 from sb3_corridor.policies import POLICY_ALIASES, CorridorPolicy
 
+VALUE_LOSSES = ("huber", "mse")
+
 
 class MAPPO(PPO):
     """PPO + active masks, value normalisation, value clipping and a critic learning rate.
 
     :param critic_learning_rate: critic learning rate (its ratio to ``learning_rate`` is
         kept when ``learning_rate`` is a schedule)
+    :param separate_grad_clip: clip the actor's and critic's gradients each to
+        ``max_grad_norm`` (``False``: one joint clip)
+    :param value_loss: ``huber`` (delta ``huber_delta``) or ``mse``, in normalised units
+    :param huber_delta: the Huber loss's delta
     :param active_index: observation column holding the slot's ``active`` flag
     :param group_size: agent slots per env copy; minibatches keep them together
         (``GroupedRolloutBuffer``) so the planner and critic run once per env step.
@@ -70,6 +89,9 @@ class MAPPO(PPO):
         ent_coef: float = 0.01,
         vf_coef: float = 0.5,
         max_grad_norm: float = 0.5,
+        separate_grad_clip: bool = True,
+        value_loss: str = "huber",
+        huber_delta: float = 10.0,
         active_index: int = 0,
         group_size: int | None = None,
         policy_kwargs: dict[str, Any] | None = None,
@@ -88,7 +110,14 @@ class MAPPO(PPO):
         lr0 = learning_rate if isinstance(learning_rate, float) else learning_rate(1.0)
         policy_kwargs = dict(policy_kwargs or {})
         policy_kwargs.setdefault("critic_lr_scale", critic_learning_rate / lr0)
+        if value_loss not in VALUE_LOSSES:
+            raise ValueError(f"value_loss must be one of {VALUE_LOSSES}, got {value_loss!r}")
+        if not huber_delta > 0:
+            raise ValueError(f"huber_delta must be > 0, got {huber_delta!r}")
         self.critic_learning_rate = critic_learning_rate
+        self.separate_grad_clip = bool(separate_grad_clip)
+        self.value_loss = value_loss
+        self.huber_delta = float(huber_delta)
         self.active_index = active_index
         super().__init__(
             policy,
@@ -116,6 +145,27 @@ class MAPPO(PPO):
             for group in opt.param_groups:
                 group["lr"] = lr * group.get("lr_scale", 1.0)
 
+    def _value_error(self, value: th.Tensor, target: th.Tensor) -> th.Tensor:
+        """Per-row value loss (Huber or squared error) in normalised units."""
+        if self.value_loss == "mse":
+            return (value - target).square()
+        return th.nn.functional.huber_loss(value, target, reduction="none", delta=self.huber_delta)
+
+    def _clip_gradients(self) -> dict[str, float]:
+        """Clip the actor's and the critic's gradients (each, or jointly); their norms.
+
+        The policy's optimizer holds two param groups, actor then critic
+        (``CorridorPolicy._make_optimizer``).
+        """
+        actor, critic = (g["params"] for g in self.policy.optimizer.param_groups)
+        if not self.separate_grad_clip:
+            total = th.nn.utils.clip_grad_norm_([*actor, *critic], self.max_grad_norm)
+            return {"actor": float(total), "critic": float(total)}
+        return {
+            "actor": float(th.nn.utils.clip_grad_norm_(actor, self.max_grad_norm)),
+            "critic": float(th.nn.utils.clip_grad_norm_(critic, self.max_grad_norm)),
+        }
+
     def train(self) -> None:
         """One PPO update on the rollout buffer, restricted to active agent slots."""
         self.policy.set_training_mode(True)
@@ -135,6 +185,7 @@ class MAPPO(PPO):
 
         entropy_losses, pg_losses, value_losses, clip_fractions = [], [], [], []
         approx_kl_divs: list[float] = []
+        grad_norms: dict[str, list[float]] = {"actor": [], "critic": []}
         loss = th.zeros(())
         continue_training = True
         for epoch in range(self.n_epochs):
@@ -165,11 +216,13 @@ class MAPPO(PPO):
                 v_n = norm.normalize(values)
                 ret_n = norm.normalize(data.returns[active])
                 if clip_vf is None:
-                    value_loss = (v_n - ret_n).square().mean()
+                    value_loss = self._value_error(v_n, ret_n).mean()
                 else:
                     old_n = norm.normalize(data.old_values[active])
                     v_clip = old_n + th.clamp(v_n - old_n, -clip_vf, clip_vf)
-                    value_loss = th.max((v_n - ret_n).square(), (v_clip - ret_n).square()).mean()
+                    value_loss = th.max(
+                        self._value_error(v_n, ret_n), self._value_error(v_clip, ret_n)
+                    ).mean()
                 value_losses.append(value_loss.item())
                 entropy_loss = -th.mean(-log_prob) if entropy is None else -th.mean(entropy)
                 entropy_losses.append(entropy_loss.item())
@@ -190,7 +243,8 @@ class MAPPO(PPO):
 
                 self.policy.optimizer.zero_grad()
                 loss.backward()
-                th.nn.utils.clip_grad_norm_(self.policy.parameters(), self.max_grad_norm)
+                for name, norm_ in self._clip_gradients().items():
+                    grad_norms[name].append(norm_)
                 self.policy.optimizer.step()
             self._n_updates += 1
             if not continue_training:
@@ -204,6 +258,8 @@ class MAPPO(PPO):
         self.logger.record("train/loss", loss.item())
         self.logger.record("train/explained_variance", explained_var)
         self.logger.record("train/active_fraction", active_fraction)
+        for name, values_ in grad_norms.items():
+            self.logger.record(f"train/{name}_grad_norm", np.mean(values_ or [np.nan]))
         self.logger.record("train/value_norm_mean", float(norm.mean))
         self.logger.record("train/value_norm_std", float(norm.var.sqrt()))
         if hasattr(self.policy, "log_std"):

@@ -119,10 +119,12 @@ class QMixReplayBuffer(BaseBuffer):
     ) -> None:
         """Store one vector step (n_envs slot entries = n_groups joint transitions)."""
         k, p = self.group_size, self.pos
-        self.local[p], self.active[p], self.state[p], _, _ = split_groups(obs, k, self.layout)
-        # the team reward is paid to every slot active after the step (0 to the others):
-        # read it from one of them (0 when none is: nobody is paid)
-        self.next_local[p], self.next_active[p], self.next_state[p], first, anyone = split_groups(
+        # the team reward is paid to every slot that acted on the step (active before it,
+        # 0 to the others): read it from one of them (0 when none did: nobody is paid)
+        self.local[p], self.active[p], self.state[p], first, anyone = split_groups(
+            obs, k, self.layout
+        )
+        self.next_local[p], self.next_active[p], self.next_state[p], _, _ = split_groups(
             next_obs, k, self.layout
         )
         self.acts[p] = np.asarray(action).reshape(self.n_groups, k)
