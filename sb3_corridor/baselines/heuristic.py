@@ -25,7 +25,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from sb3_corridor.envs.maneuvers import LocalView, Maneuvers
+from sb3_corridor.envs.maneuvers import LocalView, Maneuvers, in_yield_range
 from sb3_corridor.envs.observation import ObservationLayout
 from sb3_corridor.sim.config import ScenarioConfig
 
@@ -50,13 +50,7 @@ class HeuristicPolicy:
 
     def wants_yield(self, view: LocalView, scenario: ScenarioConfig) -> np.ndarray:
         """Whether each CV yields under this rule: ahead of the EMV in its lane, close."""
-        return (
-            view.active
-            & view.in_emv_lane
-            & (view.emv_behind > 0)
-            & (view.emv_behind <= self.reaction_distance)
-            & (scenario.lanes > 1)
-        )
+        return in_yield_range(view, scenario, self.reaction_distance)
 
 
 @dataclass(frozen=True)

@@ -29,6 +29,16 @@ conditioned on them.
 1 yield, executed by the rule maneuvers of ``envs.maneuvers`` (the same ones the rule
 heuristic uses).
 
+``committed-yield``: ``Discrete(2)`` like ``yield``, but a decision is asked only of a CV
+that can matter (ahead of the EMV, in its lane, within ``YIELD_REACTION_DISTANCE``: the
+rule heuristic's condition, ``envs.maneuvers.in_yield_range``) and "yield" is a committed
+maneuver: the env holds it until the CV has left the EMV's lane or the EMV has passed
+it. The observation's ``decision`` field is 1 on the slots asked (their other actions
+are ignored: everyone else keeps going) and ``strategy`` is 1 while a yield is held.
+Always answering "yield" is the rule heuristic exactly. (With ``yield`` a CV decides
+afresh every 0.5 s step, so a yield lasts one step unless repeated: its effect on the
+EMV's time is hard to see in the return.)
+
 ``discrete``: ``Discrete(15)`` = 5 acceleration levels (``DISCRETE_ACCELS``) x 3 lane
 commands (right, keep, left), index ``5 * lane + accel``, for value-based baselines
 (QMIX); "discrete acceleration levels" as the paper's related work describes.
@@ -49,6 +59,7 @@ ACCEL_LIMIT = 4.0  # [m/s^2] command range of the acceleration action
 STRATEGIES = ("aggressive_yield", "normal_yield", "hold", "accelerate")
 DISCRETE_ACCELS = (-3.0, -1.5, 0.0, 1.5, 3.0)
 DISCRETE_LANES = (-1.0, 0.0, 1.0)
+YIELD_REACTION_DISTANCE = 100.0  # [m] committed-yield: decide when the EMV is this close
 
 
 class Commands(NamedTuple):
@@ -66,11 +77,14 @@ class ActionType:
     :param name: the ``action_mode`` value
     :param hierarchical: the action carries a held plan (strategy, corridor lane)
     :param lateral: the action carries a lateral offset command (needs sublanes)
+    :param committed: yields are held by the env and asked only where they can matter
+        (``committed-yield``)
     """
 
     name: str
     hierarchical: bool = False
     lateral: bool = False
+    committed: bool = False
 
     def space(self, lanes: int) -> gymnasium.spaces.Space:
         """The per-agent action space on a road with ``lanes`` lanes."""
@@ -104,7 +118,7 @@ class DiscreteActionType(ActionType):
     """A ``Discrete`` action decoded by a rule: ``yield`` maneuvers or the accel x lane grid."""
 
     def space(self, lanes: int) -> gymnasium.spaces.Space:
-        if self.name == "yield":
+        if self.name in ("yield", "committed-yield"):
             return gymnasium.spaces.Discrete(2)
         return gymnasium.spaces.Discrete(len(DISCRETE_ACCELS) * len(DISCRETE_LANES))
 
@@ -113,7 +127,9 @@ class DiscreteActionType(ActionType):
             [np.asarray(actions.get(a, -1)).reshape(()) for a in env.possible_agents[:k]],
             dtype=int,
         )
-        if self.name == "yield":
+        if self.committed:
+            cmd = env.yield_commands(env.commit_yields(idx == 1)).astype(float)
+        elif self.name == "yield":
             cmd = env.yield_commands(idx == 1).astype(float)
         else:
             cmd = discrete_commands(np.clip(idx, 0, self.space(1).n - 1))
@@ -128,6 +144,7 @@ ACTION_TYPES: dict[str, ActionType] = {
         ActionType("lateral", lateral=True),
         ActionType("hierarchical", hierarchical=True),
         DiscreteActionType("yield"),
+        DiscreteActionType("committed-yield", committed=True),
         DiscreteActionType("discrete"),
     )
 }
@@ -156,7 +173,11 @@ def discrete_commands(actions: np.ndarray) -> np.ndarray:
 
 
 def action_mode_of_space(space: gymnasium.spaces.Space) -> str:
-    """The action mode whose space ``space`` is (the inverse of :func:`make_action_space`)."""
+    """The action mode whose space ``space`` is (the inverse of :func:`make_action_space`).
+
+    ``Discrete(2)`` reads as ``yield``; ``committed-yield`` shares that space, so a policy
+    trained on it says so itself (its ``action_mode`` attribute, see ``model_action_mode``).
+    """
     if isinstance(space, gymnasium.spaces.Discrete):
         if space.n == 2:
             return "yield"
@@ -167,3 +188,10 @@ def action_mode_of_space(space: gymnasium.spaces.Space) -> str:
         if space.shape in by_shape:
             return by_shape[space.shape]
     raise ValueError(f"{space} is not an action space of the corridor env")
+
+
+def model_action_mode(model: Any) -> str:
+    """The action mode a trained model needs: its policy's ``action_mode`` if it names one,
+    else the one its action space implies (``ValueError`` if none)."""
+    mode = getattr(getattr(model, "policy", None), "action_mode", None)
+    return mode if mode in ACTION_TYPES else action_mode_of_space(model.action_space)

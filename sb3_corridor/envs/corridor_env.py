@@ -27,9 +27,15 @@ import gymnasium
 import numpy as np
 from pettingzoo import ParallelEnv
 
-from sb3_corridor.envs.actions import ACCEL_LIMIT, STRATEGIES, ActionType, action_type
+from sb3_corridor.envs.actions import (
+    ACCEL_LIMIT,
+    STRATEGIES,
+    YIELD_REACTION_DISTANCE,
+    ActionType,
+    action_type,
+)
 from sb3_corridor.envs.config import EnvConfig
-from sb3_corridor.envs.maneuvers import LocalView, Maneuvers
+from sb3_corridor.envs.maneuvers import LocalView, Maneuvers, in_yield_range
 from sb3_corridor.envs.metrics import EpisodeMetrics
 from sb3_corridor.envs.observation import ObservationEncoder
 from sb3_corridor.envs.reward import reward_terms, step_statistics, team_reward
@@ -84,6 +90,7 @@ class CorridorParallelEnv(ParallelEnv):
         self._strategy = np.zeros(n)
         self._corridor = np.zeros(n)
         self._acting = np.zeros(n, dtype=bool)  # slots active before the coming step
+        self._committed = np.zeros(n, dtype=bool)  # committed-yield: yields held
         size = self._encoder.layout.size
         self._obs_space = gymnasium.spaces.Box(-np.inf, np.inf, (size,), dtype=np.float32)
         self.state_space = gymnasium.spaces.Box(
@@ -147,6 +154,7 @@ class CorridorParallelEnv(ParallelEnv):
         self._t = 0
         self._strategy[:] = 0.0
         self._corridor[:] = 0.0
+        self._committed[:] = False
         self._acting = self._active(snap)
         obs = self._observe(snap, self._acting)
         return obs, {a: {} for a in self.agents}
@@ -251,11 +259,31 @@ class CorridorParallelEnv(ParallelEnv):
             ok = np.isfinite(value)
             held[:k][ok] = np.clip(np.rint(value[ok]), 0, top[col])
 
+    def commit_yields(self, yielding: np.ndarray) -> np.ndarray:
+        """``committed-yield``: the slots asked this step (``decision``) that answer yield
+        commit to it; returns who yields now (held or new), shape (k,)."""
+        k = len(yielding)
+        asked = self._last_obs[:k, self.layout.decision][:, 0] > 0.5
+        self._committed[:k] |= asked & yielding
+        return self._committed[:k].copy()
+
     def yield_commands(self, yielding: np.ndarray) -> np.ndarray:
         """[accel, lane] (k, 2) of the yield / keep-going maneuvers of the episode's CVs."""
         k = len(yielding)
         view = LocalView.decode(self._last_obs[:k], self.layout, self.config.scenario)
         return self._maneuvers.commands(view, yielding, self.config.scenario)
+
+    def _ask_yield_decisions(self, obs: np.ndarray) -> None:
+        """``committed-yield``: release yields that no longer matter, then mark in ``obs``
+        (the episode's CV slots, in place) who decides (``decision``) and who holds a
+        yield (``strategy``), from what each CV knows (its own, V2X-delayed, view)."""
+        k, lay = len(obs), self.layout
+        view = LocalView.decode(obs, lay, self.config.scenario)
+        matters = in_yield_range(view, self.config.scenario, YIELD_REACTION_DISTANCE)
+        matters &= view.emv_known
+        self._committed[:k] &= matters
+        obs[:, lay.decision] = (matters & ~self._committed[:k])[:, None]
+        obs[:, lay.strategy] = self._committed[:k, None]
 
     def _observe(self, snap: Snapshot, active: np.ndarray | None = None) -> dict[str, np.ndarray]:
         if active is None:
@@ -271,5 +299,7 @@ class CorridorParallelEnv(ParallelEnv):
             self._v2x.update(snap, rows)
             scale = (cfg.road_length, cfg.lane_width, cfg.speed_limit, ACCEL_LIMIT, cfg.lanes)
             self._v2x.apply(obs, self.layout, snap, rows, scale)
+        if self.action_type.committed and len(rows):
+            self._ask_yield_decisions(obs[: len(rows)])
         self._last_obs = obs
         return {a: obs[i] for i, a in enumerate(self.possible_agents)}

@@ -73,6 +73,24 @@ class LocalView:
         )
 
 
+def in_yield_range(
+    view: LocalView, scenario: ScenarioConfig, reaction_distance: float
+) -> np.ndarray:
+    """CVs for which yielding can matter: ahead of the EMV, in its lane, at most
+    ``reaction_distance`` ahead of it, on a road with a lane to move to.
+
+    The rule heuristic yields exactly there; the ``committed-yield`` action mode asks for
+    a decision only there (``envs.actions``).
+    """
+    return (
+        view.active
+        & view.in_emv_lane
+        & (view.emv_behind > 0)
+        & (view.emv_behind <= reaction_distance)
+        & (scenario.lanes > 1)
+    )
+
+
 @dataclass(frozen=True)
 class Maneuvers:
     """Gap acceptance and speed rules of the yield / keep-going maneuvers.

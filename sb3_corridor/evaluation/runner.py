@@ -100,11 +100,11 @@ def model_env_config(model, config: EnvConfig) -> EnvConfig:
     ``max_vehicles`` its observation size; the number of agent slots may differ from
     training (the policy is per agent).
     """
-    from sb3_corridor.envs.actions import action_mode_of_space
+    from sb3_corridor.envs.actions import model_action_mode
     from sb3_corridor.policies.corridor_policy import layout_from_space
 
     try:
-        mode = action_mode_of_space(model.action_space)
+        mode = model_action_mode(model)
     except ValueError:
         raise ValueError("policy: the model was not trained on the corridor env") from None
     try:

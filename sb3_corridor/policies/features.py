@@ -72,3 +72,36 @@ class GlobalStateExtractor(BaseFeaturesExtractor):
 
     def forward(self, observations: torch.Tensor) -> torch.Tensor:
         return self.net(self.state(observations))
+
+
+class CriticStateExtractor(GlobalStateExtractor):
+    """The MAAC critic's input: the global state, optionally the slot's own fields, then an
+    MLP; the slot's ``active`` flag is appended as a last, untouched column (for
+    ``policies.maac.MaskedValueHead``).
+
+    :param observation_space: the flat corridor observation ``Box``
+    :param hidden: hidden layer sizes (ReLU)
+    :param agent_aware: also read the slot's 19-d local observation, ``decision`` flag and
+        held yield (``strategy``), so the slots of one step get their own values
+    """
+
+    def __init__(
+        self,
+        observation_space: gymnasium.spaces.Box,
+        hidden: tuple[int, ...] = (256, 256, 512),
+        agent_aware: bool = True,
+    ) -> None:
+        super().__init__(observation_space, hidden)
+        self.agent_aware = agent_aware
+        m = self.layout.max_vehicles
+        own = LOCAL_FEATURES + 2 if agent_aware else 0
+        self.net = mlp((m * (NODE_FEATURES + 1) + own, *hidden))
+        self._features_dim = hidden[-1] + 1
+
+    def forward(self, observations: torch.Tensor) -> torch.Tensor:
+        lay = self.layout
+        parts = [self.state(observations)]
+        if self.agent_aware:
+            parts += [observations[:, lay.local], observations[:, lay.decision],
+                      observations[:, lay.strategy]]  # fmt: skip
+        return torch.cat([self.net(torch.cat(parts, 1)), observations[:, lay.active]], 1)

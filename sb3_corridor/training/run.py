@@ -26,8 +26,20 @@ from sb3_corridor.policies import POLICY_ALIASES, action_mode_for
 from sb3_corridor.sim.config import ConfigError, ScenarioConfig
 
 # env action mode of the algorithms that bring their own network (not a CorridorPolicy)
-OWN_ACTION_MODE = {"maac": "yield", "qmix": "discrete"}
+OWN_ACTION_MODE = {"maac": "committed-yield", "qmix": "discrete"}
 EVAL_SEED_ROOT = 10_000  # evaluation seeds never overlap training episodes' seeds
+
+
+def own_action_mode(algo: str, policy: str, algo_kwargs: dict[str, Any]) -> str:
+    """The env action mode an algorithm's policy acts in (MAAC: its ``action_mode``
+    policy option, ``yield`` with ``legacy``)."""
+    if policy in POLICY_ALIASES:
+        return action_mode_for(policy)
+    if algo == "maac":
+        if algo_kwargs.get("legacy"):
+            return "yield"
+        return (algo_kwargs.get("policy_kwargs") or {}).get("action_mode", OWN_ACTION_MODE[algo])
+    return OWN_ACTION_MODE[algo]
 
 
 def resolve_curriculum(spec: Any, scenario: ScenarioConfig | None = None) -> tuple:
@@ -80,10 +92,7 @@ class TrainingRun:
         base = EnvConfig.from_kwargs(**env_kwargs).scenario
         self.stages = resolve_curriculum(run.get("curriculum", "paper"), base)
         policy = run["policy"]
-        env_kwargs.setdefault(
-            "action_mode",
-            action_mode_for(policy) if policy in POLICY_ALIASES else OWN_ACTION_MODE[algo],
-        )
+        env_kwargs.setdefault("action_mode", own_action_mode(algo, policy, algo_kwargs))
         if self.stages:
             # the first stage samples until the schedule file exists; slots must hold every
             # stage's largest episode (each stage is checked against them below)

@@ -13,9 +13,20 @@ from sb3_corridor.envs.actions import (
 )
 
 
-@pytest.mark.parametrize("mode", ACTION_MODES)
+@pytest.mark.parametrize("mode", [m for m in ACTION_MODES if m != "committed-yield"])
 def test_action_mode_of_space_inverts_make_action_space(mode):
     assert action_mode_of_space(make_action_space(mode, lanes=3)) == mode
+
+
+def test_a_policy_names_the_mode_its_space_cannot_tell():
+    from types import SimpleNamespace
+
+    from sb3_corridor.envs.actions import model_action_mode
+
+    space = make_action_space("committed-yield", lanes=2)
+    bare = SimpleNamespace(action_space=space, policy=SimpleNamespace())
+    named = SimpleNamespace(action_space=space, policy=SimpleNamespace(action_mode="committed-yield"))
+    assert (model_action_mode(bare), model_action_mode(named)) == ("yield", "committed-yield")
 
 
 def test_discrete_grid():
@@ -56,3 +67,56 @@ def test_yield_moves_cvs_out_of_the_emv_lane(make_env):
             break
         env.step(dict.fromkeys(env.agents, 1))
     assert in_lane() < before
+
+
+def _play(env, seed, act):
+    obs, _ = env.reset(seed=seed)
+    asked = 0
+    while env.agents:
+        asked += sum(int(obs[a][2] > 0.5) for a in env.agents)
+        obs, *_ = env.step(act(env, obs))
+    env.close()
+    return env.last_episode_metrics, asked
+
+
+def test_committed_yield_always_yes_is_the_rule_heuristic(make_env):
+    from sb3_corridor.baselines.heuristic import HeuristicPolicy
+
+    rule = HeuristicPolicy()
+
+    def heuristic(env, obs):
+        batch = np.stack([obs[a] for a in env.possible_agents])
+        acts = rule.act(batch, env.layout, env.config.scenario)
+        return {a: acts[i] for i, a in enumerate(env.possible_agents)}
+
+    kw = {"vehicles": 9, "cv_rate": 1.0, "n_agent_slots": 9}
+    for seed in (0, 3):
+        ref, _ = _play(make_env(**kw), seed, heuristic)
+        yes, asked = _play(
+            make_env(action_mode="committed-yield", **kw), seed,
+            lambda env, obs: dict.fromkeys(env.agents, 1),
+        )  # fmt: skip
+        assert yes["t_emv"] == ref["t_emv"] and asked > 0
+        no, _ = _play(
+            make_env(action_mode="committed-yield", **kw), seed,
+            lambda env, obs: dict.fromkeys(env.agents, 0),
+        )  # fmt: skip
+        assert no["t_emv"] != ref["t_emv"]
+
+
+def test_a_committed_yield_is_held_and_nobody_else_is_asked(make_env):
+    env = make_env(action_mode="committed-yield", vehicles=12, cv_rate=1.0, n_agent_slots=12)
+    lay = env.layout
+    held_steps = 0
+    for seed in range(3):
+        obs, _ = env.reset(seed=seed)
+        while env.agents:
+            batch = np.stack([obs[a] for a in env.possible_agents])
+            asked = batch[:, lay.decision][:, 0] > 0.5
+            held = batch[:, lay.strategy][:, 0] > 0.5
+            assert not (asked & held).any()  # a held yield is not asked again
+            assert not (asked & (batch[:, 0] < 0.5)).any()  # inactive slots are never asked
+            held_steps += int(held.sum())
+            # yield when asked, "no" from everyone else: held yields must stay held
+            obs, *_ = env.step({a: int(asked[i]) for i, a in enumerate(env.possible_agents)})
+    assert held_steps > 0

@@ -96,8 +96,8 @@ def test_paper_draws_unchanged_by_driver_draws():
 
 # ------------------------------------------------------------------ action types
 def test_action_types_round_trip_through_their_spaces():
-    for name, kind in ACTION_TYPES.items():
-        assert action_mode_of_space(kind.space(2)) == name
+    for name, kind in ACTION_TYPES.items():  # committed-yield shares yield's Discrete(2)
+        assert action_mode_of_space(kind.space(2)) == ("yield" if kind.committed else name)
     assert action_type("lateral").space(2).shape == (3,)
     with pytest.raises(ValueError, match="action_mode"):
         action_type("teleport")

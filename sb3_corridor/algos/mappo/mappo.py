@@ -46,13 +46,12 @@ from stable_baselines3.common.policies import BasePolicy
 from stable_baselines3.common.utils import explained_variance
 
 from sb3_corridor.algos.buffers import GroupedRolloutBuffer
+from sb3_corridor.algos.updates import ActorCriticUpdates
 from sb3_corridor.envs.vec import slots_per_env
 from sb3_corridor.policies import POLICY_ALIASES, CorridorPolicy
 
-VALUE_LOSSES = ("huber", "mse")
 
-
-class MAPPO(PPO):
+class MAPPO(ActorCriticUpdates, PPO):
     """PPO + active masks, value normalisation, value clipping and a critic learning rate.
 
     :param critic_learning_rate: critic learning rate (its ratio to ``learning_rate`` is
@@ -110,14 +109,8 @@ class MAPPO(PPO):
         lr0 = learning_rate if isinstance(learning_rate, float) else learning_rate(1.0)
         policy_kwargs = dict(policy_kwargs or {})
         policy_kwargs.setdefault("critic_lr_scale", critic_learning_rate / lr0)
-        if value_loss not in VALUE_LOSSES:
-            raise ValueError(f"value_loss must be one of {VALUE_LOSSES}, got {value_loss!r}")
-        if not huber_delta > 0:
-            raise ValueError(f"huber_delta must be > 0, got {huber_delta!r}")
+        self._init_updates(separate_grad_clip, value_loss, huber_delta)
         self.critic_learning_rate = critic_learning_rate
-        self.separate_grad_clip = bool(separate_grad_clip)
-        self.value_loss = value_loss
-        self.huber_delta = float(huber_delta)
         self.active_index = active_index
         super().__init__(
             policy,
@@ -144,27 +137,6 @@ class MAPPO(PPO):
         for opt in optimizers if isinstance(optimizers, list) else [optimizers]:
             for group in opt.param_groups:
                 group["lr"] = lr * group.get("lr_scale", 1.0)
-
-    def _value_error(self, value: th.Tensor, target: th.Tensor) -> th.Tensor:
-        """Per-row value loss (Huber or squared error) in normalised units."""
-        if self.value_loss == "mse":
-            return (value - target).square()
-        return th.nn.functional.huber_loss(value, target, reduction="none", delta=self.huber_delta)
-
-    def _clip_gradients(self) -> dict[str, float]:
-        """Clip the actor's and the critic's gradients (each, or jointly); their norms.
-
-        The policy's optimizer holds two param groups, actor then critic
-        (``CorridorPolicy._make_optimizer``).
-        """
-        actor, critic = (g["params"] for g in self.policy.optimizer.param_groups)
-        if not self.separate_grad_clip:
-            total = th.nn.utils.clip_grad_norm_([*actor, *critic], self.max_grad_norm)
-            return {"actor": float(total), "critic": float(total)}
-        return {
-            "actor": float(th.nn.utils.clip_grad_norm_(actor, self.max_grad_norm)),
-            "critic": float(th.nn.utils.clip_grad_norm_(critic, self.max_grad_norm)),
-        }
 
     def train(self) -> None:
         """One PPO update on the rollout buffer, restricted to active agent slots."""
@@ -213,16 +185,9 @@ class MAPPO(PPO):
                 pg_losses.append(policy_loss.item())
                 clip_fractions.append(th.mean((th.abs(ratio - 1) > clip_range).float()).item())
 
-                v_n = norm.normalize(values)
-                ret_n = norm.normalize(data.returns[active])
-                if clip_vf is None:
-                    value_loss = self._value_error(v_n, ret_n).mean()
-                else:
-                    old_n = norm.normalize(data.old_values[active])
-                    v_clip = old_n + th.clamp(v_n - old_n, -clip_vf, clip_vf)
-                    value_loss = th.max(
-                        self._value_error(v_n, ret_n), self._value_error(v_clip, ret_n)
-                    ).mean()
+                value_loss = self._value_loss(
+                    values, data.returns[active], data.old_values[active], clip_vf
+                )
                 value_losses.append(value_loss.item())
                 entropy_loss = -th.mean(-log_prob) if entropy is None else -th.mean(entropy)
                 entropy_losses.append(entropy_loss.item())

@@ -1,0 +1,69 @@
+"""Pieces of an actor-critic update that MAPPO and MAAC share.
+
+Both policies keep two optimizer param groups, actor then critic (``lr_scale`` each), a
+``value_norm`` and critics that return 0 for inactive slots. This mixin holds the value
+loss (Huber or squared error, in normalised units, optionally clipped around the old
+value) and the gradient clipping (each group to ``max_grad_norm``, or one joint clip),
+as the MAPPO reference (marlbenchmark/on-policy ``r_mappo.py``) does them. SB3's PPO
+and sb3-contrib's RecurrentPPO do neither (one joint clip, raw-unit MSE), which is why
+their ``train`` is replaced rather than configured.
+"""
+
+from __future__ import annotations
+
+import torch as th
+
+VALUE_LOSSES = ("huber", "mse")
+
+
+class ActorCriticUpdates:
+    """Mixin for algorithms with ``policy.optimizer`` = [actor group, critic group].
+
+    Set by the algorithm's ``__init__`` through :meth:`_init_updates`.
+    """
+
+    max_grad_norm: float
+    policy: th.nn.Module
+
+    def _init_updates(self, separate_grad_clip: bool, value_loss: str, huber_delta: float) -> None:
+        if value_loss not in VALUE_LOSSES:
+            raise ValueError(f"value_loss must be one of {VALUE_LOSSES}, got {value_loss!r}")
+        if not huber_delta > 0:
+            raise ValueError(f"huber_delta must be > 0, got {huber_delta!r}")
+        self.separate_grad_clip = bool(separate_grad_clip)
+        self.value_loss = value_loss
+        self.huber_delta = float(huber_delta)
+
+    def _value_error(self, value: th.Tensor, target: th.Tensor) -> th.Tensor:
+        """Per-row value loss (Huber or squared error) in normalised units."""
+        if self.value_loss == "mse":
+            return (value - target).square()
+        return th.nn.functional.huber_loss(value, target, reduction="none", delta=self.huber_delta)
+
+    def _value_loss(
+        self,
+        values: th.Tensor,
+        returns: th.Tensor,
+        old_values: th.Tensor,
+        clip_vf: float | None,
+    ) -> th.Tensor:
+        """Mean value loss of active rows, normalised by ``policy.value_norm``; with
+        ``clip_vf`` the reference's ``max(loss(V), loss(V_old + clip(V - V_old)))``."""
+        norm = self.policy.value_norm
+        v_n, ret_n = norm.normalize(values), norm.normalize(returns)
+        if clip_vf is None:
+            return self._value_error(v_n, ret_n).mean()
+        old_n = norm.normalize(old_values)
+        v_clip = old_n + th.clamp(v_n - old_n, -clip_vf, clip_vf)
+        return th.max(self._value_error(v_n, ret_n), self._value_error(v_clip, ret_n)).mean()
+
+    def _clip_gradients(self) -> dict[str, float]:
+        """Clip the actor's and the critic's gradients (each, or jointly); their norms."""
+        actor, critic = (g["params"] for g in self.policy.optimizer.param_groups)
+        if not self.separate_grad_clip:
+            total = float(th.nn.utils.clip_grad_norm_([*actor, *critic], self.max_grad_norm))
+            return {"actor": total, "critic": total}
+        return {
+            "actor": float(th.nn.utils.clip_grad_norm_(actor, self.max_grad_norm)),
+            "critic": float(th.nn.utils.clip_grad_norm_(critic, self.max_grad_norm)),
+        }
