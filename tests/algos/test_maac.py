@@ -169,9 +169,8 @@ def test_legacy_maac_is_the_old_configuration_and_old_models_load(tmp_path):
         model.learn(8 * env.num_envs)
         model.save(tmp_path / "old.zip")
         # a model saved before the options: no value_norm in its weights, no new kwargs
-        import zipfile
-
         import io
+        import zipfile
 
         with zipfile.ZipFile(tmp_path / "old.zip") as z:
             files = {n: z.read(n) for n in z.namelist()}

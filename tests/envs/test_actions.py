@@ -25,7 +25,8 @@ def test_a_policy_names_the_mode_its_space_cannot_tell():
 
     space = make_action_space("committed-yield", lanes=2)
     bare = SimpleNamespace(action_space=space, policy=SimpleNamespace())
-    named = SimpleNamespace(action_space=space, policy=SimpleNamespace(action_mode="committed-yield"))
+    policy = SimpleNamespace(action_mode="committed-yield")
+    named = SimpleNamespace(action_space=space, policy=policy)
     assert (model_action_mode(bare), model_action_mode(named)) == ("yield", "committed-yield")
 
 
