@@ -6,11 +6,16 @@ signal? See :mod:`sb3_corridor.evaluation.yield_signal`.
 ``traffic``: the density, speed and flow each scenario produces on the segment
 (:mod:`sb3_corridor.evaluation.traffic_state`), i.e. its point on the fundamental diagram.
 
+``training RUN [RUN ...]``: the update statistics a run logged (explained variance of the
+critic, approx. KL, clip fraction, entropy, actor / critic gradient norms), mean over the
+last quarter of its updates (:func:`sb3_corridor.experiments.training_logs.update_statistics`).
+
 Examples::
 
     python -m sb3_corridor.diagnose yield-signal logs/compare/maac/quick_1/final_model.zip \\
         --rollouts 100 --vehicles 9-12 --cv-rate 0.67-1.0
     python -m sb3_corridor.diagnose traffic --episodes 50
+    python -m sb3_corridor.diagnose training logs/mappo/quick_1 logs/mappo/quick_2
 """
 
 from __future__ import annotations
@@ -32,8 +37,12 @@ def main(argv: list[str] | None = None) -> int:
         description=__doc__,
         formatter_class=argparse.RawDescriptionHelpFormatter,
     )
-    p.add_argument("target", choices=["yield-signal", "traffic"], help="what to diagnose")
-    p.add_argument("model", nargs="?", help="yield-signal: saved model .zip (MAAC)")
+    p.add_argument(
+        "target", choices=["yield-signal", "traffic", "training"], help="what to diagnose"
+    )
+    p.add_argument(
+        "model", nargs="*", help="yield-signal: saved model .zip (MAAC); training: run folders"
+    )
     p.add_argument(
         "--scenarios",
         nargs="+",
@@ -55,8 +64,11 @@ def main(argv: list[str] | None = None) -> int:
         p.error(f"--n-envs must be >= 1, got {args.n_envs}")
     if args.target == "traffic":
         return _traffic(p, args)
-    if args.model is None:
-        p.error("yield-signal: the model (.zip) is required")
+    if args.target == "training":
+        return _training(p, args)
+    if len(args.model) != 1:
+        p.error("yield-signal: one model (.zip) is required")
+    args.model = args.model[0]
     try:
         config = EnvConfig.from_kwargs(vehicles=args.vehicles, cv_rate=args.cv_rate)
         summary = yield_signal.measure(
@@ -82,6 +94,30 @@ def _traffic(p: argparse.ArgumentParser, args: argparse.Namespace) -> int:
         p.error(f"scenarios: unknown {unknown}; choose from {', '.join(SCENARIOS)}")
     rows = traffic_state.measure_scenarios(args.scenarios, args.episodes, args.seed)
     print(traffic_state.format_rows(rows))
+    if args.json:
+        with open(args.json, "w") as fh:
+            json.dump(rows, fh, indent=2)
+    return 0
+
+
+def _training(p: argparse.ArgumentParser, args: argparse.Namespace) -> int:
+    from pathlib import Path
+
+    from sb3_corridor.experiments.training_logs import UPDATE_KEYS, update_statistics
+
+    if not args.model:
+        p.error("training: give one or more run folders")
+    missing = [r for r in args.model if not list(Path(r).glob("tb/*/events.out.tfevents.*"))]
+    if missing:
+        p.error(f"training: no tensorboard logs (tb/) in {', '.join(missing)}")
+    rows = {run: update_statistics(run) for run in args.model}
+    names = [k.split("/", 1)[1] for k in UPDATE_KEYS]
+    print("| run | " + " | ".join(names) + " |")
+    print("|---" * (len(names) + 1) + "|")
+    for run, stats in rows.items():
+        cells = ["n/a" if stats[k] is None else f"{stats[k]:.4g}" for k in UPDATE_KEYS]
+        print(f"| {run} | " + " | ".join(cells) + " |")
+    print("\nmean over the last quarter of each run's updates (tensorboard logs)")
     if args.json:
         with open(args.json, "w") as fh:
             json.dump(rows, fh, indent=2)

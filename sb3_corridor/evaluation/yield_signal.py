@@ -37,10 +37,18 @@ from sb3_corridor.evaluation.runner import model_env_config
 GROUPS = ("relevant", "other")
 
 
-def rollout_signal(buffer, layout, scenario, rule: HeuristicPolicy) -> dict[str, Any]:
-    """Signal statistics of one filled ``RecurrentRolloutBuffer`` (before ``get``)."""
+def rollout_signal(
+    buffer, layout, scenario, rule: HeuristicPolicy, asked_only: bool = False
+) -> dict[str, Any]:
+    """Signal statistics of one filled ``RecurrentRolloutBuffer`` (before ``get``).
+
+    :param asked_only: only the rows asked for a decision (``committed-yield`` models:
+        the other rows' actions are ignored by the env)
+    """
     obs = buffer.observations.reshape(-1, buffer.observations.shape[-1])
     active = obs[:, layout.active][:, 0] > 0.5
+    if asked_only:
+        active &= obs[:, layout.decision][:, 0] > 0.5
     if active.sum() < 2:
         return {}
     view = LocalView.decode(obs[active], layout, scenario)
@@ -103,11 +111,14 @@ def measure(
         _, callback = model._setup_learn(rollouts * model.n_steps * env.num_envs, callback=None)
         callback.on_training_start(locals(), globals())
         rule = HeuristicPolicy()  # only its yield condition is used
+        asked_only = model.policy.action_mode == "committed-yield"
         layout = ObservationLayout(config.max_vehicles)
         per_rollout = []
         for _ in tqdm(range(rollouts), desc="rollouts", disable=not progress):
             model.collect_rollouts(env, callback, model.rollout_buffer, model.n_steps)
-            per_rollout.append(rollout_signal(model.rollout_buffer, layout, config.scenario, rule))
+            per_rollout.append(
+                rollout_signal(model.rollout_buffer, layout, config.scenario, rule, asked_only)
+            )
     finally:
         env.close()
     per_rollout = [r for r in per_rollout if r]

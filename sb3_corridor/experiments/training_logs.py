@@ -143,3 +143,35 @@ def run_facts(model_path: str | Path) -> dict[str, Any]:
         "train_episodes": len(rows) / slots_per_env(run_dir),
         "curve": curve,
     }
+
+
+UPDATE_KEYS = (
+    "train/explained_variance",
+    "train/approx_kl",
+    "train/clip_fraction",
+    "train/entropy_loss",
+    "train/actor_grad_norm",
+    "train/critic_grad_norm",
+)
+
+
+def update_statistics(
+    run_dir: str | Path, keys: tuple[str, ...] = UPDATE_KEYS, tail: float = 0.25
+) -> dict[str, float | None]:
+    """Mean of each logged update statistic over the last ``tail`` share of a run's
+    updates, read from its tensorboard event files (``tb/``); ``None`` where not logged."""
+    from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
+
+    series: dict[str, list[tuple[int, float]]] = {k: [] for k in keys}
+    for events in sorted(Path(run_dir).glob("tb/*/events.out.tfevents.*")):
+        acc = EventAccumulator(str(events), size_guidance={"scalars": 0})
+        acc.Reload()
+        for key in keys:
+            if key in acc.Tags().get("scalars", []):
+                series[key] += [(e.step, e.value) for e in acc.Scalars(key)]
+    out: dict[str, float | None] = {}
+    for key, points in series.items():
+        values = [v for _, v in sorted(points)]
+        n = max(1, round(len(values) * tail))
+        out[key] = float(np.mean(values[-n:])) if values else None
+    return out

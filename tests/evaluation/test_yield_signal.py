@@ -49,7 +49,10 @@ def test_cli_on_a_saved_maac_model(tmp_path):
     env = make_vec_env(vehicles=6, cv_rate=1.0, n_agent_slots=6, action_mode="yield")
     try:
         tb = str(tmp_path / "tb")  # the diagnostic must not log into the run folder
-        MAAC("maac", env, n_steps=8, seed=0, tensorboard_log=tb).save(tmp_path / "maac.zip")
+        # the yield mode asks every active row (committed-yield only a few)
+        MAAC("maac", env, n_steps=8, seed=0, tensorboard_log=tb, legacy=True).save(
+            tmp_path / "maac.zip"
+        )
     finally:
         env.close()
     out = tmp_path / "signal.json"

@@ -275,3 +275,22 @@ def test_experiments_point_a_congested_table_to_the_benchmark(capsys):
         main(["penetration", "--scenario", "congested"])
     assert exc.value.code == 2
     assert "experiments benchmark" in capsys.readouterr().err
+
+
+def test_update_statistics_read_the_last_quarter_of_a_runs_tensorboard_log(tmp_path):
+    from stable_baselines3.common.logger import configure
+
+    from sb3_corridor.diagnose import main as diagnose
+    from sb3_corridor.experiments.training_logs import update_statistics
+
+    logger = configure(str(tmp_path / "run" / "tb" / "mappo_1"), ["tensorboard"])
+    for step in range(8):
+        logger.record("train/approx_kl", float(step))
+        logger.dump(step)
+    logger.close()
+    stats = update_statistics(tmp_path / "run")
+    assert stats["train/approx_kl"] == pytest.approx(6.5)  # mean of the last 2 of 8
+    assert stats["train/explained_variance"] is None
+    assert diagnose(["training", str(tmp_path / "run")]) == 0
+    with pytest.raises(SystemExit):
+        diagnose(["training", str(tmp_path / "nothing")])
