@@ -1,7 +1,14 @@
-"""Shared fixtures: small, fast scenarios on real SUMO."""
+"""Shared fixtures: small, fast scenarios on real SUMO; the fast tier's guard.
+
+Tests that start SUMO, a subprocess or a worker process are marked ``slow``; the fast
+tier (``pytest -m "not slow"``) runs the rest. The autouse guard below keeps that
+honest: a test without the mark that starts any of them fails with a message saying so.
+"""
 
 from __future__ import annotations
 
+import multiprocessing
+import subprocess
 import warnings
 
 import numpy as np
@@ -9,6 +16,39 @@ import pytest
 
 from sb3_corridor.envs import CorridorParallelEnv, EnvConfig
 from sb3_corridor.sim.simulation import CollisionWarning, Snapshot
+
+_GUARD = {"allowed": True}
+
+
+def _guarded(original):
+    def call(*args, **kwargs):
+        command = args[1] if len(args) > 1 else kwargs.get("args")
+        harmless = isinstance(command, list | tuple) and command[:1] == ["uname"]
+        if not (_GUARD["allowed"] or harmless):  # platform.processor() (SB3's save) runs uname
+            raise RuntimeError(
+                "this test starts SUMO, a subprocess or a worker process: "
+                "mark it @pytest.mark.slow (the fast tier runs without them)"
+            )
+        return original(*args, **kwargs)
+
+    return call
+
+
+def pytest_configure(config):
+    """Install the guard: SUMO, subprocesses and worker processes need ``slow``."""
+    from sb3_corridor.sim import backend, simulation
+
+    for module in (backend, simulation):
+        module.start_sumo = _guarded(module.start_sumo)
+    subprocess.Popen.__init__ = _guarded(subprocess.Popen.__init__)
+    base = multiprocessing.process.BaseProcess
+    base.start = _guarded(base.start)
+
+
+@pytest.hookimpl(tryfirst=True)
+def pytest_runtest_setup(item):
+    # set before the item's fixtures (module-scoped ones included) are set up
+    _GUARD["allowed"] = item.get_closest_marker("slow") is not None
 
 
 @pytest.fixture

@@ -12,6 +12,8 @@ from sb3_corridor.algos import MAAC
 from sb3_corridor.algos.registry import load_model
 from sb3_corridor.envs.vec import make_vec_env
 
+pytestmark = pytest.mark.slow  # real SUMO / subprocesses (see tests/conftest.py)
+
 
 @pytest.fixture(scope="module")
 def vec():

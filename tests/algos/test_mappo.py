@@ -38,6 +38,7 @@ def _train_from(model, state, opt_state, buffer, seed=123):
     return {k: v.clone() for k, v in model.policy.state_dict().items()}
 
 
+@pytest.mark.slow
 def test_inactive_slots_never_enter_the_update(vec):
     model = _collected(vec)
     buf = model.rollout_buffer
@@ -58,6 +59,7 @@ def test_inactive_slots_never_enter_the_update(vec):
     assert any(not torch.equal(clean[k], state[k]) for k in state if "value_norm" not in k)
 
 
+@pytest.mark.slow
 def test_value_norm_critic_lr_and_ppo_load(vec, tmp_path):
     model = MAPPO(
         "hier-gat",

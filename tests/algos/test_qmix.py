@@ -33,6 +33,7 @@ def _buffer(vec, size=64):
     )
 
 
+@pytest.mark.slow
 def test_replay_stores_joint_transitions(vec):
     buf = _buffer(vec)
     obs = vec.reset()
@@ -54,6 +55,7 @@ def test_replay_stores_joint_transitions(vec):
     assert float(s.rewards[0]) == pytest.approx(float(team))
 
 
+@pytest.mark.slow
 def test_negative_team_reward_is_kept(vec):
     buf = _buffer(vec)
     obs = vec.reset()
@@ -65,6 +67,7 @@ def test_negative_team_reward_is_kept(vec):
     assert float(buf.sample(1).rewards[0]) == pytest.approx(-7.5)
 
 
+@pytest.mark.slow
 def test_inactive_agents_do_not_change_the_loss(vec):
     model = QMIX("qmix", vec, learning_starts=0, seed=0)
     assert model.policy.n_agents == 5
@@ -81,6 +84,7 @@ def test_inactive_agents_do_not_change_the_loss(vec):
     assert model._n_updates > 0
 
 
+@pytest.mark.slow
 def test_save_load_predict_and_exploration(vec, tmp_path):
     model = QMIX("qmix", vec, learning_starts=0, seed=0)
     model.learn(10 * vec.num_envs)

@@ -11,6 +11,8 @@ from stable_baselines3.common.distributions import kl_divergence
 from sb3_corridor.algos import TRPO
 from sb3_corridor.envs.vec import make_vec_env
 
+pytestmark = pytest.mark.slow  # real SUMO / subprocesses (see tests/conftest.py)
+
 
 @pytest.fixture(scope="module")
 def vec():

@@ -9,6 +9,7 @@ import pytest
 from sb3_corridor.benchmark.__main__ import main
 
 
+@pytest.mark.slow
 def test_env_benchmark_json(tmp_path):
     out = tmp_path / "bench.json"
     assert main(["env", "--min-steps", "60", "--json", str(out)]) == 0
@@ -20,6 +21,7 @@ def test_env_benchmark_json(tmp_path):
         assert r["ratio"] == pytest.approx(r["raw_steps_per_s"] / r["env_steps_per_s"], abs=0.02)
 
 
+@pytest.mark.slow
 def test_env_benchmark_on_the_congested_levels(tmp_path):
     out = tmp_path / "bench.json"
     assert main(["env", "--scenario", "congested", "--min-steps", "30", "--json", str(out)]) == 0
@@ -48,6 +50,7 @@ def test_layers_benchmark_json(tmp_path):
     assert "sparse_wins_from_nodes" in result
 
 
+@pytest.mark.slow
 def test_policy_benchmark_json(tmp_path):
     out = tmp_path / "policy.json"
     assert main(["policy", "--calls", "5", "--json", str(out)]) == 0
@@ -59,6 +62,7 @@ def test_policy_benchmark_json(tmp_path):
     assert all(r["ratio"] > 0 for r in result["dedup"])
 
 
+@pytest.mark.slow
 def test_train_benchmark_json(tmp_path):
     out = tmp_path / "train.json"
     assert main(["train", "--iterations", "1", "--json", str(out)]) == 0
@@ -90,6 +94,7 @@ def test_steady_rate_reads_the_second_half_of_sb3_s_time_reports():
         steady_rate(report(5000, 1))
 
 
+@pytest.mark.slow
 def test_threads_benchmark_json(tmp_path):
     out = tmp_path / "threads.json"
     args = ["threads", "--algos", "qmix", "--threads", "0", "1", "-n", "2000"]

@@ -31,6 +31,7 @@ def test_bad_stages_are_rejected():
         parse_stages([{"start": 1.5, "vehicles": "6-9", "cv_rate": 1.0}])
 
 
+@pytest.mark.slow
 def test_env_follows_the_schedule_file(tmp_path):
     path = str(tmp_path / "curriculum.json")
     env = CorridorParallelEnv(vehicles="3-12", cv_rate="0-1", n_agent_slots=12, schedule_file=path)
@@ -47,6 +48,7 @@ def test_env_follows_the_schedule_file(tmp_path):
         env.close()
 
 
+@pytest.mark.slow
 def test_schedule_reaches_envs_in_subprocesses(tmp_path):
     path = str(tmp_path / "curriculum.json")
     write_schedule(path, parse_stages([{"start": 0, "vehicles": 5, "cv_rate": 1.0}])[0])

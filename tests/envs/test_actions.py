@@ -45,6 +45,7 @@ def _speeds(env, seed, action):
     return np.array(speeds)
 
 
+@pytest.mark.slow
 def test_yield_slows_down_and_keep_going_cruises(make_env):
     env = make_env(vehicles=6, cv_rate=1.0, action_mode="yield")
     yielding = _speeds(env, 3, 1)
@@ -55,6 +56,7 @@ def test_yield_slows_down_and_keep_going_cruises(make_env):
     assert abs(cruising[-1].mean() - normal) < 1.0
 
 
+@pytest.mark.slow
 def test_yield_moves_cvs_out_of_the_emv_lane(make_env):
     env = make_env(vehicles=6, cv_rate=1.0, action_mode="yield")
     env.reset(seed=5)
@@ -80,6 +82,7 @@ def _play(env, seed, act):
     return env.last_episode_metrics, asked
 
 
+@pytest.mark.slow
 def test_committed_yield_always_yes_is_the_rule_heuristic(make_env):
     from sb3_corridor.baselines.heuristic import HeuristicPolicy
 
@@ -105,6 +108,7 @@ def test_committed_yield_always_yes_is_the_rule_heuristic(make_env):
         assert no["t_emv"] != ref["t_emv"]
 
 
+@pytest.mark.slow
 def test_a_committed_yield_is_held_and_nobody_else_is_asked(make_env):
     env = make_env(action_mode="committed-yield", vehicles=12, cv_rate=1.0, n_agent_slots=12)
     lay = env.layout

@@ -10,6 +10,8 @@ from sb3_corridor.envs import CorridorParallelEnv
 from sb3_corridor.sim.backend import BackendBusyError
 from tests.conftest import rollout
 
+pytestmark = pytest.mark.slow  # real SUMO / subprocesses (see tests/conftest.py)
+
 
 def test_parallel_api_test(make_env, small_config):
     parallel_api_test(make_env(small_config), num_cycles=300)

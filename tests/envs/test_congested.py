@@ -332,6 +332,7 @@ def test_congested_levels_lie_on_the_congested_branch():
         assert lo - 8 <= row["density"] <= hi + 2
 
 
+@pytest.mark.slow
 def test_diagnose_traffic_rejects_an_unknown_scenario():
     import subprocess
     import sys

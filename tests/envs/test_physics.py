@@ -15,6 +15,8 @@ from sb3_corridor.sim.backend import SumoError
 from sb3_corridor.sim.simulation import CollisionWarning
 from tests.conftest import rollout
 
+pytestmark = pytest.mark.slow  # real SUMO / subprocesses (see tests/conftest.py)
+
 
 def _full_throttle(env, obs):
     return {a: np.array([4.0, 1.0], np.float32) for a in env.agents}

@@ -11,6 +11,7 @@ from sb3_corridor.policies import LocalObservationExtractor
 from sb3_corridor.sim.config import ConfigError
 
 
+@pytest.mark.slow
 def test_ppo_learns_a_few_steps_with_an_mlp_on_the_local_observation(tmp_path):
     vec = make_vec_env(vehicles="6-9", cv_rate=1.0)
     try:
@@ -46,6 +47,7 @@ def test_ppo_learns_a_few_steps_with_an_mlp_on_the_local_observation(tmp_path):
         vec.close()
 
 
+@pytest.mark.slow
 def test_episode_end_resets_and_reports_metrics():
     vec = make_vec_env(vehicles=3, cv_rate=1.0, time_limit=5.0)
     try:
@@ -67,6 +69,7 @@ def test_several_libsumo_copies_in_one_process_are_refused_up_front():
         make_vec_env(n_envs=2, n_cpus=0)
 
 
+@pytest.mark.slow
 def test_seed_reaches_the_envs_and_time_limit_is_flagged():
     vec = make_vec_env(vehicles=4, cv_rate=1.0, time_limit=3.0)
     try:

@@ -20,6 +20,7 @@ def _run(*args: str) -> subprocess.CompletedProcess:
     )
 
 
+@pytest.mark.slow
 def test_baselines_table_and_json(tmp_path):
     out = tmp_path / "res.json"
     res = _run(
@@ -61,6 +62,7 @@ def test_baselines_table_and_json(tmp_path):
     assert data["heuristic"]["t_emv"]["mean"] < data["nocontrol"]["t_emv"]["mean"]
 
 
+@pytest.mark.slow
 def test_congested_on_three_lanes(tmp_path):
     out = tmp_path / "res.json"
     res = _run("--scenario", "congested", "--lanes", "3", "--policy", "empty", "nocontrol",
@@ -74,6 +76,7 @@ def test_congested_on_three_lanes(tmp_path):
     assert data["nocontrol"]["background_delay"]["mean"] > 0
 
 
+@pytest.mark.slow
 def test_results_do_not_depend_on_worker_count(tmp_path):
     a, b = tmp_path / "a.json", tmp_path / "b.json"
     for n_jobs, path in (("1", a), ("2", b)):
@@ -107,6 +110,7 @@ def test_results_do_not_depend_on_worker_count(tmp_path):
         (["--episodes", "0"], "--episodes must be"),
     ],
 )
+@pytest.mark.slow
 def test_bad_input_is_one_clear_error(args, needle):
     res = _run(*args)
     assert res.returncode == 2
@@ -127,6 +131,7 @@ def test_seed_list_is_prefix_stable_and_seed_dependent():
     assert not set(episode_seeds(0, 20)) & set(episode_seeds(1, 20))
 
 
+@pytest.mark.slow
 def test_a_recurrent_model_is_evaluated_with_its_state(tmp_path):
     """MAAC carries its LSTM state through an episode, as a manual rollout does."""
     import numpy as np

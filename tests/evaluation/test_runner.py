@@ -2,7 +2,11 @@
 
 from __future__ import annotations
 
+import pytest
+
 from sb3_corridor.evaluation.runner import WORKER_THREADS, worker_pool
+
+pytestmark = pytest.mark.slow  # real SUMO / subprocesses (see tests/conftest.py)
 
 
 def _torch_threads() -> int:

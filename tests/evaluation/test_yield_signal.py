@@ -42,6 +42,7 @@ def test_gap_has_the_sign_of_the_advantage_of_yielding(sign):
     assert out["p_yield_mean"] == pytest.approx(0.5) and out["p_yield_spread"] < 1e-6
 
 
+@pytest.mark.slow
 def test_cli_on_a_saved_maac_model(tmp_path):
     from sb3_corridor.algos import MAAC
     from sb3_corridor.envs.vec import make_vec_env

@@ -62,6 +62,7 @@ def test_delay_removed_and_pooling():
     assert out["collision_pct"] == pytest.approx(100 / 3) and out["run_means"] == [21.0, 30.0]
 
 
+@pytest.mark.slow
 def test_cells_are_cached_and_the_report_regenerates(tmp_path, capsys):
     from sb3_corridor.experiments.cli import run_table
 

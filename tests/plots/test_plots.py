@@ -18,6 +18,7 @@ def _plot(*args):
     )
 
 
+@pytest.mark.slow
 def test_episode_figures_from_a_baseline(tmp_path):
     res = _plot("episode", "--policy", "heuristic", "--vehicles", "6", "--cv-rate", "0.5",
                 "--out", str(tmp_path))  # fmt: skip
@@ -34,6 +35,7 @@ def test_episode_figures_from_a_baseline(tmp_path):
     assert float(traj["metric_t_emv"]) >= 200 / 12 - 1e-9
 
 
+@pytest.mark.slow
 def test_congested_episode_records_the_lateral_positions(tmp_path):
     res = _plot("episode", "--scenario", "congested", "--policy", "heuristic", "--cv-rate", "1",
                 "--out", str(tmp_path))  # fmt: skip
@@ -59,6 +61,7 @@ def test_congested_episode_records_the_lateral_positions(tmp_path):
         (["sweeps", "--reports", "/tmp"], "no penetration.json"),
     ],
 )
+@pytest.mark.slow
 def test_bad_arguments(args, needle, tmp_path):
     res = _plot(*args, "--out", str(tmp_path))
     assert res.returncode == 2 and needle in res.stderr and "Traceback" not in res.stderr

@@ -36,6 +36,7 @@ def _policy(space_obs, space_act, cls=HierGATPolicy, **kw):
 
 
 @pytest.mark.parametrize("name", list(POLICY_ALIASES))
+@pytest.mark.slow
 def test_every_variant_learns_saves_loads_and_predicts(name, tmp_path):
     vec = make_vec_env(vehicles="6-9", cv_rate=1.0, action_mode=action_mode_for(name))
     try:
@@ -65,6 +66,7 @@ def test_every_variant_learns_saves_loads_and_predicts(name, tmp_path):
     assert res.returncode == 0, res.stderr[-2000:]
 
 
+@pytest.mark.slow
 def test_predict_on_one_env_observation():
     env = CorridorParallelEnv(vehicles=6, action_mode="hierarchical")
     try:
@@ -80,6 +82,7 @@ def test_predict_on_one_env_observation():
 
 
 @pytest.mark.parametrize("seed", [0, 1, 4])
+@pytest.mark.slow
 def test_every_seed_starts_from_the_same_neutral_policy(hier_obs, seed):
     """A fresh policy's control mean is ~0 and its plan choice ~uniform, whatever the seed
     (PyTorch's default init gave seed-dependent biases of ~1 m/s^2 and a dominant strategy)."""
@@ -97,6 +100,7 @@ def test_every_seed_starts_from_the_same_neutral_policy(hier_obs, seed):
         assert (head.probs - uniform).abs().max() < 0.02
 
 
+@pytest.mark.slow
 def test_wrong_action_mode_is_a_clear_error(hier_obs):
     _, space_obs, _ = hier_obs
     from sb3_corridor.envs.actions import make_action_space
@@ -134,6 +138,7 @@ def test_hybrid_log_prob_and_entropy_match_brute_force():
         assert got_ent[i] == pytest.approx(float(ent), abs=1e-5)
 
 
+@pytest.mark.slow
 def test_sb3_clipping_cannot_corrupt_the_strategy(hier_obs):
     obs, space_obs, space_act = hier_obs
     policy = _policy(space_obs, space_act, log_std_init=2.0)  # wide noise: many clipped
@@ -147,6 +152,7 @@ def test_sb3_clipping_cannot_corrupt_the_strategy(hier_obs):
     assert ((acts[:, 0] >= 0) & (acts[:, 0] <= 3)).all()
 
 
+@pytest.mark.slow
 def test_log_prob_ignores_the_planner_off_decision_steps(hier_obs):
     obs, space_obs, space_act = hier_obs
     obs_t = torch.as_tensor(obs)
@@ -163,6 +169,7 @@ def test_log_prob_ignores_the_planner_off_decision_steps(hier_obs):
     assert not torch.allclose(lp1[on], lp2[on])
 
 
+@pytest.mark.slow
 def test_planner_and_critic_run_once_per_distinct_graph(hier_obs):
     obs, space_obs, space_act = hier_obs
     obs_t = torch.as_tensor(obs)
@@ -189,6 +196,7 @@ def test_planner_and_critic_run_once_per_distinct_graph(hier_obs):
     assert torch.allclose(lp1, lp2, atol=1e-4)
 
 
+@pytest.mark.slow
 def test_controller_sees_only_its_local_subgraph(hier_obs):
     obs, space_obs, space_act = hier_obs
     policy = _policy(space_obs, space_act)

@@ -42,12 +42,14 @@ def _train(*args, **kw):
         (["--scenario", "jammed"], "invalid choice"),
     ],
 )
+@pytest.mark.slow
 def test_bad_arguments(args, needle, tmp_path):
     res = _train(*args, "-f", str(tmp_path))
     assert res.returncode == 2, res.stderr[-500:]
     assert needle in res.stderr and "Traceback" not in res.stderr
 
 
+@pytest.mark.slow
 def test_kill_and_resume(tmp_path):
     args = [
         *TINY,
@@ -117,6 +119,7 @@ def test_kill_and_resume(tmp_path):
         ([], "has no checkpoint to resume from"),  # the config's settings, then no checkpoint
     ],
 )
+@pytest.mark.slow
 def test_resume_keeps_the_saved_settings(args, needle, tmp_path):
     run = tmp_path / "qmix" / "quick_1"
     run.mkdir(parents=True)
@@ -126,6 +129,7 @@ def test_resume_keeps_the_saved_settings(args, needle, tmp_path):
     assert needle in res.stderr and "Traceback" not in res.stderr
 
 
+@pytest.mark.slow
 def test_a_failed_resume_exits_and_leaves_no_simulation_behind(tmp_path):
     """The checkpoint is loaded after the simulation processes start: on failure they close."""
     run = tmp_path / "mappo" / "quick_1"

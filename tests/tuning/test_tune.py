@@ -36,6 +36,7 @@ def _check_study(study: optuna.Study, n: int) -> None:
     assert all("w_emv_progress" in t.params for t in trials)  # env kwargs are tuned too
 
 
+@pytest.mark.slow
 def test_two_workers_share_an_embedded_study_and_export(tmp_path):
     from optuna.storages.journal import JournalFileBackend
 
@@ -62,6 +63,7 @@ def test_two_workers_share_an_embedded_study_and_export(tmp_path):
     assert "default:" in yml.read_text() and "# MAPPO hyperparameters" in yml.read_text()
 
 
+@pytest.mark.slow
 def test_a_pruned_trial_stops_its_training(tmp_path):
     from sb3_corridor.tuning.objective import TuneSettings, objective
 
@@ -128,6 +130,7 @@ def postgres(tmp_path):
         shutil.rmtree(data, ignore_errors=True)
 
 
+@pytest.mark.slow
 def test_two_workers_share_a_postgresql_study(tmp_path, postgres):
     res = _tune("--n-trials", "2", "--n-jobs", "2", "-f", str(tmp_path), "--storage", postgres,
                 "--study-name", "pg_study", "--pruner", "none")  # fmt: skip
