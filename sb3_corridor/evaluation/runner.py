@@ -20,12 +20,12 @@ from concurrent.futures import ProcessPoolExecutor, as_completed
 from typing import Any
 
 import numpy as np
-from tqdm.auto import tqdm
 
 from sb3_corridor.baselines import BASELINES, get_baseline
 from sb3_corridor.envs.config import EnvConfig
 from sb3_corridor.envs.corridor_env import CorridorParallelEnv
 from sb3_corridor.evaluation.stats import summarize
+from sb3_corridor.progress import progress_bar
 
 METRIC_KEYS = (
     "t_emv",
@@ -191,7 +191,7 @@ def evaluate_policies(
     config_json = json.dumps(config.to_dict())
     tasks = [(p, s_i, s) for p in policies for s_i, s in enumerate(seeds)]
     episodes: dict[str, list[dict[str, Any] | None]] = {p: [None] * len(seeds) for p in policies}
-    bar = tqdm(total=len(tasks), desc="episodes", unit="ep", disable=not progress)
+    bar = progress_bar(total=len(tasks), desc="episodes", unit="ep", enabled=progress)
     try:
         if n_jobs <= 1 and not isolate:
             for p, i, s in tasks:

@@ -26,13 +26,13 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-from tqdm import tqdm
 
 from sb3_corridor.baselines.heuristic import HeuristicPolicy
 from sb3_corridor.envs.config import EnvConfig
 from sb3_corridor.envs.maneuvers import LocalView
 from sb3_corridor.envs.observation import ObservationLayout
 from sb3_corridor.evaluation.runner import model_env_config
+from sb3_corridor.progress import progress_bar
 
 GROUPS = ("relevant", "other")
 
@@ -114,7 +114,7 @@ def measure(
         asked_only = model.policy.action_mode == "committed-yield"
         layout = ObservationLayout(config.max_vehicles)
         per_rollout = []
-        for _ in tqdm(range(rollouts), desc="rollouts", disable=not progress):
+        for _ in progress_bar(range(rollouts), desc="rollouts", enabled=progress):
             model.collect_rollouts(env, callback, model.rollout_buffer, model.n_steps)
             per_rollout.append(
                 rollout_signal(model.rollout_buffer, layout, config.scenario, rule, asked_only)

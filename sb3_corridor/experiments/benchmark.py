@@ -17,13 +17,12 @@ import sys
 from pathlib import Path
 from typing import Any
 
-from tqdm.auto import tqdm
-
 from sb3_corridor.envs.config import EnvConfig
 from sb3_corridor.evaluation.runner import evaluate_policies
 from sb3_corridor.evaluation.stats import episode_seeds
 from sb3_corridor.experiments.grid import CellCache, cell_key
 from sb3_corridor.experiments.report import provenance, write_index
+from sb3_corridor.progress import progress_bar
 
 BENCHMARK_COMMAND = "python -m sb3_corridor.experiments benchmark"
 POLICIES = ("empty", "nocontrol", "siren", "bluelight", "throttle", "heuristic")
@@ -163,7 +162,7 @@ def main(argv: list[str] | None = None) -> int:
     seeds = episode_seeds(args.seed, args.episodes)
     grid = _grid()
     results = []
-    bar = tqdm(total=sum(len(c[3]) for c in grid), desc="cells", unit="cell", mininterval=5)
+    bar = progress_bar(total=sum(len(c[3]) for c in grid), desc="cells", unit="cell", mininterval=5)
     for section, label, env, policies in grid:
         config = EnvConfig.from_kwargs(**env)
         keys = {pol: cell_key(pol, config, seeds) for pol in policies}

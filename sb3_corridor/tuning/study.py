@@ -22,8 +22,8 @@ from typing import Any
 
 import optuna
 from optuna.trial import TrialState
-from tqdm.auto import tqdm
 
+from sb3_corridor.progress import progress_bar
 from sb3_corridor.tuning.objective import TuneSettings, objective
 
 FINISHED = (TrialState.COMPLETE, TrialState.PRUNED)
@@ -108,7 +108,7 @@ def run_workers(
     ]
     for p in procs:
         p.start()
-    bar = tqdm(total=n_trials, initial=n_trials - todo, desc="trials", disable=not progress)
+    bar = progress_bar(total=n_trials, initial=n_trials - todo, desc="trials", enabled=progress)
     try:
         while any(p.is_alive() for p in procs):
             time.sleep(2.0)
