@@ -76,6 +76,7 @@ def render(results: list[dict[str, Any]], args: argparse.Namespace, prov: dict[s
         ),
         "",
     ]
+    lines += [*summary(results), ""]
     section = None
     for col in results:
         if col["section"] != section:
@@ -100,6 +101,46 @@ def render(results: list[dict[str, Any]], args: argparse.Namespace, prov: dict[s
             )
         lines += [*_learned_paper_rows(col, args, t_nc, t_fl), ""]
     return "\n".join(lines)
+
+
+SUMMARY_SECTIONS = ("congested", "paper (9-12 vehicles)")
+SUMMARY_LABELS = ("33% CV", "67% CV", "100% CV")
+
+
+def _removed(col: dict[str, Any]) -> dict[str, float]:
+    """Share of the avoidable delay (%) each policy of a column removed."""
+    by = {r["policy"]: r["t_emv"]["mean"] for r in col["rows"]}
+    t_nc, t_fl = by["nocontrol"], by["empty"]
+    if t_nc - t_fl < 1e-9:
+        return {}
+    return {p: 100 * (t_nc - t) / (t_nc - t_fl) for p, t in by.items()}
+
+
+def summary(results: list[dict[str, Any]]) -> list[str]:
+    """The headline table: delay removed per policy on ``congested`` and on ``paper`` at
+    33 / 67 / 100 % CV (the detailed columns follow it in the report)."""
+    cols = [
+        (sec, lab, _removed(c))
+        for sec in SUMMARY_SECTIONS
+        for lab in SUMMARY_LABELS
+        for c in results
+        if c["section"] == sec and c["label"] == lab
+    ]
+    if not cols:
+        return []
+    head = " | ".join(f"{sec.split(' ')[0]} {lab.split('%')[0]} %" for sec, lab, _ in cols)
+    lines = [
+        "## Summary: share of the avoidable delay removed",
+        "",
+        f"| policy | {head} |",
+        "|---" * (len(cols) + 1) + "|",
+    ]
+    for policy in POLICIES:
+        if policy in ("empty", "nocontrol"):
+            continue
+        cells = [f"{r[policy]:.0f} %" if policy in r else "n/a" for _, _, r in cols]
+        lines.append(f"| {policy} | " + " | ".join(cells) + " |")
+    return lines
 
 
 def _learned_paper_rows(

@@ -295,3 +295,24 @@ def test_update_statistics_read_the_last_quarter_of_a_runs_tensorboard_log(tmp_p
     assert diagnose(["training", str(tmp_path / "run")]) == 0
     with pytest.raises(SystemExit):
         diagnose(["training", str(tmp_path / "nothing")])
+
+
+def test_the_benchmark_summary_gives_each_policys_share_per_column():
+    from sb3_corridor.experiments.benchmark import summary
+
+    def col(section, label, times):
+        rows = [{"policy": p, "t_emv": {"mean": t}} for p, t in times.items()]
+        return {"section": section, "label": label, "rows": rows}
+
+    base = {"empty": 16.0, "nocontrol": 26.0}
+    results = [
+        col("congested", "33% CV", {**base, "throttle": 25.0, "heuristic": 21.0}),
+        col("congested", "67% CV", {**base, "throttle": 24.0, "heuristic": 18.0}),
+        col("paper (9-12 vehicles)", "33% CV", {**base, "throttle": 16.0}),
+    ]
+    lines = summary(results)
+    assert lines[2] == "| policy | congested 33 % | congested 67 % | paper 33 % |"
+    rows = {line.split(" | ")[0][2:]: line for line in lines[4:]}
+    assert rows["throttle"] == "| throttle | 10 % | 20 % | 100 % |"
+    assert rows["heuristic"] == "| heuristic | 50 % | 80 % | n/a |"
+    assert summary([]) == []
