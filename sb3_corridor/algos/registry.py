@@ -9,16 +9,14 @@ from typing import Any
 
 from stable_baselines3.common.base_class import BaseAlgorithm
 
+from sb3_corridor import algos
+from sb3_corridor.algos import ALGORITHM_CLASSES
 from sb3_corridor.algos.maac import MAAC
 from sb3_corridor.algos.mappo import MAPPO
 from sb3_corridor.algos.qmix import QMIX
-from sb3_corridor.algos.trpo import TRPO
 
 ALGORITHMS: dict[str, type[BaseAlgorithm]] = {
-    "mappo": MAPPO,
-    "maac": MAAC,
-    "qmix": QMIX,
-    "trpo": TRPO,
+    name: getattr(algos, cls) for name, (_, cls) in ALGORITHM_CLASSES.items()
 }
 # policy modules whose models need their own algorithm class to load and predict;
 # CorridorPolicy models (MAPPO, TRPO) are PPO models for loading purposes

@@ -6,7 +6,7 @@ import argparse
 import json
 import sys
 
-from sb3_corridor.training.cli import ALGOS
+from sb3_corridor.algos import ALGORITHM_NAMES
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -40,7 +40,7 @@ def main(argv: list[str] | None = None) -> int:
         help="train: MAPPO rollout + update iterations measured (default 3)",
     )  # fmt: skip
     parser.add_argument(
-        "--algos", nargs="+", default=["mappo", "qmix"], choices=ALGOS,
+        "--algos", nargs="+", default=["mappo", "qmix"], choices=ALGORITHM_NAMES,
         help="threads: algorithms measured (default mappo qmix)",
     )  # fmt: skip
     parser.add_argument(

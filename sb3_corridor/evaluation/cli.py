@@ -21,6 +21,7 @@ from sb3_corridor.baselines import BASELINES
 from sb3_corridor.envs.config import EnvConfig
 from sb3_corridor.envs.options import load_preset, parse_env_kwargs
 from sb3_corridor.envs.scenarios import SCENARIOS
+from sb3_corridor.evaluation.stats import delay_removed
 from sb3_corridor.sim.config import ConfigError
 
 DEFAULT_POLICIES = ("nocontrol", "siren", "bluelight", "throttle", "heuristic", "empty")
@@ -120,13 +121,8 @@ def removed_delay_share(results: list[dict[str, Any]]) -> dict[str, float]:
     if "nocontrol" not in by or "empty" not in by:
         return {}
     t_nc, t_floor = by["nocontrol"]["t_emv"]["mean"], by["empty"]["t_emv"]["mean"]
-    if t_nc is None or t_floor is None or t_nc - t_floor <= 1e-9:
-        return {}
-    return {
-        p: (t_nc - r["t_emv"]["mean"]) / (t_nc - t_floor)
-        for p, r in by.items()
-        if r["t_emv"]["mean"] is not None
-    }
+    shares = {p: delay_removed(r["t_emv"]["mean"], t_nc, t_floor) for p, r in by.items()}
+    return {p: v for p, v in shares.items() if v is not None}
 
 
 def format_table(results: list[dict[str, Any]]) -> str:

@@ -35,3 +35,14 @@ def episode_seeds(seed: int, episodes: int) -> list[int]:
     different ``seed`` values give independent lists.
     """
     return [int(np.random.SeedSequence([seed, i]).generate_state(1)[0]) for i in range(episodes)]
+
+
+def delay_removed(
+    t: float | None, t_nocontrol: float | None, t_floor: float | None
+) -> float | None:
+    """Share of the avoidable delay removed, (T_nocontrol - T) / (T_nocontrol - T_floor),
+    on the same episodes; ``None`` when undefined (a missing time, or no avoidable delay).
+    The one definition every table and report uses."""
+    if None in (t, t_nocontrol, t_floor) or t_nocontrol - t_floor <= 1e-9:
+        return None
+    return (t_nocontrol - t) / (t_nocontrol - t_floor)

@@ -19,7 +19,7 @@ from typing import Any
 
 from sb3_corridor.envs.config import EnvConfig
 from sb3_corridor.evaluation.runner import evaluate_policies
-from sb3_corridor.evaluation.stats import episode_seeds
+from sb3_corridor.evaluation.stats import delay_removed, episode_seeds
 from sb3_corridor.experiments.grid import CellCache, cell_key
 from sb3_corridor.experiments.report import provenance, write_index
 from sb3_corridor.progress import progress_bar
@@ -90,8 +90,8 @@ def render(results: list[dict[str, Any]], args: argparse.Namespace, prov: dict[s
         by = {r["policy"]: r for r in col["rows"]}
         t_nc, t_fl = by["nocontrol"]["t_emv"]["mean"], by["empty"]["t_emv"]["mean"]
         for r in col["rows"]:
-            t = r["t_emv"]["mean"]
-            rem = f"{100 * (t_nc - t) / (t_nc - t_fl):.0f} %" if t_nc - t_fl > 1e-9 else "n/a"
+            share = delay_removed(r["t_emv"]["mean"], t_nc, t_fl)
+            rem = "n/a" if share is None else f"{100 * share:.0f} %"
             eps = r["per_episode"]
             rate = sum(e["background_delay"] / max(e["episode_time"], 1e-9) for e in eps)
             rate /= len(eps)
@@ -110,10 +110,8 @@ SUMMARY_LABELS = ("33% CV", "67% CV", "100% CV")
 def _removed(col: dict[str, Any]) -> dict[str, float]:
     """Share of the avoidable delay (%) each policy of a column removed."""
     by = {r["policy"]: r["t_emv"]["mean"] for r in col["rows"]}
-    t_nc, t_fl = by["nocontrol"], by["empty"]
-    if t_nc - t_fl < 1e-9:
-        return {}
-    return {p: 100 * (t_nc - t) / (t_nc - t_fl) for p, t in by.items()}
+    shares = {p: delay_removed(t, by["nocontrol"], by["empty"]) for p, t in by.items()}
+    return {p: 100 * v for p, v in shares.items() if v is not None}
 
 
 def summary(results: list[dict[str, Any]]) -> list[str]:
@@ -165,12 +163,12 @@ def _learned_paper_rows(
     for name, row in report["rows"].items():
         if name in POLICIES or key not in row:
             continue
-        t = row[key]["t_emv"]["mean"]
+        share = delay_removed(row[key]["t_emv"]["mean"], t_nc, t_fl)
         runs = f"{row[key].get('runs', 1)} x {report.get('budgets', {}).get(name, 0):.2g}"
         out.append(
             f"| {row_label(name)} ({runs} agent-steps; `reports/penetration.md`) | "
-            f"{_fmt(row[key]['t_emv'])} | {100 * (t_nc - t) / (t_nc - t_fl):.0f} % | "
-            f"{row[key]['t_corridor']['mean']:.2f} | {row[key]['collision_pct']:.0f} % | "
+            f"{_fmt(row[key]['t_emv'])} | {'n/a' if share is None else f'{100 * share:.0f} %'} | "
+            f"{row[key]['t_corridor']['mean']:.2f} | {100 * row[key]['collision_rate']:.0f} % | "
             f"n/a | {row[key]['unfinished']} |"
         )
     if out and ours is not None and abs(ours - t_nc) > 1e-6:

@@ -24,8 +24,8 @@ from typing import Any
 import numpy as np
 
 from sb3_corridor.envs.config import EnvConfig
-from sb3_corridor.evaluation.stats import episode_seeds
-from sb3_corridor.experiments.grid import CellCache, delay_removed, evaluate_cell, pooled
+from sb3_corridor.evaluation.stats import delay_removed, episode_seeds
+from sb3_corridor.experiments.grid import CellCache, evaluate_cell, pooled
 from sb3_corridor.experiments.methods import METHODS, base_key, discover, rows_of, run_budget
 from sb3_corridor.experiments.report import provenance, write
 from sb3_corridor.experiments.tables import BASELINE_ROWS, COMPUTE, EXPERIMENTS, TABLES, TableSpec

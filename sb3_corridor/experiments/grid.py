@@ -17,11 +17,8 @@ from pathlib import Path
 from typing import Any
 
 from sb3_corridor.envs.config import EnvConfig
-from sb3_corridor.evaluation.runner import evaluate_policies
+from sb3_corridor.evaluation.runner import METRIC_KEYS, evaluate_policies
 from sb3_corridor.evaluation.stats import summarize
-
-METRICS = ("t_emv", "t_corridor", "emv_blocked_time", "traffic_efficiency")
-
 
 # the code a cell's result depends on: the simulation and env for every cell, plus the
 # networks and algorithms for trained models
@@ -88,9 +85,9 @@ def evaluate_cell(
 def pooled(results: list[dict[str, Any]]) -> dict[str, Any]:
     """Summary of several runs of one method (seeds) on the same episodes, pooled."""
     episodes = [ep for r in results for ep in r["per_episode"]]
-    out: dict[str, Any] = {key: summarize(ep[key] for ep in episodes) for key in METRICS}
+    out: dict[str, Any] = {key: summarize(ep[key] for ep in episodes) for key in METRIC_KEYS}
     out["traffic_efficiency"] = out["traffic_efficiency"]["mean"]
-    out["collision_pct"] = 100.0 * sum(bool(ep["collided"]) for ep in episodes) / len(episodes)
+    out["collision_rate"] = sum(bool(ep["collided"]) for ep in episodes) / len(episodes)
     out["unfinished"] = sum(not ep["emv_finished"] for ep in episodes)
     out["episodes"] = len(episodes)
     out["runs"] = len(results)
@@ -105,10 +102,3 @@ def pooled(results: list[dict[str, Any]]) -> dict[str, Any]:
         for r in results
     ]
     return out
-
-
-def delay_removed(t: float | None, t_nocontrol: float | None, t_floor: float | None):
-    """(T_nocontrol - T) / (T_nocontrol - T_floor), or ``None`` when undefined."""
-    if None in (t, t_nocontrol, t_floor) or t_nocontrol - t_floor <= 1e-9:
-        return None
-    return (t_nocontrol - t) / (t_nocontrol - t_floor)

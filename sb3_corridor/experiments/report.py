@@ -22,7 +22,7 @@ from sb3_corridor.experiments.methods import METHODS, format_budget, row_label
 METRIC_LABELS = {
     "t_emv": "T_EMV [s]",
     "t_corridor": "T_corridor [s]",
-    "collision_pct": "collisions [%]",
+    "collision_rate": "collisions [%]",
     "traffic_efficiency": "traffic eff.",
     "delay_removed": "delay removed [%]",
     "sample_episodes": "episodes to 90 %",
@@ -82,7 +82,7 @@ def fmt(value: Any, metric: str) -> str:
         if value.get("ci95"):
             out += f" [{value['ci95'][0]:.2f}, {value['ci95'][1]:.2f}]"
         return out
-    if metric == "delay_removed":
+    if metric in ("delay_removed", "collision_rate"):  # shares, shown in %
         return f"{100 * value:.0f}"
     if metric == "params":
         return f"{int(value):,}"

@@ -79,7 +79,7 @@ TABLES: dict[str, TableSpec] = {
             metrics=(
                 "t_emv",
                 "t_corridor",
-                "collision_pct",
+                "collision_rate",
                 "traffic_efficiency",
                 "delay_removed",
                 "sample_episodes",
@@ -112,7 +112,7 @@ TABLES: dict[str, TableSpec] = {
             "Table IV",
             (Column("medium", "9-12 vehicles, 33-67 % CV", {**MEDIUM, "cv_rate": "0.33-0.67"}),),
             ABLATION_ROWS,
-            metrics=("t_emv", "t_corridor", "collision_pct", "delay_removed"),
+            metrics=("t_emv", "t_corridor", "collision_rate", "delay_removed"),
         ),
         TableSpec(
             "generalization",

@@ -21,16 +21,15 @@ and tensorboard logs (``tb/``).
 from __future__ import annotations
 
 import argparse
-import os
 import sys
 from pathlib import Path
 from typing import Any
 
 import yaml
 
+from sb3_corridor.algos import ALGORITHM_NAMES
 from sb3_corridor.sim.config import ConfigError
 
-ALGOS = ("mappo", "maac", "qmix", "trpo")
 # policies each algorithm can train (CorridorPolicy short names, or its own network)
 ALGO_POLICIES = {"mappo": None, "trpo": None, "maac": ("maac",), "qmix": ("qmix",)}
 
@@ -45,7 +44,7 @@ def build_parser() -> argparse.ArgumentParser:
         description=__doc__,
         formatter_class=argparse.RawDescriptionHelpFormatter,
     )
-    p.add_argument("--algo", help=f"algorithm: {', '.join(ALGOS)} (default mappo)")
+    p.add_argument("--algo", help=f"algorithm: {', '.join(ALGORITHM_NAMES)} (default mappo)")
     p.add_argument(
         "--policy",
         choices=[*POLICY_ALIASES, "maac", "qmix"],
@@ -214,8 +213,8 @@ def main(argv: list[str] | None = None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
     explicit_algo, args.algo = args.algo, args.algo or "mappo"
-    if args.algo not in ALGOS:
-        parser.error(f"algo: unknown {args.algo!r}; choose from {', '.join(ALGOS)}")
+    if args.algo not in ALGORITHM_NAMES:
+        parser.error(f"algo: unknown {args.algo!r}; choose from {', '.join(ALGORITHM_NAMES)}")
     for name in ("n_timesteps", "n_envs", "eval_freq", "eval_episodes", "save_freq", "num_threads"):
         _positive(parser, name.replace("_", "-"), getattr(args, name))
     try:
@@ -251,12 +250,6 @@ def main(argv: list[str] | None = None) -> int:
         f"{where} --cv-rate 0.67"
     )
     return 0
-
-
-def save_config(run_dir: Path, data: dict[str, Any]) -> None:
-    """Write ``config.yml`` (what the run was started with)."""
-    os.makedirs(run_dir, exist_ok=True)
-    (run_dir / "config.yml").write_text(yaml.safe_dump(data, sort_keys=False))
 
 
 if __name__ == "__main__":

@@ -2,10 +2,12 @@
 
 from __future__ import annotations
 
+import os
 from pathlib import Path
 from typing import Any
 
 import torch as th
+import yaml
 from stable_baselines3.common.utils import set_random_seed
 from stable_baselines3.common.vec_env import VecMonitor
 
@@ -40,6 +42,12 @@ def own_action_mode(algo: str, policy: str, algo_kwargs: dict[str, Any]) -> str:
             return "yield"
         return (algo_kwargs.get("policy_kwargs") or {}).get("action_mode", OWN_ACTION_MODE[algo])
     return OWN_ACTION_MODE[algo]
+
+
+def save_config(run_dir: Path, data: dict[str, Any]) -> None:
+    """Write ``config.yml`` (what the run was started with)."""
+    os.makedirs(run_dir, exist_ok=True)
+    (run_dir / "config.yml").write_text(yaml.safe_dump(data, sort_keys=False))
 
 
 def resolve_curriculum(spec: Any, scenario: ScenarioConfig | None = None) -> tuple:
@@ -164,8 +172,6 @@ class TrainingRun:
 
         :param on_evaluation: ``PeriodicEvaluation``'s ``on_result`` (``False`` stops)
         """
-        from sb3_corridor.training.cli import save_config
-
         self.run_dir.mkdir(parents=True, exist_ok=True)
         if self.state is None:
             save_config(

@@ -23,9 +23,9 @@ import argparse
 import sys
 from pathlib import Path
 
+from sb3_corridor.algos import ALGORITHM_NAMES
 from sb3_corridor.envs.scenarios import SCENARIOS
 from sb3_corridor.sim.config import ConfigError
-from sb3_corridor.training.cli import ALGOS
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -34,7 +34,7 @@ def build_parser() -> argparse.ArgumentParser:
         description=__doc__,
         formatter_class=argparse.RawDescriptionHelpFormatter,
     )
-    p.add_argument("--algo", default="mappo", choices=ALGOS)
+    p.add_argument("--algo", default="mappo", choices=ALGORITHM_NAMES)
     p.add_argument("--preset", help="hyperparameter block the trials start from")
     p.add_argument(
         "-conf", "--conf-file", help="hyperparameter YAML (default hyperparams/<algo>.yml)"

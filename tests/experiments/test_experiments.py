@@ -7,7 +7,8 @@ import json
 
 import pytest
 
-from sb3_corridor.experiments.grid import delay_removed, pooled
+from sb3_corridor.evaluation.stats import delay_removed
+from sb3_corridor.experiments.grid import pooled
 from sb3_corridor.experiments.methods import discover, method_of
 from sb3_corridor.experiments.report import render, write
 from sb3_corridor.experiments.tables import Column, TableSpec
@@ -54,12 +55,12 @@ def test_delay_removed_and_pooling():
     assert delay_removed(20.0, 30.0, 16.0) == pytest.approx(10 / 14)
     assert delay_removed(20.0, 16.0, 16.0) is None
     ep = {"t_emv": 20.0, "t_corridor": 1.0, "emv_blocked_time": 0.0, "traffic_efficiency": 1.0,
-          "collided": False, "emv_finished": True}  # fmt: skip
+          "background_delay": 0.0, "collided": False, "emv_finished": True}  # fmt: skip
     a = {"per_episode": [ep, {**ep, "t_emv": 22.0, "collided": True}], "t_emv": {"mean": 21.0}}
     b = {"per_episode": [{**ep, "t_emv": 30.0}], "t_emv": {"mean": 30.0}}
     out = pooled([a, b])
     assert out["t_emv"]["mean"] == pytest.approx(24.0) and out["episodes"] == 3
-    assert out["collision_pct"] == pytest.approx(100 / 3) and out["run_means"] == [21.0, 30.0]
+    assert out["collision_rate"] == pytest.approx(1 / 3) and out["run_means"] == [21.0, 30.0]
 
 
 @pytest.mark.slow
@@ -155,7 +156,7 @@ def test_runs_of_different_budgets_are_separate_rows(tmp_path):
     assert row_label("gnn-mappo") == "GNN-MAPPO (ours)"
 
     ep = {"t_emv": 20.0, "t_corridor": 1.0, "emv_blocked_time": 0.0, "traffic_efficiency": 1.0,
-          "collided": False, "emv_finished": True}  # fmt: skip
+          "background_delay": 0.0, "collided": False, "emv_finished": True}  # fmt: skip
     cell = {**pooled([{"per_episode": [ep], "t_emv": {"mean": 20.0}}]), "delay_removed": 0.5}
     table = {
         "name": "scalability", "title": "t", "paper": "Table III", "episodes": 1, "seed": 1,
@@ -210,7 +211,7 @@ def test_a_paper_column_only_next_to_metrics_the_paper_gives():
 
 def test_the_report_lists_unfinished_episodes():
     ep = {"t_emv": 20.0, "t_corridor": 1.0, "emv_blocked_time": 0.0, "traffic_efficiency": 1.0,
-          "collided": False, "emv_finished": True}  # fmt: skip
+          "background_delay": 0.0, "collided": False, "emv_finished": True}  # fmt: skip
     late = {**ep, "t_emv": 103.0, "emv_finished": False}
     done = {**pooled([{"per_episode": [ep, ep], "t_emv": {"mean": 20.0}}]), "delay_removed": 0.5}
     cut = {**pooled([{"per_episode": [ep, late], "t_emv": {"mean": 61.5}}]), "delay_removed": 0.0}
@@ -237,7 +238,7 @@ def test_benchmark_puts_the_learned_paper_rows_beside_throttle(tmp_path):
     from sb3_corridor.experiments.benchmark import _learned_paper_rows
 
     stat = {"mean": 20.0, "std": 1.0, "ci95": [19.0, 21.0], "n": 100}
-    cell = {"t_emv": stat, "t_corridor": {"mean": 3.0}, "collision_pct": 0.0, "unfinished": 0,
+    cell = {"t_emv": stat, "t_corridor": {"mean": 3.0}, "collision_rate": 0.0, "unfinished": 0,
             "runs": 3}  # fmt: skip
     nocontrol = {**cell, "t_emv": {**stat, "mean": 30.0}}
     report = {
