@@ -181,26 +181,20 @@ def settings_from_args(
 ) -> tuple[dict[str, Any], dict[str, Any]]:
     """(run settings, algorithm kwargs) of a new run: yml preset, then the flags."""
     from sb3_corridor.envs.options import parse_env_kwargs
-    from sb3_corridor.training.hyperparams import load_hyperparams, split_params
+    from sb3_corridor.training.hyperparams import run_settings
 
-    scenario = args.scenario or "paper"
-    params = load_hyperparams(args.algo, args.preset, args.conf_file, scenario)
-    run, algo_kwargs = split_params(params)
-    run["scenario"] = scenario
-    for key, value in parse_env_kwargs(args.hyperparams, "hyperparams").items():
-        if key in run:
-            parser.error(f"hyperparams: {key!r} is a run setting; use its own flag")
-        algo_kwargs[key] = value
-    for key in ("policy", "n_timesteps", "n_envs", "save_freq", "num_threads"):
-        if getattr(args, key) is not None:
-            run[key] = getattr(args, key)
-    run.setdefault("eval", {})
-    if args.eval_freq is not None:
-        run["eval"]["freq"] = args.eval_freq
-    if args.eval_episodes is not None:
-        run["eval"]["episodes"] = args.eval_episodes
+    keys = ("policy", "n_timesteps", "n_envs", "save_freq", "num_threads")
+    run, algo_kwargs = run_settings(
+        args.algo,
+        args.preset,
+        args.conf_file,
+        args.scenario or "paper",
+        algo_overrides=parse_env_kwargs(args.hyperparams, "hyperparams"),
+        run_overrides={key: getattr(args, key) for key in keys},
+        eval_overrides={"freq": args.eval_freq, "episodes": args.eval_episodes},
+        env_kwargs=parse_env_kwargs(args.env_kwargs),
+    )
     check_policy(parser, args.algo, run["policy"])
-    run["env_kwargs"] = {**run.get("env_kwargs", {}), **parse_env_kwargs(args.env_kwargs)}
     if args.no_curriculum:
         run["curriculum"] = {"uniform": run.get("curriculum", "paper")}
     return run, algo_kwargs

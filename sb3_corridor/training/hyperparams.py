@@ -109,3 +109,36 @@ def split_params(params: dict[str, Any]) -> tuple[dict[str, Any], dict[str, Any]
     run = {k: v for k, v in params.items() if k in RUN_KEYS}
     algo = {k: v for k, v in params.items() if k not in RUN_KEYS}
     return run, algo
+
+
+def run_settings(
+    algo: str,
+    preset: str | None,
+    conf_file: str | None,
+    scenario: str,
+    algo_overrides: dict[str, Any] | None = None,
+    run_overrides: dict[str, Any] | None = None,
+    eval_overrides: dict[str, Any] | None = None,
+    env_kwargs: dict[str, Any] | None = None,
+) -> tuple[dict[str, Any], dict[str, Any]]:
+    """(run settings, algorithm kwargs) of a new run: the yml blocks of ``preset`` and
+    ``scenario``, then the overrides (``None`` values are ignored). The one place presets
+    are merged with what a user (``train``) or a sampler (``tune``) asks for.
+
+    :param algo_overrides: algorithm keyword arguments (``-params``, sampled values); a
+        run setting among them is a ``ConfigError``
+    :param run_overrides: run settings (``n_timesteps``, ``n_envs``, ``policy``, ...)
+    :param eval_overrides: periodic evaluation settings (``freq``, ``episodes``)
+    :param env_kwargs: env options over the preset's ``env_kwargs``
+    """
+    run, algo_kwargs = split_params(load_hyperparams(algo, preset, conf_file, scenario))
+    run["scenario"] = scenario
+    for key, value in (algo_overrides or {}).items():
+        if key in run:
+            raise ConfigError(f"hyperparams: {key!r} is a run setting; use its own flag")
+        algo_kwargs[key] = value
+    run.update({k: v for k, v in (run_overrides or {}).items() if v is not None})
+    given = {k: v for k, v in (eval_overrides or {}).items() if v is not None}
+    run["eval"] = {**(run.get("eval") or {}), **given}
+    run["env_kwargs"] = {**(run.get("env_kwargs") or {}), **(env_kwargs or {})}
+    return run, algo_kwargs

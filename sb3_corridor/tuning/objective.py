@@ -13,7 +13,7 @@ from typing import Any
 
 import optuna
 
-from sb3_corridor.training.hyperparams import load_hyperparams, split_params
+from sb3_corridor.training.hyperparams import run_settings
 from sb3_corridor.training.run import TrainingRun
 from sb3_corridor.tuning.samplers import SAMPLERS
 
@@ -37,19 +37,21 @@ class TuneSettings:
 
 def objective(trial: optuna.Trial, settings: TuneSettings) -> float:
     """Train with the trial's hyperparameters; returns the best evaluation score."""
-    run, algo_kwargs = split_params(
-        load_hyperparams(settings.algo, settings.preset, settings.conf_file, settings.scenario)
-    )
-    run["scenario"] = settings.scenario
     sampled_algo, sampled_env = SAMPLERS[settings.algo](trial)
-    algo_kwargs.update(sampled_algo)
-    run["env_kwargs"] = {**(run.get("env_kwargs") or {}), **settings.env_kwargs, **sampled_env}
-    run["n_timesteps"] = settings.n_timesteps
-    run["eval"] = {**(run.get("eval") or {}), "freq": settings.eval_freq,
-                   "episodes": settings.eval_episodes}  # fmt: skip
-    run["save_freq"] = settings.eval_freq
-    if settings.n_envs:
-        run["n_envs"] = settings.n_envs
+    run, algo_kwargs = run_settings(
+        settings.algo,
+        settings.preset,
+        settings.conf_file,
+        settings.scenario,
+        algo_overrides=sampled_algo,
+        run_overrides={
+            "n_timesteps": settings.n_timesteps,
+            "save_freq": settings.eval_freq,
+            "n_envs": settings.n_envs or None,
+        },
+        eval_overrides={"freq": settings.eval_freq, "episodes": settings.eval_episodes},
+        env_kwargs={**settings.env_kwargs, **sampled_env},
+    )
     training = TrainingRun(
         settings.algo,
         run,
