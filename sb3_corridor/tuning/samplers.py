@@ -13,7 +13,7 @@ from typing import Any
 
 import optuna
 
-from sb3_corridor.envs.reward import RewardWeights
+from sb3_corridor.envs.reward import TERMS, RewardWeights
 
 Sampled = tuple[dict[str, Any], dict[str, Any]]  # (algo kwargs, env kwargs)
 
@@ -21,10 +21,9 @@ Sampled = tuple[dict[str, Any], dict[str, Any]]  # (algo kwargs, env kwargs)
 def sample_reward_weights(trial: optuna.Trial) -> list[float]:
     """The 5 reward weights, log-uniform in [w / 5, 5 w] around the paper's."""
     default = RewardWeights()
-    names = ("emv_progress", "corridor_clearance", "collision", "traffic_efficiency", "smoothness")
     return [
         trial.suggest_float(f"w_{n}", getattr(default, n) / 5, getattr(default, n) * 5, log=True)
-        for n in names
+        for n in TERMS
     ]
 
 
