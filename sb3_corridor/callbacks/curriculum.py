@@ -29,6 +29,7 @@ from typing import Any
 import numpy as np
 from stable_baselines3.common.callbacks import BaseCallback
 
+from sb3_corridor.envs.scenarios import PAPER_LEVELS
 from sb3_corridor.sim.config import ConfigError, ScenarioConfig, parse_range
 
 
@@ -61,10 +62,9 @@ class Stage:
         return cls(start, vehicles, parse_range(data["cv_rate"], "cv_rate", float))
 
 
-PAPER_STAGES = (
-    Stage(0.0, (6, 9), (0.67, 1.0)),
-    Stage(0.3, (9, 12), (0.33, 0.67)),
-    Stage(0.7, (12, 18), (0.0, 0.33)),
+PAPER_STAGES = tuple(
+    Stage(start, *PAPER_LEVELS[level])
+    for start, level in ((0.0, "light"), (0.3, "medium"), (0.7, "heavy"))
 )
 
 

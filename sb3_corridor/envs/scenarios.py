@@ -68,6 +68,23 @@ DENSITY_LEVELS: dict[str, dict[str, Any]] = {
               "speed_range": [2.0, 5.0]},
 }  # fmt: skip
 
+# the paper's traffic levels (Sec. IV-A): background vehicles on the 200 m segment, and
+# the CV share its curriculum stage of that level draws (Sec. III-E); the curriculum
+# (callbacks.curriculum.PAPER_STAGES), the tables (experiments.tables) and the example
+# presets zoo_configs/{simple,medium,complex}.yml (checked by a test) follow it
+PAPER_LEVELS: dict[str, tuple[tuple[int, int], tuple[float, float]]] = {
+    "light": ((6, 9), (0.67, 1.0)),
+    "medium": ((9, 12), (0.33, 0.67)),
+    "heavy": ((12, 18), (0.0, 0.33)),
+}
+
+
+def paper_vehicles(level: str) -> str:
+    """The ``vehicles`` option of a paper traffic level, e.g. ``"9-12"``."""
+    lo, hi = PAPER_LEVELS[level][0]
+    return f"{lo}-{hi}"
+
+
 SCENARIOS: dict[str, dict[str, Any]] = {
     "paper": {},
     "congested": {**_CONGESTED, **DENSITY_LEVELS["medium"]},

@@ -12,6 +12,8 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 from typing import Any
 
+from sb3_corridor.envs.scenarios import PAPER_LEVELS, paper_vehicles
+
 # throttle: the anti-gaming sentinel (every CV at full acceleration in its lane)
 BASELINE_ROWS = ("empty", "nocontrol", "bluelight", "throttle", "heuristic")
 MAIN_ROWS = ("maac", "qmix", "gnn-flat", "gnn-mappo")
@@ -66,7 +68,8 @@ class TableSpec:
     seed_offset: int = 0
 
 
-MEDIUM = {"vehicles": "9-12"}
+MEDIUM = {"vehicles": paper_vehicles("medium")}
+ALL = f"{PAPER_LEVELS['light'][0][0]}-{PAPER_LEVELS['heavy'][0][1]}"  # 6-18
 TABLES: dict[str, TableSpec] = {
     t.name: t
     for t in (
@@ -74,7 +77,7 @@ TABLES: dict[str, TableSpec] = {
             "main",
             "Performance comparison across all methods",
             "Table I",
-            (Column("all", "6-18 vehicles, 0-100 % CV", {"vehicles": "6-18", "cv_rate": "0-1"}),),
+            (Column("all", f"{ALL} vehicles, 0-100 % CV", {"vehicles": ALL, "cv_rate": "0-1"}),),
             MAIN_ROWS,
             metrics=(
                 "t_emv",
@@ -87,7 +90,7 @@ TABLES: dict[str, TableSpec] = {
         ),
         TableSpec(
             "penetration",
-            "EMV travel time vs CV penetration (9-12 vehicles)",
+            f"EMV travel time vs CV penetration ({MEDIUM['vehicles']} vehicles)",
             "Table II",
             tuple(
                 Column(f"cv{round(100 * r)}", f"{round(100 * r)} % CV", {**MEDIUM, "cv_rate": r})
@@ -99,18 +102,27 @@ TABLES: dict[str, TableSpec] = {
             "scalability",
             "EMV travel time vs traffic density (67 % CV)",
             "Table III",
-            (
-                Column("light", "6-9 vehicles", {"vehicles": "6-9", "cv_rate": 0.67}),
-                Column("medium", "9-12 vehicles", {"vehicles": "9-12", "cv_rate": 0.67}),
-                Column("heavy", "12-18 vehicles", {"vehicles": "12-18", "cv_rate": 0.67}),
+            tuple(
+                Column(
+                    level,
+                    f"{paper_vehicles(level)} vehicles",
+                    {"vehicles": paper_vehicles(level), "cv_rate": 0.67},
+                )
+                for level in PAPER_LEVELS
             ),
             MAIN_ROWS,
         ),
         TableSpec(
             "ablation",
-            "Ablations (medium: 9-12 vehicles, 33-67 % CV)",
+            f"Ablations (medium: {MEDIUM['vehicles']} vehicles, 33-67 % CV)",
             "Table IV",
-            (Column("medium", "9-12 vehicles, 33-67 % CV", {**MEDIUM, "cv_rate": "0.33-0.67"}),),
+            (
+                Column(
+                    "medium",
+                    f"{MEDIUM['vehicles']} vehicles, 33-67 % CV",
+                    {**MEDIUM, "cv_rate": "0.33-0.67"},
+                ),
+            ),
             ABLATION_ROWS,
             metrics=("t_emv", "t_corridor", "collision_rate", "delay_removed"),
         ),
@@ -119,7 +131,7 @@ TABLES: dict[str, TableSpec] = {
             "Generalization: denser traffic, longer road, faster EMV (67 % CV)",
             "Tables V-VII",
             (
-                Column("train", "9-12 veh (train)", {**MEDIUM, "cv_rate": 0.67}),
+                Column("train", f"{MEDIUM['vehicles']} veh (train)", {**MEDIUM, "cv_rate": 0.67}),
                 Column("density", "20-25 vehicles", {"vehicles": "20-25", "cv_rate": 0.67}),
                 Column("length", "300 m road", {**MEDIUM, "cv_rate": 0.67, "road_length": 300.0}),
                 Column("speed", "EMV 15 m/s", {**MEDIUM, "cv_rate": 0.67, "emv_speed": 15.0}),

@@ -69,3 +69,18 @@ def test_schedule_reaches_envs_in_subprocesses(tmp_path):
         assert np.all(mask[active].sum(1) == 6)  # 5 vehicles + the EMV in both processes
     finally:
         vec.close()
+
+
+def test_the_example_presets_follow_the_paper_levels():
+    from pathlib import Path
+
+    import yaml
+
+    from sb3_corridor.envs.scenarios import PAPER_LEVELS, paper_vehicles
+
+    root = Path(__file__).resolve().parents[2] / "zoo_configs"
+    for name, level in (("simple", "light"), ("medium", "medium"), ("complex", "heavy")):
+        preset = yaml.safe_load((root / f"{name}.yml").read_text())
+        lo, hi = PAPER_LEVELS[level][1]
+        assert str(preset["vehicles"]) == paper_vehicles(level), name
+        assert [float(x) for x in str(preset["cv_rate"]).split("-")] == [lo, hi], name
