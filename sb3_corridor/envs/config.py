@@ -5,7 +5,7 @@ from __future__ import annotations
 from dataclasses import dataclass, field, fields
 from typing import Any
 
-from sb3_corridor.envs.actions import ACTION_MODES
+from sb3_corridor.envs.actions import ACTION_MODES, action_type
 from sb3_corridor.envs.reward import RewardConstants, RewardWeights
 from sb3_corridor.sim.backend import BACKENDS
 from sb3_corridor.sim.config import ConfigError, ScenarioConfig
@@ -63,9 +63,9 @@ class EnvConfig:
             raise ConfigError(
                 f"action_mode must be one of {ACTION_MODES}, got {self.action_mode!r}"
             )
-        if self.action_mode == "lateral" and not self.scenario.uses_sublanes:
+        if action_type(self.action_mode).lateral and not self.scenario.uses_sublanes:
             raise ConfigError(
-                "action_mode 'lateral' needs the sublane model: set sublane: true "
+                f"action_mode {self.action_mode!r} needs the sublane model: set sublane: true "
                 "(or scenario: congested)"
             )
         if (

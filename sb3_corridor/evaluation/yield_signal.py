@@ -28,6 +28,7 @@ from typing import Any
 import numpy as np
 
 from sb3_corridor.baselines.heuristic import HeuristicPolicy
+from sb3_corridor.envs.actions import action_type
 from sb3_corridor.envs.config import EnvConfig
 from sb3_corridor.envs.maneuvers import LocalView
 from sb3_corridor.envs.observation import ObservationLayout
@@ -111,7 +112,7 @@ def measure(
         _, callback = model._setup_learn(rollouts * model.n_steps * env.num_envs, callback=None)
         callback.on_training_start(locals(), globals())
         rule = HeuristicPolicy()  # only its yield condition is used
-        asked_only = model.policy.action_mode == "committed-yield"
+        asked_only = action_type(model.policy.action_mode).committed
         layout = ObservationLayout(config.max_vehicles)
         per_rollout = []
         for _ in progress_bar(range(rollouts), desc="rollouts", enabled=progress):

@@ -220,8 +220,9 @@ class MAAC(ActorCriticUpdates, RecurrentPPO):
 
 def _decision_column(policy: MAACPolicy) -> int | None:
     """The observation column of ``decision`` for a ``committed-yield`` policy, else None."""
+    from sb3_corridor.envs.actions import action_type
     from sb3_corridor.policies.corridor_policy import layout_from_space
 
-    if policy.action_mode != "committed-yield":
+    if not action_type(policy.action_mode).committed:
         return None
     return layout_from_space(policy.observation_space).decision.start
