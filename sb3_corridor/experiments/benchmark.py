@@ -141,6 +141,14 @@ def summary(results: list[dict[str, Any]]) -> list[str]:
     return lines
 
 
+def _collisions(cell: dict[str, Any]) -> float:
+    """A table cell's collision share (reports written before ``collision_rate`` kept
+    ``collision_pct``)."""
+    if "collision_rate" in cell:
+        return cell["collision_rate"]
+    return cell.get("collision_pct", 0.0) / 100
+
+
 def _learned_paper_rows(
     col: dict[str, Any], args: argparse.Namespace, t_nc: float, t_fl: float
 ) -> list[str]:
@@ -168,7 +176,7 @@ def _learned_paper_rows(
         out.append(
             f"| {row_label(name)} ({runs} agent-steps; `reports/penetration.md`) | "
             f"{_fmt(row[key]['t_emv'])} | {'n/a' if share is None else f'{100 * share:.0f} %'} | "
-            f"{row[key]['t_corridor']['mean']:.2f} | {100 * row[key]['collision_rate']:.0f} % | "
+            f"{row[key]['t_corridor']['mean']:.2f} | {100 * _collisions(row[key]):.0f} % | "
             f"n/a | {row[key]['unfinished']} |"
         )
     if out and ours is not None and abs(ours - t_nc) > 1e-6:

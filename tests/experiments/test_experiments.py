@@ -317,3 +317,10 @@ def test_the_benchmark_summary_gives_each_policys_share_per_column():
     assert rows["throttle"] == "| throttle | 10 % | 20 % | 100 % |"
     assert rows["heuristic"] == "| heuristic | 50 % | 80 % | n/a |"
     assert summary([]) == []
+
+
+def test_reports_written_before_collision_rate_still_read():
+    from sb3_corridor.experiments.benchmark import _collisions
+
+    assert _collisions({"collision_rate": 0.25}) == 0.25
+    assert _collisions({"collision_pct": 25.0}) == 0.25
