@@ -159,7 +159,8 @@ def update_statistics(
     run_dir: str | Path, keys: tuple[str, ...] = UPDATE_KEYS, tail: float = 0.25
 ) -> dict[str, float | None]:
     """Mean of each logged update statistic over the last ``tail`` share of a run's
-    updates, read from its tensorboard event files (``tb/``); ``None`` where not logged."""
+    updates (NaN entries left out), read from its tensorboard event files (``tb/``);
+    ``None`` where not logged."""
     from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
 
     series: dict[str, list[tuple[int, float]]] = {k: [] for k in keys}
@@ -172,6 +173,7 @@ def update_statistics(
     out: dict[str, float | None] = {}
     for key, points in series.items():
         values = [v for _, v in sorted(points)]
-        n = max(1, round(len(values) * tail))
-        out[key] = float(np.mean(values[-n:])) if values else None
+        last = np.asarray(values[-max(1, round(len(values) * tail)) :], dtype=float)
+        last = last[np.isfinite(last)]  # an update without a policy step logs NaN
+        out[key] = float(last.mean()) if last.size else None
     return out

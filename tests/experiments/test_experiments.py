@@ -286,12 +286,12 @@ def test_update_statistics_read_the_last_quarter_of_a_runs_tensorboard_log(tmp_p
     from sb3_corridor.experiments.training_logs import update_statistics
 
     logger = configure(str(tmp_path / "run" / "tb" / "mappo_1"), ["tensorboard"])
-    for step in range(8):
-        logger.record("train/approx_kl", float(step))
+    for step in range(8):  # an update without a policy step logs NaN (MAAC)
+        logger.record("train/approx_kl", float(step) if step != 6 else float("nan"))
         logger.dump(step)
     logger.close()
     stats = update_statistics(tmp_path / "run")
-    assert stats["train/approx_kl"] == pytest.approx(6.5)  # mean of the last 2 of 8
+    assert stats["train/approx_kl"] == pytest.approx(7.0)  # the last 2 of 8, NaN left out
     assert stats["train/explained_variance"] is None
     assert diagnose(["training", str(tmp_path / "run")]) == 0
     with pytest.raises(SystemExit):
