@@ -22,10 +22,7 @@ from __future__ import annotations
 
 import argparse
 import sys
-from pathlib import Path
 from typing import Any
-
-import yaml
 
 from sb3_corridor.algos import ALGORITHM_NAMES
 from sb3_corridor.sim.config import ConfigError
@@ -120,22 +117,6 @@ def check_policy(parser: argparse.ArgumentParser, algo: str, policy: str) -> Non
         parser.error(f"policy: {algo} trains {', '.join(allowed)}, not {policy!r}")
 
 
-def run_dir_for(log_folder: str, algo: str, name: str, resume: str | None) -> tuple[Path, bool]:
-    """(run folder, resuming?) following rl-zoo's ``<algo>/<name>_<N>`` numbering."""
-    base = Path(log_folder) / algo
-    ids = sorted(
-        int(p.name.rsplit("_", 1)[1]) for p in base.glob(f"{name}_*")
-        if p.name.rsplit("_", 1)[1].isdigit()
-    ) if base.exists() else []  # fmt: skip
-    if resume is None:
-        return base / f"{name}_{(ids[-1] if ids else 0) + 1}", False
-    if resume != "latest":
-        return Path(resume), True
-    if not ids:
-        raise ConfigError(f"resume: no run of {algo}/{name} in {base} to resume")
-    return base / f"{name}_{ids[-1]}", True
-
-
 # flags that shape a run; a resumed run keeps what its config.yml says (-n may extend it)
 RUN_FLAGS = {
     "scenario": "--scenario",
@@ -164,18 +145,6 @@ def check_resume_flags(parser: argparse.ArgumentParser, args: argparse.Namespace
         )
 
 
-def saved_settings(run_dir: Path) -> tuple[str, int, dict[str, Any], dict[str, Any]]:
-    """(algo, seed, run settings, algorithm kwargs) a run was started with, from config.yml."""
-    from sb3_corridor.training.hyperparams import RUN_KEYS
-
-    saved = yaml.safe_load((run_dir / "config.yml").read_text()) or {}
-    missing = {"algo", "policy", "n_timesteps"} - saved.keys()
-    if missing:
-        raise ConfigError(f"resume: {run_dir}/config.yml lacks {', '.join(sorted(missing))}")
-    run = {k: v for k, v in saved.items() if k in RUN_KEYS}
-    return saved["algo"], int(saved.get("seed", 0)), run, dict(saved.get("algo_kwargs") or {})
-
-
 def settings_from_args(
     parser: argparse.ArgumentParser, args: argparse.Namespace
 ) -> tuple[dict[str, Any], dict[str, Any]]:
@@ -202,7 +171,7 @@ def settings_from_args(
 
 def main(argv: list[str] | None = None) -> int:
     """Entry point; returns the exit code."""
-    from sb3_corridor.training.run import TrainingRun
+    from sb3_corridor.training.run import TrainingRun, run_folder
 
     parser = build_parser()
     args = parser.parse_args(argv)
@@ -215,20 +184,19 @@ def main(argv: list[str] | None = None) -> int:
         name = args.preset or "default"
         if args.scenario not in (None, "paper"):
             name = f"{args.scenario}-{name}"  # never mixed with the paper runs
-        run_dir, resuming = run_dir_for(args.log_folder, args.algo, name, args.resume)
+        run_dir, resuming = run_folder(args.log_folder, args.algo, name, args.resume)
         if resuming and (run_dir / "config.yml").exists():
             check_resume_flags(parser, args)
-            algo, seed, run, algo_kwargs = saved_settings(run_dir)
-            if explicit_algo not in (None, algo):
-                parser.error(f"resume: {run_dir} is a {algo} run, not {args.algo}")
-            if args.n_timesteps is not None:
-                run["n_timesteps"] = args.n_timesteps
+            training = TrainingRun.resume(
+                run_dir, args.n_timesteps, verbose=args.verbose, algo=explicit_algo
+            )
         else:
-            algo, seed = args.algo, 0 if args.seed is None else args.seed
             run, algo_kwargs = settings_from_args(parser, args)
-        training = TrainingRun(
-            algo, run, algo_kwargs, run_dir, seed=seed, resume=resuming, verbose=args.verbose
-        )
+            seed = 0 if args.seed is None else args.seed
+            training = TrainingRun(
+                args.algo, run, algo_kwargs, run_dir, seed=seed, resume=resuming,
+                verbose=args.verbose,
+            )  # fmt: skip
     except (ConfigError, ValueError) as err:
         parser.error(str(err))
     try:

@@ -26,6 +26,7 @@ from sb3_corridor.envs.vec import make_vec_env
 from sb3_corridor.evaluation.stats import episode_seeds
 from sb3_corridor.policies import POLICY_ALIASES, action_mode_for
 from sb3_corridor.sim.config import ConfigError, ScenarioConfig
+from sb3_corridor.training.hyperparams import RUN_KEYS
 
 # env action mode of the algorithms that bring their own network (not a CorridorPolicy)
 OWN_ACTION_MODE = {"maac": "committed-yield", "qmix": "discrete"}
@@ -48,6 +49,33 @@ def save_config(run_dir: Path, data: dict[str, Any]) -> None:
     """Write ``config.yml`` (what the run was started with)."""
     os.makedirs(run_dir, exist_ok=True)
     (run_dir / "config.yml").write_text(yaml.safe_dump(data, sort_keys=False))
+
+
+def run_folder(log_folder: str, algo: str, name: str, resume: str | None) -> tuple[Path, bool]:
+    """(run folder, resuming?) following rl-zoo's ``<algo>/<name>_<N>`` numbering: the next
+    free number for a new run, ``resume`` itself, or the latest run for ``"latest"``."""
+    base = Path(log_folder) / algo
+    ids = sorted(
+        int(p.name.rsplit("_", 1)[1]) for p in base.glob(f"{name}_*")
+        if p.name.rsplit("_", 1)[1].isdigit()
+    ) if base.exists() else []  # fmt: skip
+    if resume is None:
+        return base / f"{name}_{(ids[-1] if ids else 0) + 1}", False
+    if resume != "latest":
+        return Path(resume), True
+    if not ids:
+        raise ConfigError(f"resume: no run of {algo}/{name} in {base} to resume")
+    return base / f"{name}_{ids[-1]}", True
+
+
+def saved_settings(run_dir: Path) -> tuple[str, int, dict[str, Any], dict[str, Any]]:
+    """(algo, seed, run settings, algorithm kwargs) a run was started with, from config.yml."""
+    saved = yaml.safe_load((run_dir / "config.yml").read_text()) or {}
+    missing = {"algo", "policy", "n_timesteps"} - saved.keys()
+    if missing:
+        raise ConfigError(f"resume: {run_dir}/config.yml lacks {', '.join(sorted(missing))}")
+    run = {k: v for k, v in saved.items() if k in RUN_KEYS}
+    return saved["algo"], int(saved.get("seed", 0)), run, dict(saved.get("algo_kwargs") or {})
 
 
 def resolve_curriculum(spec: Any, scenario: ScenarioConfig | None = None) -> tuple:
@@ -166,6 +194,26 @@ class TrainingRun:
         if self.verbose:
             print(f"resuming {ckpt} at {model.num_timesteps} timesteps")
         return model
+
+    @classmethod
+    def resume(
+        cls,
+        run_dir: str | Path,
+        n_timesteps: float | None = None,
+        verbose: int = 1,
+        algo: str | None = None,
+    ) -> TrainingRun:
+        """The run in ``run_dir``, continued from its last checkpoint with the settings of
+        its ``config.yml`` (``n_timesteps``: a new budget; ``algo``: the algorithm the
+        caller expects, a ``ConfigError`` if the run is another's)."""
+        run_dir = Path(run_dir)
+        saved_algo, seed, run, algo_kwargs = saved_settings(run_dir)
+        if algo not in (None, saved_algo):
+            raise ConfigError(f"resume: {run_dir} is a {saved_algo} run, not {algo}")
+        algo = saved_algo
+        if n_timesteps is not None:
+            run["n_timesteps"] = n_timesteps
+        return cls(algo, run, algo_kwargs, run_dir, seed=seed, resume=True, verbose=verbose)
 
     def train(self, progress_bar: bool = True, on_evaluation=None) -> Any:
         """Train to the budget (continuing a resumed run); returns the model.
