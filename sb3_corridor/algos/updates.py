@@ -11,7 +11,9 @@ their ``train`` is replaced rather than configured.
 
 from __future__ import annotations
 
+import numpy as np
 import torch as th
+from stable_baselines3.common.utils import explained_variance
 
 VALUE_LOSSES = ("huber", "mse")
 
@@ -24,6 +26,7 @@ class ActorCriticUpdates:
 
     max_grad_norm: float
     policy: th.nn.Module
+    active_index: int
 
     def _init_updates(self, separate_grad_clip: bool, value_loss: str, huber_delta: float) -> None:
         if value_loss not in VALUE_LOSSES:
@@ -33,6 +36,23 @@ class ActorCriticUpdates:
         self.separate_grad_clip = bool(separate_grad_clip)
         self.value_loss = value_loss
         self.huber_delta = float(huber_delta)
+
+    def _begin_update(self) -> tuple[float, float | None, float, np.ndarray]:
+        """Start one update: training mode, learning rates, value normalisation updated
+        from the active rows' returns. Returns (clip range, value clip range or None,
+        explained variance of the active rows, active mask of the buffer's rows)."""
+        self.policy.set_training_mode(True)
+        self._update_learning_rate(self.policy.optimizer)
+        progress = self._current_progress_remaining
+        clip_range = self.clip_range(progress)
+        clip_vf = None if self.clip_range_vf is None else self.clip_range_vf(progress)
+        buf = self.rollout_buffer
+        # (steps, envs) before the buffer's first get(), (rows, 1) after it
+        active = buf.observations[..., self.active_index] > 0.5
+        returns = buf.returns.reshape(active.shape)[active]
+        self.policy.value_norm.update(th.as_tensor(returns))
+        values = buf.values.reshape(active.shape)[active]
+        return clip_range, clip_vf, explained_variance(values, returns), active
 
     def _value_error(self, value: th.Tensor, target: th.Tensor) -> th.Tensor:
         """Per-row value loss (Huber or squared error) in normalised units."""

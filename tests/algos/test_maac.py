@@ -22,6 +22,23 @@ def vec():
     env.close()
 
 
+def _trainer(model):
+    """``train_on(buffer)``: the weights after one ``train()`` on ``buffer``, always from
+    the model's current weights and optimizer state (and the same sequence split)."""
+    state = copy.deepcopy(model.policy.state_dict())
+    opt = copy.deepcopy(model.policy.optimizer.state_dict())
+
+    def train_on(buffer):
+        model.policy.load_state_dict(state)
+        model.policy.optimizer.load_state_dict(opt)
+        model.rollout_buffer = copy.deepcopy(buffer)
+        np.random.seed(1)  # the recurrent buffer's sequence split
+        model.train()
+        return {k: v.clone() for k, v in model.policy.state_dict().items()}
+
+    return state, train_on
+
+
 def test_inactive_slots_never_enter_the_update(vec):
     model = MAAC("maac", vec, n_steps=16, seed=0)
     assert model.n_epochs == 1 and model.batch_size == 16 * vec.num_envs
@@ -31,16 +48,7 @@ def test_inactive_slots_never_enter_the_update(vec):
     buf = model.rollout_buffer
     inactive = buf.observations[..., 0] < 0.5
     assert inactive.any() and (~inactive).any()
-    state = copy.deepcopy(model.policy.state_dict())
-    opt = copy.deepcopy(model.policy.optimizer.state_dict())
-
-    def train_on(buffer):
-        model.policy.load_state_dict(state)
-        model.policy.optimizer.load_state_dict(opt)
-        model.rollout_buffer = copy.deepcopy(buffer)
-        np.random.seed(1)
-        model.train()
-        return {k: v.clone() for k, v in model.policy.state_dict().items()}
+    state, train_on = _trainer(model)
 
     clean = train_on(buf)
     garbage = copy.deepcopy(buf)
@@ -109,16 +117,7 @@ def test_only_asked_rows_enter_the_policy_loss_and_the_critic_sees_every_active_
     assert asked.any() and (active & ~asked).any()
     # no inactive slot is asked, and inactive slots are worth exactly 0
     assert not (asked & ~active).any() and np.all(buf.values[~active] == 0.0)
-    state = copy.deepcopy(model.policy.state_dict())
-    opt = copy.deepcopy(model.policy.optimizer.state_dict())
-
-    def train_on(buffer):
-        model.policy.load_state_dict(state)
-        model.policy.optimizer.load_state_dict(opt)
-        model.rollout_buffer = copy.deepcopy(buffer)
-        np.random.seed(1)  # the recurrent buffer's sequence split
-        model.train()
-        return {k: v.clone() for k, v in model.policy.state_dict().items()}
+    _, train_on = _trainer(model)
 
     clean = train_on(buf)
     other = copy.deepcopy(buf)

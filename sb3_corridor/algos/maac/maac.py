@@ -42,7 +42,6 @@ from sb3_contrib import RecurrentPPO
 from sb3_contrib.common.recurrent.buffers import RecurrentRolloutBuffer
 from sb3_contrib.common.recurrent.type_aliases import RecurrentRolloutBufferSamples
 from stable_baselines3.common.policies import BasePolicy
-from stable_baselines3.common.utils import explained_variance
 
 from sb3_corridor.algos.updates import ActorCriticUpdates
 from sb3_corridor.policies.maac import MAACPolicy
@@ -152,21 +151,8 @@ class MAAC(ActorCriticUpdates, RecurrentPPO):
         if self.legacy:
             super().train()
             return
-        self.policy.set_training_mode(True)
-        self._update_learning_rate(self.policy.optimizer)
-        clip_range = self.clip_range(self._current_progress_remaining)
-        clip_vf = (
-            None if self.clip_range_vf is None
-            else self.clip_range_vf(self._current_progress_remaining)
-        )  # fmt: skip
+        clip_range, clip_vf, explained_var, _ = self._begin_update()
         buf = self.rollout_buffer
-        # (steps, envs) before the buffer's first get(), (rows, 1) after it
-        active_all = buf.observations[..., self.active_index] > 0.5
-        returns = buf.returns.reshape(active_all.shape)[active_all]
-        self.policy.value_norm.update(th.as_tensor(returns))
-        explained_var = explained_variance(
-            buf.values.reshape(active_all.shape)[active_all], returns
-        )
         decision = _decision_column(self.policy)
         logs: dict[str, list[float]] = {k: [] for k in LOG_NAMES}
         for _ in range(self.n_epochs):

@@ -43,7 +43,6 @@ import numpy as np
 import torch as th
 from stable_baselines3 import PPO
 from stable_baselines3.common.policies import BasePolicy
-from stable_baselines3.common.utils import explained_variance
 
 from sb3_corridor.algos.buffers import GroupedRolloutBuffer
 from sb3_corridor.algos.updates import ActorCriticUpdates
@@ -140,19 +139,8 @@ class MAPPO(ActorCriticUpdates, PPO):
 
     def train(self) -> None:
         """One PPO update on the rollout buffer, restricted to active agent slots."""
-        self.policy.set_training_mode(True)
-        self._update_learning_rate(self.policy.optimizer)
-        clip_range = self.clip_range(self._current_progress_remaining)
-        clip_vf = (
-            None if self.clip_range_vf is None
-            else self.clip_range_vf(self._current_progress_remaining)
-        )  # fmt: skip
-        buf = self.rollout_buffer
-        active_all = buf.observations[..., self.active_index] > 0.5  # (n_steps, n_envs)
-        norm = self.policy.value_norm
-        norm.update(th.as_tensor(buf.returns[active_all]))
-        # before buf.get(), which flattens the buffer's arrays in place
-        explained_var = explained_variance(buf.values[active_all], buf.returns[active_all])
+        clip_range, clip_vf, explained_var, active_all = self._begin_update()
+        buf, norm = self.rollout_buffer, self.policy.value_norm
         active_fraction = float(active_all.mean())
 
         entropy_losses, pg_losses, value_losses, clip_fractions = [], [], [], []
