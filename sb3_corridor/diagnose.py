@@ -24,6 +24,7 @@ import argparse
 import json
 import sys
 
+from sb3_corridor.cli_args import seed
 from sb3_corridor.sim.config import ConfigError
 
 
@@ -54,7 +55,7 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--vehicles", default="9-12", help="background vehicles, N or LO-HI (9-12)")
     p.add_argument("--cv-rate", default="0.67-1.0", help="CV penetration, value or LO-HI")
     p.add_argument("--n-envs", type=int, default=2, help="simulations, one process each (2)")
-    p.add_argument("--seed", type=int, default=0, help="env seed (default 0)")
+    p.add_argument("--seed", type=seed, default=0, help="env seed (default 0)")
     p.add_argument("--json", metavar="FILE", help="also write the result as JSON")
     p.add_argument("--no-progress", action="store_true", help="hide the progress bar")
     args = p.parse_args(argv)

@@ -18,6 +18,7 @@ from pathlib import Path
 from typing import Any
 
 from sb3_corridor.baselines import BASELINES
+from sb3_corridor.cli_args import seed
 from sb3_corridor.envs.config import EnvConfig
 from sb3_corridor.envs.options import load_preset, parse_env_kwargs
 from sb3_corridor.envs.scenarios import SCENARIOS
@@ -50,7 +51,7 @@ def build_parser() -> argparse.ArgumentParser:
         help="background vehicles per episode, N or LO-HI (default: the scenario's, 9-12 on paper)",
     )
     p.add_argument("--cv-rate", help="CV penetration rho in [0, 1], a value or LO-HI (default 1.0)")
-    p.add_argument("--seed", type=int, default=0, help="root of the seed list (default 0)")
+    p.add_argument("--seed", type=seed, default=0, help="root of the seed list (default 0)")
     p.add_argument("--road-length", type=float, help="segment length L [m] (default 200)")
     p.add_argument("--emv-speed", type=float, help="EMV target speed [m/s] (default 12)")
     p.add_argument("--lanes", type=int, help="number of lanes (default 2)")

@@ -17,6 +17,7 @@ import sys
 from pathlib import Path
 from typing import Any
 
+from sb3_corridor.cli_args import seed
 from sb3_corridor.envs.config import EnvConfig
 from sb3_corridor.evaluation.runner import evaluate_policies
 from sb3_corridor.evaluation.stats import delay_removed, episode_seeds
@@ -194,7 +195,7 @@ def main(argv: list[str] | None = None) -> int:
                                 description=__doc__,
                                 formatter_class=argparse.RawDescriptionHelpFormatter)  # fmt: skip
     p.add_argument("--episodes", type=int, default=100, help="episodes per cell (default 100)")
-    p.add_argument("--seed", type=int, default=1, help="root of the evaluation seed list")
+    p.add_argument("--seed", type=seed, default=1, help="root of the evaluation seed list")
     p.add_argument("--jobs", type=int, default=2, help="worker processes (default 2)")
     p.add_argument("--out", default="reports", help="report folder (default reports)")
     p.add_argument(

@@ -24,6 +24,7 @@ from pathlib import Path
 
 import numpy as np
 
+from sb3_corridor.cli_args import seed
 from sb3_corridor.envs.config import EnvConfig
 from sb3_corridor.envs.observation import NODE_FEATURES
 from sb3_corridor.sim.config import ConfigError
@@ -50,7 +51,7 @@ def build_parser() -> argparse.ArgumentParser:
         "--vehicles", help="episode: background vehicles (default: the scenario's; 9-12 on paper)"
     )
     p.add_argument("--cv-rate", default="0.67", help="episode: CV penetration")
-    p.add_argument("--seed", type=int, default=1, help="episode seed (default 1)")
+    p.add_argument("--seed", type=seed, default=1, help="episode seed (default 1)")
     p.add_argument("--out", default="plots", help="output folder (default plots)")
     return p
 

@@ -25,6 +25,7 @@ import sys
 from typing import Any
 
 from sb3_corridor.algos import ALGORITHM_NAMES
+from sb3_corridor.cli_args import positive_number, seed
 from sb3_corridor.sim.config import ConfigError
 
 # policies each algorithm can train (CorridorPolicy short names, or its own network)
@@ -47,8 +48,8 @@ def build_parser() -> argparse.ArgumentParser:
         choices=[*POLICY_ALIASES, "maac", "qmix"],
         help="policy (default: from yml); maac / qmix are those algorithms' own networks",
     )
-    p.add_argument("-n", "--n-timesteps", type=float, help="budget in agent-steps")
-    p.add_argument("--seed", type=int, help="random seed (default 0)")
+    p.add_argument("-n", "--n-timesteps", type=positive_number, help="budget in agent-steps")
+    p.add_argument("--seed", type=seed, help="random seed (default 0)")
     p.add_argument("-f", "--log-folder", default="logs", help="log folder (default logs)")
     p.add_argument("--n-envs", type=int, help="simulations, one process each")
     p.add_argument(

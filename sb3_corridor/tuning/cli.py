@@ -24,6 +24,7 @@ import sys
 from pathlib import Path
 
 from sb3_corridor.algos import ALGORITHM_NAMES
+from sb3_corridor.cli_args import positive_number, seed
 from sb3_corridor.envs.scenarios import SCENARIOS
 from sb3_corridor.sim.config import ConfigError
 
@@ -41,7 +42,9 @@ def build_parser() -> argparse.ArgumentParser:
     )
     p.add_argument("--n-trials", type=int, default=20, help="finished trials wanted (default 20)")
     p.add_argument("--n-jobs", type=int, default=1, help="worker processes (default 1)")
-    p.add_argument("-n", "--n-timesteps", type=float, default=1e5, help="budget per trial")
+    p.add_argument(
+        "-n", "--n-timesteps", type=positive_number, default=1e5, help="budget per trial"
+    )
     p.add_argument("--eval-freq", type=float, default=25_000, help="timesteps between evaluations")
     p.add_argument("--eval-episodes", type=int, default=10, help="episodes per evaluation")
     p.add_argument("--n-envs", type=int, help="simulations per trial (default: from yml)")
@@ -56,7 +59,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--storage", help="RDB URL (postgresql://..., sqlite:///...) or journal file")
     p.add_argument("--sampler", choices=("tpe", "random"), default="tpe")
     p.add_argument("--pruner", choices=("median", "halving", "none"), default="median")
-    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--seed", type=seed, default=0)
     p.add_argument("-f", "--log-folder", default="logs")
     p.add_argument("--export", metavar="YML", help="write the best trial as a 'tuned' block")
     p.add_argument("--no-progress", action="store_true")
