@@ -34,7 +34,7 @@ def _train(*args, **kw):
         (["-params", "gae_lamda:0", "--n-envs", "1"], "unexpected keyword argument 'gae_lamda'"),
         (["--algo", "dqn"], "algo: unknown 'dqn'"),
         (["--preset", "huge"], "preset: 'huge' is not a block"),
-        (["-n", "-5"], "--n-timesteps must be > 0"),
+        (["-n", "-5"], "--n-timesteps: expected a finite number > 0"),
         (["--num-threads", "0"], "--num-threads must be > 0"),
         (["--env-kwargs", "lanes:0"], "lanes must be"),
         (["--policy", "transformer"], "invalid choice"),
