@@ -179,7 +179,7 @@ def main(argv: list[str] | None = None) -> int:
     explicit_algo, args.algo = args.algo, args.algo or "mappo"
     if args.algo not in ALGORITHM_NAMES:
         parser.error(f"algo: unknown {args.algo!r}; choose from {', '.join(ALGORITHM_NAMES)}")
-    for name in ("n_timesteps", "n_envs", "eval_freq", "eval_episodes", "save_freq", "num_threads"):
+    for name in ("n_envs", "eval_freq", "eval_episodes", "save_freq", "num_threads"):
         _positive(parser, name.replace("_", "-"), getattr(args, name))
     try:
         name = args.preset or "default"
