@@ -29,3 +29,29 @@ def positive_number(text: str) -> float:
     if not (math.isfinite(value) and value > 0):
         raise argparse.ArgumentTypeError(f"expected a finite number > 0, got {text}")
     return value
+
+
+def add_allow_pickle(parser: argparse.ArgumentParser) -> None:
+    """``--allow-pickle``: the explicit opt-in to SB3's own model loader.
+
+    Without it every tool loads models weights only (``algos.safe_load``) and refuses a
+    file that only unpickling could read.
+    """
+    parser.add_argument(
+        "--allow-pickle",
+        action="store_true",
+        help="load saved models with SB3's own loader, which runs code stored in the "
+        "file (default: weights only; a file that needs more is refused). Only for "
+        "models from a source you trust",
+    )
+
+
+def positive_int(text: str) -> int:
+    """An integer >= 1 (``--episodes``, ``--jobs``)."""
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected an integer, got {text!r}") from None
+    if value < 1:
+        raise argparse.ArgumentTypeError(f"expected an integer >= 1, got {value}")
+    return value

@@ -24,7 +24,7 @@ import argparse
 import json
 import sys
 
-from sb3_corridor.cli_args import seed
+from sb3_corridor.cli_args import add_allow_pickle, seed
 from sb3_corridor.sim.config import ConfigError
 
 
@@ -58,6 +58,7 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--seed", type=seed, default=0, help="env seed (default 0)")
     p.add_argument("--json", metavar="FILE", help="also write the result as JSON")
     p.add_argument("--no-progress", action="store_true", help="hide the progress bar")
+    add_allow_pickle(p)
     args = p.parse_args(argv)
     if args.rollouts < 1:
         p.error(f"--rollouts must be >= 1, got {args.rollouts}")
@@ -73,7 +74,13 @@ def main(argv: list[str] | None = None) -> int:
     try:
         config = EnvConfig.from_kwargs(vehicles=args.vehicles, cv_rate=args.cv_rate)
         summary = yield_signal.measure(
-            args.model, config, args.rollouts, args.n_envs, args.seed, not args.no_progress
+            args.model,
+            config,
+            args.rollouts,
+            args.n_envs,
+            args.seed,
+            not args.no_progress,
+            allow_pickle=args.allow_pickle,
         )
     except (ConfigError, ValueError) as err:  # a missing file is a ValueError (model_class)
         p.error(str(err))

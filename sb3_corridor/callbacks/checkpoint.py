@@ -3,7 +3,7 @@
 Every ``save_freq`` timesteps: ``checkpoints/model_<steps>_steps.zip`` (policy, optimizer
 state, value-normalisation statistics and timestep counter, via ``model.save``) and
 ``run_state.json`` (latest checkpoint, curriculum stage, episode counter, best eval
-score), and for off-policy algorithms ``checkpoints/replay_buffer.pkl`` (one file,
+score), and for off-policy algorithms ``checkpoints/replay_buffer.npz`` (one file,
 overwritten). All are written to a temporary name and renamed, so a SIGKILL at any moment
 leaves the previous checkpoint intact; at most one interval of training is lost.
 """
@@ -19,7 +19,7 @@ from typing import Any
 from stable_baselines3.common.callbacks import BaseCallback
 
 STATE_FILE = "run_state.json"
-REPLAY_FILE = "replay_buffer.pkl"  # off-policy replay, in checkpoints/
+REPLAY_FILE = "replay_buffer.npz"  # off-policy replay (plain arrays), in checkpoints/
 
 
 def read_state(run_dir: str | Path) -> dict[str, Any] | None:
@@ -70,7 +70,7 @@ class ResumableCheckpoint(BaseCallback):
         self.model.save(tmp)
         os.replace(tmp, path)
         if getattr(self.model, "replay_buffer", None) is not None:
-            replay_tmp = ckpt_dir / ".tmp_replay_buffer.pkl"
+            replay_tmp = ckpt_dir / ".tmp_replay_buffer.npz"
             self.model.save_replay_buffer(replay_tmp)
             os.replace(replay_tmp, ckpt_dir / REPLAY_FILE)
         state = {

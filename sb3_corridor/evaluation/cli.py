@@ -18,7 +18,7 @@ from pathlib import Path
 from typing import Any
 
 from sb3_corridor.baselines import BASELINES
-from sb3_corridor.cli_args import seed
+from sb3_corridor.cli_args import add_allow_pickle, seed
 from sb3_corridor.envs.config import EnvConfig
 from sb3_corridor.envs.options import load_preset, parse_env_kwargs
 from sb3_corridor.envs.scenarios import SCENARIOS
@@ -90,6 +90,7 @@ def build_parser() -> argparse.ArgumentParser:
     )
     p.add_argument("--backend", choices=("libsumo", "traci"), default="libsumo")
     p.add_argument("--json", metavar="FILE", help="write the summary as JSON")
+    add_allow_pickle(p)
     p.add_argument("--no-progress", action="store_true", help="hide the progress bar")
     return p
 
@@ -175,14 +176,19 @@ def main(argv: list[str] | None = None) -> int:
     try:
         config = config_from_args(args)
         for policy in args.policy:
-            check_policy(policy)
+            check_policy(policy, args.allow_pickle)
             # a model that does not fit the scenario fails here, in one line, not in a worker
-            runner_config(policy, config)
+            runner_config(policy, config, allow_pickle=args.allow_pickle)
     except (ConfigError, ValueError) as err:
         parser.error(str(err))
     seeds = episode_seeds(args.seed, args.episodes)
     results = evaluate_policies(
-        args.policy, config, seeds, n_jobs=args.n_jobs, progress=not args.no_progress
+        args.policy,
+        config,
+        seeds,
+        n_jobs=args.n_jobs,
+        progress=not args.no_progress,
+        allow_pickle=args.allow_pickle,
     )
     scen = config.scenario
     print(

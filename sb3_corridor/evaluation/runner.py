@@ -36,13 +36,17 @@ METRIC_KEYS = (
 )
 
 
-def check_policy(policy: str) -> str:
-    """Validate a policy name or model path; returns it, raises ``ValueError`` otherwise."""
+def check_policy(policy: str, allow_pickle: bool = False) -> str:
+    """Validate a policy name or model path; returns it, raises ``ValueError`` otherwise
+    (a model file that is not a model, or that the weights-only loader refuses)."""
     if policy in BASELINES:
         return policy
     if policy.endswith(".zip"):
         if not os.path.isfile(policy):
             raise ValueError(f"policy: model file {policy!r} does not exist")
+        from sb3_corridor.algos.registry import check_model
+
+        check_model(policy, allow_pickle)
         return policy
     raise ValueError(
         f"policy: unknown {policy!r}; choose from {', '.join(BASELINES)} "
@@ -53,7 +57,7 @@ def check_policy(policy: str) -> str:
 class _PolicyRunner:
     """Turns observations into actions for one policy (baseline rule or SB3 model)."""
 
-    def __init__(self, policy: str) -> None:
+    def __init__(self, policy: str, allow_pickle: bool = False) -> None:
         self.policy = policy
         self._model = None
         self._act = None
@@ -65,7 +69,7 @@ class _PolicyRunner:
         else:  # trained models: loaded lazily, per worker
             from sb3_corridor.algos.registry import is_recurrent, load_model
 
-            self._model = load_model(policy)
+            self._model = load_model(policy, allow_pickle=allow_pickle)
             self._recurrent = is_recurrent(self._model)
 
     def reset(self) -> None:
@@ -160,13 +164,15 @@ def worker_pool(n_jobs: int) -> ProcessPoolExecutor:
     )
 
 
-def _worker_episode(policy: str, config_json: str, seed: int) -> dict[str, Any]:
+def _worker_episode(
+    policy: str, config_json: str, seed: int, allow_pickle: bool = False
+) -> dict[str, Any]:
     """Run one episode in a worker, reusing its env / policy when the task matches."""
-    key = (policy, config_json)
+    key = (policy, config_json, allow_pickle)
     if _WORKER["key"] != key:
         if _WORKER["env"] is not None:
             _WORKER["env"].close()
-        runner = _PolicyRunner(policy)
+        runner = _PolicyRunner(policy, allow_pickle)
         config = runner.env_config(EnvConfig.from_kwargs(**json.loads(config_json)))
         _WORKER.update(key=key, env=CorridorParallelEnv(config), runner=runner)
     return run_episode(_WORKER["env"], _WORKER["runner"], seed)
@@ -179,15 +185,18 @@ def evaluate_policies(
     n_jobs: int = 1,
     progress: bool = True,
     isolate: bool = False,
+    allow_pickle: bool = False,
 ) -> list[dict[str, Any]]:
     """Evaluate every policy on every seed; returns one summary per policy (input order).
 
     :param n_jobs: worker processes (1: run in this process unless ``isolate``)
     :param isolate: always run episodes in worker processes (e.g. from a training process
         that may hold libsumo itself)
+    :param allow_pickle: load models with SB3's own loader, which runs code stored in
+        the file (``algos.registry.load_model``); weights only otherwise
     """
     for policy in policies:
-        check_policy(policy)
+        check_policy(policy, allow_pickle)
     config_json = json.dumps(config.to_dict())
     tasks = [(p, s_i, s) for p in policies for s_i, s in enumerate(seeds)]
     episodes: dict[str, list[dict[str, Any] | None]] = {p: [None] * len(seeds) for p in policies}
@@ -195,7 +204,7 @@ def evaluate_policies(
     try:
         if n_jobs <= 1 and not isolate:
             for p, i, s in tasks:
-                episodes[p][i] = _worker_episode(p, config_json, s)
+                episodes[p][i] = _worker_episode(p, config_json, s, allow_pickle)
                 bar.update()
             if _WORKER["env"] is not None:
                 _WORKER["env"].close()
@@ -203,7 +212,8 @@ def evaluate_policies(
         else:
             with worker_pool(n_jobs) as pool:
                 futures = {
-                    pool.submit(_worker_episode, p, config_json, s): (p, i) for p, i, s in tasks
+                    pool.submit(_worker_episode, p, config_json, s, allow_pickle): (p, i)
+                    for p, i, s in tasks
                 }
                 for fut in as_completed(futures):
                     p, i = futures[fut]
@@ -211,10 +221,15 @@ def evaluate_policies(
                     bar.update()
     finally:
         bar.close()
-    return [summarize_policy(p, runner_config(p, config), episodes[p]) for p in policies]
+    return [
+        summarize_policy(p, runner_config(p, config, allow_pickle=allow_pickle), episodes[p])
+        for p in policies
+    ]
 
 
-def runner_config(policy: str, config: EnvConfig, model=None) -> EnvConfig:
+def runner_config(
+    policy: str, config: EnvConfig, model=None, allow_pickle: bool = False
+) -> EnvConfig:
     """The env config a policy actually runs on (baselines and models adapt it).
 
     :param model: the already loaded model of ``policy`` (loaded here if ``None``)
@@ -224,7 +239,7 @@ def runner_config(policy: str, config: EnvConfig, model=None) -> EnvConfig:
     if model is None:
         from sb3_corridor.algos.registry import load_model
 
-        model = load_model(policy)
+        model = load_model(policy, allow_pickle=allow_pickle)
     return model_env_config(model, config)
 
 

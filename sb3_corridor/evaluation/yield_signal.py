@@ -86,14 +86,16 @@ def measure(
     n_envs: int = 2,
     seed: int = 0,
     progress: bool = True,
+    allow_pickle: bool = False,
 ) -> dict[str, Any]:
     """Collect ``rollouts`` rollouts with the MAAC model at ``model_path`` and summarise.
 
     :param config: the scenario (its action mode and observation size follow the model)
     :param n_envs: simulations, one process each
+    :param allow_pickle: SB3's own loader instead of weights only (``load_model``)
     """
     from sb3_corridor.algos.maac import MAAC
-    from sb3_corridor.algos.registry import model_class
+    from sb3_corridor.algos.registry import load_model, model_class
     from sb3_corridor.envs.vec import make_vec_env
 
     if rollouts < 1:
@@ -102,11 +104,13 @@ def measure(
         raise ValueError(f"{model_path} is not a MAAC (yield / no-yield) model")
     # loaded twice: first for its spaces (the env must match them), then with the env, so
     # that SB3 sizes the rollout buffer and LSTM states for this env's number of slots
-    config = model_env_config(MAAC.load(model_path, device="cpu"), config)
+    config = model_env_config(load_model(model_path, allow_pickle=allow_pickle), config)
     env = make_vec_env(config, n_envs=n_envs, n_cpus=n_envs if n_envs > 1 else 0)
     try:
         # no tensorboard / stdout logging: the run folder the model came from stays as it was
-        model = MAAC.load(model_path, env=env, device="cpu", tensorboard_log=None, verbose=0)
+        model = load_model(
+            model_path, allow_pickle=allow_pickle, env=env, tensorboard_log=None, verbose=0
+        )
         model.set_random_seed(seed)
         env.seed(seed)
         _, callback = model._setup_learn(rollouts * model.n_steps * env.num_envs, callback=None)

@@ -23,7 +23,8 @@ from typing import Any
 
 import numpy as np
 
-from sb3_corridor.cli_args import seed
+from sb3_corridor.algos.registry import check_model
+from sb3_corridor.cli_args import add_allow_pickle, seed
 from sb3_corridor.envs.config import EnvConfig
 from sb3_corridor.evaluation.stats import delay_removed, episode_seeds
 from sb3_corridor.experiments.grid import CellCache, evaluate_cell, pooled
@@ -58,6 +59,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--seed", type=seed, default=1, help="root of the evaluation seed list")
     p.add_argument("--jobs", type=int, default=2, help="worker processes (default 2)")
     p.add_argument("--out", default="reports", help="report folder (default reports)")
+    add_allow_pickle(p)
     return p
 
 
@@ -77,7 +79,9 @@ def run_table(
             for policy in _policies(key, found):
                 n = cells.index((column, key, policy)) + 1
                 print(f"[{spec.name} {n}/{len(cells)}] {key} @ {column.label}", flush=True)
-                result, cached = evaluate_cell(cache, policy, config, seeds, args.jobs)
+                result, cached = evaluate_cell(
+                    cache, policy, config, seeds, args.jobs, args.allow_pickle
+                )
                 if cached:
                     print("  cached", flush=True)
                 results.append(result)
@@ -121,7 +125,9 @@ def _policies(key: str, found: dict[str, list[Path]]) -> list[str]:
     return [base] if base else [str(p) for p in found[key]]
 
 
-def run_compute(found: dict[str, list[Path]], argv: list[str]) -> dict[str, Any]:
+def run_compute(
+    found: dict[str, list[Path]], argv: list[str], allow_pickle: bool = False
+) -> dict[str, Any]:
     """Table VIII: inference time, training time and parameters of each trained method."""
     from sb3_corridor.experiments.compute import inference_ms, parameter_count
 
@@ -135,11 +141,11 @@ def run_compute(found: dict[str, list[Path]], argv: list[str]) -> dict[str, Any]
         print(f"[compute] {key}: timing inference", flush=True)
         rows[key] = {
             "runs": len(models),
-            "inference_ms": inference_ms(models[0]),
+            "inference_ms": inference_ms(models[0], allow_pickle=allow_pickle),
             "train_h": float(np.mean(hours)) if hours else None,
             "shared_pct": 100.0 * float(np.mean(shared)) if shared else None,
             "train_episodes": float(np.mean([f["train_episodes"] for f in facts])),
-            "params": parameter_count(models[0]),
+            "params": parameter_count(models[0], allow_pickle),
         }
     return {
         "name": COMPUTE,
@@ -188,10 +194,16 @@ def main(argv: list[str] | None = None) -> int:
     else:
         summary = ", ".join(f"{k} x{len(v)}" for k, v in sorted(found.items()))
         print(f"runs found under {args.models}: {summary}")
+    try:  # every model file is checked before any cell starts (one line if refused)
+        for paths in found.values():
+            for path in paths:
+                check_model(path, args.allow_pickle)
+    except ValueError as err:
+        parser.error(str(err))
     names = EXPERIMENTS if args.experiment == "all" else (args.experiment,)
     try:
         for name in names:
-            table = run_compute(found, argv) if name == COMPUTE else None
+            table = run_compute(found, argv, args.allow_pickle) if name == COMPUTE else None
             if table is None:
                 table = run_table(TABLES[name], found, args, argv)
             md, _ = write(table, args.out)

@@ -70,14 +70,22 @@ class CellCache:
 
 
 def evaluate_cell(
-    cache: CellCache, policy: str, config: EnvConfig, seeds: list[int], jobs: int
+    cache: CellCache,
+    policy: str,
+    config: EnvConfig,
+    seeds: list[int],
+    jobs: int,
+    allow_pickle: bool = False,
 ) -> tuple[dict[str, Any], bool]:
-    """(result, was cached) of one policy on one scenario."""
+    """(result, was cached) of one policy on one scenario (``allow_pickle``: see
+    ``evaluate_policies``)."""
     key = cell_key(policy, config, seeds)
     hit = cache.get(key)
     if hit is not None:
         return hit, True
-    result = evaluate_policies([policy], config, seeds, n_jobs=jobs, isolate=True)[0]
+    result = evaluate_policies(
+        [policy], config, seeds, n_jobs=jobs, isolate=True, allow_pickle=allow_pickle
+    )[0]
     cache.put(key, result)
     return result, False
 

@@ -24,7 +24,7 @@ from pathlib import Path
 
 import numpy as np
 
-from sb3_corridor.cli_args import seed
+from sb3_corridor.cli_args import add_allow_pickle, seed
 from sb3_corridor.envs.config import EnvConfig
 from sb3_corridor.envs.observation import NODE_FEATURES
 from sb3_corridor.sim.config import ConfigError
@@ -53,6 +53,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--cv-rate", default="0.67", help="episode: CV penetration")
     p.add_argument("--seed", type=seed, default=1, help="episode seed (default 1)")
     p.add_argument("--out", default="plots", help="output folder (default plots)")
+    add_allow_pickle(p)
     return p
 
 
@@ -101,14 +102,16 @@ def plot_sweeps(reports: str, out: Path) -> list[Path]:
     return made
 
 
-def planner_attention(model_path: str, obs: np.ndarray) -> tuple[np.ndarray, list[str]]:
+def planner_attention(
+    model_path: str, obs: np.ndarray, allow_pickle: bool = False
+) -> tuple[np.ndarray, list[str]]:
     """First planner layer's attention (mean over heads) on one step's global graph."""
     import torch
 
     from sb3_corridor.algos.registry import load_model
     from sb3_corridor.policies import CorridorPolicy
 
-    policy = load_model(model_path).policy
+    policy = load_model(model_path, allow_pickle=allow_pickle).policy
     if not isinstance(policy, CorridorPolicy) or policy.encoder_kind != "gat":
         raise ValueError("attention: needs a GAT policy (hier-gat, flat-gat, no-edge)")
     active = obs[obs[:, 0] > 0.5]  # an inactive slot's observation is all zeros
@@ -135,7 +138,7 @@ def plot_episode(args: argparse.Namespace, out: Path) -> list[Path]:
     if args.vehicles is not None or args.scenario == "paper":
         options["vehicles"] = args.vehicles or "9-12"
     config = EnvConfig.from_kwargs(**options)
-    traj = record_episode(args.policy, config, args.seed)
+    traj = record_episode(args.policy, config, args.seed, args.allow_pickle)
     save_episode(traj, out / "episode.npz")
     name = Path(args.policy).stem if args.policy.endswith(".zip") else args.policy
     title = f"{name}: T_EMV {float(traj['metric_t_emv']):.1f} s (seed {args.seed})"
@@ -148,7 +151,7 @@ def plot_episode(args: argparse.Namespace, out: Path) -> list[Path]:
     if args.policy.endswith(".zip"):
         try:
             # the first decision step (every step of the episode start is one)
-            alpha, labels = planner_attention(args.policy, traj["obs"][0])
+            alpha, labels = planner_attention(args.policy, traj["obs"][0], args.allow_pickle)
             made.append(figures.attention_map(alpha, labels, out / "attention.png"))
         except ValueError as err:
             print(f"skipping the attention map: {err}")

@@ -12,7 +12,9 @@ from sb3_corridor.envs.corridor_env import CorridorParallelEnv
 from sb3_corridor.evaluation.runner import _PolicyRunner, check_policy
 
 
-def record_episode(policy: str, config: EnvConfig, seed: int) -> dict[str, np.ndarray]:
+def record_episode(
+    policy: str, config: EnvConfig, seed: int, allow_pickle: bool = False
+) -> dict[str, np.ndarray]:
     """Play ``policy`` (baseline name or model zip) on ``seed``; returns arrays over steps.
 
     Keys: ``t`` (T,), ``x``, ``y``, ``speed``, ``lane``, ``present`` (T, N + 1; row 0 the
@@ -20,7 +22,7 @@ def record_episode(policy: str, config: EnvConfig, seed: int) -> dict[str, np.nd
     ``corridor`` (T, slots; -1 without a hierarchical policy), ``obs`` (T, slots, size)
     and the episode metrics under ``metric_<name>``.
     """
-    runner = _PolicyRunner(check_policy(policy))
+    runner = _PolicyRunner(check_policy(policy, allow_pickle), allow_pickle)
     env = CorridorParallelEnv(runner.env_config(config))
     frames: dict[str, list[Any]] = {k: [] for k in ("t", "x", "y", "speed", "lane", "present")}
     plans: dict[str, list[np.ndarray]] = {"strategy": [], "corridor": [], "obs": []}

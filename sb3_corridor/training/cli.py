@@ -25,7 +25,7 @@ import sys
 from typing import Any
 
 from sb3_corridor.algos import ALGORITHM_NAMES
-from sb3_corridor.cli_args import positive_number, seed
+from sb3_corridor.cli_args import add_allow_pickle, positive_number, seed
 from sb3_corridor.sim.config import ConfigError
 
 # policies each algorithm can train (CorridorPolicy short names, or its own network)
@@ -99,6 +99,7 @@ def build_parser() -> argparse.ArgumentParser:
         help="continue a killed run with the settings in its config.yml (default: the "
         "latest run of this algo/preset); only -n may change, to extend the budget",
     )
+    add_allow_pickle(p)
     p.add_argument("--no-progress", action="store_true", help="hide the progress bar")
     p.add_argument("-v", "--verbose", type=int, default=1, help="verbosity (default 1)")
     return p
@@ -189,14 +190,18 @@ def main(argv: list[str] | None = None) -> int:
         if resuming and (run_dir / "config.yml").exists():
             check_resume_flags(parser, args)
             training = TrainingRun.resume(
-                run_dir, args.n_timesteps, verbose=args.verbose, algo=explicit_algo
+                run_dir,
+                args.n_timesteps,
+                verbose=args.verbose,
+                algo=explicit_algo,
+                allow_pickle=args.allow_pickle,
             )
         else:
             run, algo_kwargs = settings_from_args(parser, args)
             seed = 0 if args.seed is None else args.seed
             training = TrainingRun(
                 args.algo, run, algo_kwargs, run_dir, seed=seed, resume=resuming,
-                verbose=args.verbose,
+                verbose=args.verbose, allow_pickle=args.allow_pickle,
             )  # fmt: skip
     except (ConfigError, ValueError) as err:
         parser.error(str(err))

@@ -3,6 +3,8 @@
 from __future__ import annotations
 
 import os
+import shutil
+import sys
 from pathlib import Path
 from typing import Any
 
@@ -103,6 +105,8 @@ class TrainingRun:
     :param run_dir: output folder
     :param seed: random seed
     :param resume: continue from ``run_dir``'s last checkpoint
+    :param allow_pickle: load the checkpoint with SB3's own loader (runs code stored in
+        the file); weights only otherwise
     """
 
     def __init__(
@@ -114,8 +118,10 @@ class TrainingRun:
         seed: int = 0,
         resume: bool = False,
         verbose: int = 1,
+        allow_pickle: bool = False,
     ) -> None:
         self.algo, self.run, self.algo_kwargs = algo, run, algo_kwargs
+        self.allow_pickle = allow_pickle
         self.run_dir, self.seed, self.verbose = Path(run_dir), seed, verbose
         self.total = int(float(run["n_timesteps"]))
         self.state = read_state(self.run_dir) if resume else None
@@ -181,19 +187,66 @@ class TrainingRun:
                 )
             except TypeError as err:  # an unknown or ill-typed hyperparameter
                 raise ConfigError(f"hyperparams: {self.algo}: {err}") from None
-        ckpt = self.run_dir / "checkpoints" / self.state["checkpoint"]
-        if not ckpt.exists():
-            raise ConfigError(f"resume: the last checkpoint {ckpt} is missing")
-        try:
-            model = cls.load(ckpt, env=env, tensorboard_log=tb, device="cpu")
-        except ValueError as err:  # observation / action spaces differ
-            raise ConfigError(f"resume: {ckpt} does not fit the run's env: {err}") from None
+        model, ckpt = self._load_checkpoint(cls, env, tb)
         replay = self.run_dir / "checkpoints" / REPLAY_FILE
         if hasattr(model, "load_replay_buffer") and replay.exists():
-            model.load_replay_buffer(replay)
+            try:
+                model.load_replay_buffer(replay)
+            except (OSError, ValueError, KeyError) as err:
+                print(f"resume: {err}; continuing with an empty replay buffer", file=sys.stderr)
         if self.verbose:
             print(f"resuming {ckpt} at {model.num_timesteps} timesteps")
         return model
+
+    def _checkpoints(self) -> list[Path]:
+        """The run's checkpoints, the one ``run_state.json`` names first, then the others
+        newest first."""
+        folder = self.run_dir / "checkpoints"
+
+        def steps(path: Path) -> int:
+            middle = path.name[len("model_") : -len("_steps.zip")]
+            return int(middle) if middle.isdigit() else -1
+
+        named = folder / self.state["checkpoint"]
+        others = sorted(folder.glob("model_*_steps.zip"), key=steps, reverse=True)
+        return [named] + [p for p in others if p != named]
+
+    def _load_checkpoint(self, cls: type, env, tb: str) -> tuple[Any, Path]:
+        """(model, its file) of the newest checkpoint that loads; says which it skipped.
+
+        A checkpoint the weights-only loader refuses stops the resume (every other one
+        was written the same way); one that does not load (truncated, or its spaces do
+        not fit the run's env) is skipped for the next older one.
+        """
+        from sb3_corridor.algos.registry import load_model
+        from sb3_corridor.algos.safe_load import UnsafeModelError
+
+        failures = []
+        for ckpt in self._checkpoints():
+            if not ckpt.exists():
+                failures.append(f"{ckpt.name} is missing")
+                continue
+            try:
+                model = load_model(
+                    ckpt,
+                    allow_pickle=self.allow_pickle,
+                    overrides=self.algo_kwargs,
+                    algo_class=cls,
+                    env=env,
+                    tensorboard_log=tb,
+                )
+            except UnsafeModelError as err:
+                raise ConfigError(f"resume: {err}") from None
+            except ValueError as err:
+                failures.append(str(err).removeprefix("policy: "))
+                continue
+            if failures:
+                print(
+                    f"resume: skipped {'; '.join(failures)}; resuming from {ckpt.name}",
+                    file=sys.stderr,
+                )
+            return model, ckpt
+        raise ConfigError(f"resume: no checkpoint of {self.run_dir} loads ({'; '.join(failures)})")
 
     @classmethod
     def resume(
@@ -202,6 +255,7 @@ class TrainingRun:
         n_timesteps: float | None = None,
         verbose: int = 1,
         algo: str | None = None,
+        allow_pickle: bool = False,
     ) -> TrainingRun:
         """The run in ``run_dir``, continued from its last checkpoint with the settings of
         its ``config.yml`` (``n_timesteps``: a new budget; ``algo``: the algorithm the
@@ -213,13 +267,23 @@ class TrainingRun:
         algo = saved_algo
         if n_timesteps is not None:
             run["n_timesteps"] = n_timesteps
-        return cls(algo, run, algo_kwargs, run_dir, seed=seed, resume=True, verbose=verbose)
+        return cls(
+            algo,
+            run,
+            algo_kwargs,
+            run_dir,
+            seed=seed,
+            resume=True,
+            verbose=verbose,
+            allow_pickle=allow_pickle,
+        )
 
     def train(self, progress_bar: bool = True, on_evaluation=None) -> Any:
         """Train to the budget (continuing a resumed run); returns the model.
 
         :param on_evaluation: ``PeriodicEvaluation``'s ``on_result`` (``False`` stops)
         """
+        created = not self.run_dir.exists()
         self.run_dir.mkdir(parents=True, exist_ok=True)
         if self.state is None:
             save_config(
@@ -240,11 +304,15 @@ class TrainingRun:
             th.set_num_threads(int(self.run["num_threads"]))
         if self.verbose:
             print(f"torch threads: {th.get_num_threads()}")
-        env = self._make_env()
+        env = None
         try:
+            env = self._make_env()
             model = self._build_model(env)
         except BaseException:
-            env.close()  # else the simulation processes keep the interpreter from exiting
+            if env is not None:  # else the simulation processes keep the interpreter alive
+                env.close()
+            if created:  # a run that never started leaves no numbered folder behind
+                shutil.rmtree(self.run_dir, ignore_errors=True)
             raise
         state = self.state or {}
         callbacks = []

@@ -96,8 +96,8 @@ def test_save_load_predict_and_exploration(vec, tmp_path):
         model.predict(obs, deterministic=True)[0], loaded.predict(obs, deterministic=True)[0]
     )
     # the replay buffer survives a save / load (training resume)
-    model.save_replay_buffer(tmp_path / "replay.pkl")
-    loaded.load_replay_buffer(tmp_path / "replay.pkl")
+    model.save_replay_buffer(tmp_path / "replay.npz")
+    loaded.load_replay_buffer(tmp_path / "replay.npz")
     assert loaded.replay_buffer.pos == model.replay_buffer.pos > 0
     np.testing.assert_array_equal(loaded.replay_buffer.acts, model.replay_buffer.acts)
     loaded.exploration_rate = 1.0

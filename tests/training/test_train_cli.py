@@ -47,6 +47,7 @@ def test_bad_arguments(args, needle, tmp_path):
     res = _train(*args, "-f", str(tmp_path))
     assert res.returncode == 2, res.stderr[-500:]
     assert needle in res.stderr and "Traceback" not in res.stderr
+    assert not list(tmp_path.glob("*/*_[0-9]*")), "a failed start left a run folder"
 
 
 @pytest.mark.slow
@@ -89,10 +90,21 @@ def test_kill_and_resume(tmp_path):
         proc.wait()
     killed_at = json.loads(state_file.read_text())
     assert not (run / "final_model.zip").exists()
+    # the newest checkpoint is corrupt (a disk filled up): the resume falls back to the
+    # next older one and says so
+    newest = run / "checkpoints" / killed_at["checkpoint"]
+    newest.write_bytes(newest.read_bytes()[:1000])
+    older = max(
+        (p for p in (run / "checkpoints").glob("model_*_steps.zip") if p != newest),
+        key=lambda p: int(p.name.split("_")[1]),
+    )
+    older_steps = int(older.name.split("_")[1])
     # a user resumes by folder alone; the run's algo, policy, budget... come from config.yml
     res = _train("--resume", str(run), "--no-progress")
     assert res.returncode == 0, res.stdout[-2000:] + res.stderr[-2000:]
-    assert f"at {killed_at['timesteps']} timesteps" in res.stdout
+    assert f"skipped {newest} is not a saved SB3 model" in res.stderr
+    assert f"resuming from {older.name}" in res.stderr
+    assert f"at {older_steps} timesteps" in res.stdout
     assert "torch threads: 1" in res.stdout
     final = json.loads(state_file.read_text())
     assert final["timesteps"] >= 9000

@@ -154,3 +154,30 @@ class QMixReplayBuffer(BaseBuffer):
             next_active=t(self.next_active[ix]),
             next_state=t(self.next_state[ix]),
         )
+
+    ARRAYS = ("local", "next_local", "active", "next_active", "state", "next_state")
+    ARRAYS += ("acts", "rewards", "dones", "timeouts")
+
+    def save_arrays(self, path) -> None:
+        """Write the buffer as plain arrays (``.npz``: loading it runs no code, unlike
+        SB3's pickled buffer)."""
+        with open(path, "wb") as fh:
+            np.savez(
+                fh,
+                pos=self.pos,
+                full=self.full,
+                **{name: getattr(self, name) for name in self.ARRAYS},
+            )
+
+    def load_arrays(self, path) -> None:
+        """Fill this buffer from ``save_arrays``' file (``ValueError`` if it does not fit)."""
+        with np.load(path, allow_pickle=False) as data:
+            for name in self.ARRAYS:
+                saved, mine = data[name], getattr(self, name)
+                if saved.shape != mine.shape or saved.dtype != mine.dtype:
+                    raise ValueError(
+                        f"replay buffer {path}: {name} is {saved.shape} {saved.dtype}, "
+                        f"this model's is {mine.shape} {mine.dtype}"
+                    )
+                mine[...] = saved
+            self.pos, self.full = int(data["pos"]), bool(data["full"])

@@ -163,18 +163,17 @@ class QMIX(OffPolicyAlgorithm):
             )
         return action, state
 
+    def save_replay_buffer(self, path) -> None:
+        """Write the joint replay buffer as plain arrays (``QMixReplayBuffer.save_arrays``;
+        SB3's version pickles it, and loading a pickle runs code)."""
+        self.replay_buffer.save_arrays(path)
+
     def load_replay_buffer(self, path, truncate_last_traj: bool = True) -> None:
-        """Load a replay buffer saved by ``save_replay_buffer`` (resume).
+        """Load a replay buffer written by ``save_replay_buffer`` (resume), running no code.
 
-        SB3's version asserts an SB3 ``ReplayBuffer``; the joint buffer is a ``BaseBuffer``.
+        :raises ValueError: the file's arrays do not fit this model's buffer
         """
-        from stable_baselines3.common.save_util import load_from_pkl
-
-        buffer = load_from_pkl(path, self.verbose)
-        if not isinstance(buffer, QMixReplayBuffer):
-            raise TypeError(f"{path} holds a {type(buffer).__name__}, not a QMixReplayBuffer")
-        buffer.device = self.device
-        self.replay_buffer = buffer
+        self.replay_buffer.load_arrays(path)
 
     def _get_torch_save_params(self) -> tuple[list[str], list[str]]:
         return ["policy", "policy.optimizer"], []
