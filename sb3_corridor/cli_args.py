@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import argparse
 import math
+import os
 
 MAX_SEED = 2**32 - 1  # numpy / SB3 seeds; the seed lists derived from a root stay below
 
@@ -55,3 +56,32 @@ def positive_int(text: str) -> int:
     if value < 1:
         raise argparse.ArgumentTypeError(f"expected an integer >= 1, got {value}")
     return value
+
+
+def output_file(text: str) -> str:
+    """A file the tool will write at the end (``--json``): its folder must exist and be
+    writable now, not after an hour of work."""
+    folder = os.path.dirname(os.path.abspath(text)) or "."
+    if os.path.isdir(text):
+        raise argparse.ArgumentTypeError(f"{text!r} is a folder, expected a file name")
+    if not os.path.isdir(folder):
+        raise argparse.ArgumentTypeError(f"the folder of {text!r} does not exist")
+    if not os.access(folder, os.W_OK):
+        raise argparse.ArgumentTypeError(f"the folder of {text!r} is not writable")
+    return text
+
+
+def output_folder(text: str) -> str:
+    """A folder the tool writes into (``--out``; created if missing): it must not be a
+    file, and its nearest existing parent must be writable."""
+    path = os.path.abspath(text)
+    if os.path.exists(path) and not os.path.isdir(path):
+        raise argparse.ArgumentTypeError(f"{text!r} is a file, expected a folder")
+    parent = path
+    while not os.path.exists(parent):
+        parent = os.path.dirname(parent)
+    if not os.path.isdir(parent) or not os.access(parent, os.W_OK):
+        raise argparse.ArgumentTypeError(
+            f"cannot create or write {text!r} ({parent} is not writable)"
+        )
+    return text

@@ -24,7 +24,7 @@ import argparse
 import json
 import sys
 
-from sb3_corridor.cli_args import add_allow_pickle, seed
+from sb3_corridor.cli_args import add_allow_pickle, output_file, seed
 from sb3_corridor.sim.config import ConfigError
 
 
@@ -56,7 +56,7 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--cv-rate", default="0.67-1.0", help="CV penetration, value or LO-HI")
     p.add_argument("--n-envs", type=int, default=2, help="simulations, one process each (2)")
     p.add_argument("--seed", type=seed, default=0, help="env seed (default 0)")
-    p.add_argument("--json", metavar="FILE", help="also write the result as JSON")
+    p.add_argument("--json", type=output_file, metavar="FILE", help="also write the result as JSON")
     p.add_argument("--no-progress", action="store_true", help="hide the progress bar")
     add_allow_pickle(p)
     args = p.parse_args(argv)

@@ -7,6 +7,7 @@ import json
 import sys
 
 from sb3_corridor.algos import ALGORITHM_NAMES
+from sb3_corridor.cli_args import output_file
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -15,7 +16,9 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument(
         "target", choices=["env", "layers", "policy", "train", "threads"], help="what to benchmark"
     )
-    parser.add_argument("--json", metavar="FILE", help="also write the result as JSON")
+    parser.add_argument(
+        "--json", type=output_file, metavar="FILE", help="also write the result as JSON"
+    )
     parser.add_argument(
         "--scenario",
         default="paper",

@@ -25,7 +25,8 @@ class EnvConfig:
         possible number of CVs, at least 1)
     :param cv_mode: ``"controlled"`` (actions drive CVs) or ``"sumo"`` (CVs drive like HVs;
         actions are ignored; used by the ``nocontrol`` and ``bluelight`` baselines)
-    :param backend: ``"libsumo"`` (one simulation per process) or ``"traci"``
+    :param backend: ``"auto"`` (libsumo, traci for a second simulation in one process),
+        ``"libsumo"`` (one simulation per process) or ``"traci"``; see ``sim.backend``
     :param action_mode: ``"control"`` ([accel, lane]) or ``"hierarchical"`` ([strategy,
         corridor lane, accel, lane]); see ``envs.actions``
     :param planner_interval: env steps between the hierarchical planner's decisions
@@ -47,7 +48,7 @@ class EnvConfig:
     max_vehicles: int = 32
     n_agent_slots: int | None = None
     cv_mode: str = "controlled"
-    backend: str = "libsumo"
+    backend: str = "auto"
     action_mode: str = "control"
     planner_interval: int = 5
     schedule_file: str | None = None
@@ -55,6 +56,8 @@ class EnvConfig:
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "reward_weights", RewardWeights.from_any(self.reward_weights))
+        constants = RewardConstants.from_any(self.reward_constants)
+        object.__setattr__(self, "reward_constants", constants)
         if isinstance(self.scenario, dict):
             object.__setattr__(self, "scenario", ScenarioConfig(**self.scenario))
         if self.cv_mode not in CV_MODES:
@@ -170,6 +173,7 @@ class EnvConfig:
         out = self.scenario.to_dict()
         out.update(
             reward_weights=self.reward_weights.to_dict(),
+            reward_constants=self.reward_constants.to_dict(),
             max_vehicles=self.max_vehicles,
             n_agent_slots=self.n_agent_slots,
             cv_mode=self.cv_mode,

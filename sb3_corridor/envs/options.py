@@ -8,9 +8,13 @@ from sb3_corridor.sim.config import ConfigError
 
 
 def load_preset(path: str) -> dict[str, Any]:
-    """Flat env options from a YAML preset file (``zoo_configs/*.yml``)."""
+    """Flat env options from a YAML preset file, or a shipped one by name (``simple``,
+    ``zoo_configs/simple.yml``: ``resources.ZOO_CONFIGS_DIR``)."""
     import yaml
 
+    from sb3_corridor.resources import zoo_config
+
+    path = str(zoo_config(path))
     try:
         with open(path) as fh:
             data = yaml.safe_load(fh) or {}
@@ -32,5 +36,9 @@ def parse_env_kwargs(items: list[str], flag: str = "env-kwargs") -> dict[str, An
         key, sep, value = item.partition(":")
         if not sep or not key:
             raise ConfigError(f"{flag}: expected KEY:VALUE, got {item!r}")
-        out[key] = yaml.safe_load(value)
+        try:
+            out[key] = yaml.safe_load(value)
+        except yaml.YAMLError as err:
+            reason = str(getattr(err, "problem", None) or "not valid YAML")
+            raise ConfigError(f"{flag}: {key}: {value!r} is not a YAML value ({reason})") from None
     return out

@@ -53,7 +53,7 @@ class RewardWeights:
                 raise ConfigError(
                     f"reward_weights: unknown term(s) {sorted(unknown)}; known: {list(TERMS)}"
                 )
-            return cls(**{k: float(v) for k, v in value.items()})
+            value = [value.get(term, getattr(cls, term)) for term in TERMS]
         try:
             values = [float(v) for v in value]
         except (TypeError, ValueError):
@@ -79,6 +79,41 @@ class RewardConstants:
     collision_penalty: float = -10.0
     normal_speed: float = 4.5  # [m/s] v_normal
     smoothness_scale: float = 0.1
+
+    @classmethod
+    def from_any(cls, value: Any) -> RewardConstants:
+        """Build from ``None``, a ``RewardConstants`` or a dict of some of its fields."""
+        if value is None:
+            return cls()
+        if isinstance(value, cls):
+            return value
+        names = list(cls.__dataclass_fields__)
+        if not isinstance(value, dict):
+            raise ConfigError(f"reward_constants: expected a mapping of {names}, got {value!r}")
+        unknown = set(value) - set(names)
+        if unknown:
+            raise ConfigError(
+                f"reward_constants: unknown field(s) {sorted(unknown)}; known: {names}"
+            )
+        allowed = {  # (test, what is allowed)
+            "corridor_length": (lambda v: v > 0, "a number > 0 [m]"),
+            "corridor_capacity": (lambda v: v >= 1 and float(v).is_integer(), "an int >= 1"),
+            "collision_penalty": (lambda v: v <= 0, "a number <= 0"),
+            "normal_speed": (lambda v: v > 0, "a number > 0 [m/s]"),
+            "smoothness_scale": (lambda v: v >= 0, "a number >= 0"),
+        }
+        for key, v in value.items():
+            test, what = allowed[key]
+            number = isinstance(v, (int, float)) and not isinstance(v, bool) and np.isfinite(v)
+            if not (number and test(v)):
+                raise ConfigError(f"reward_constants: {key} must be {what}, got {v!r}")
+        value = dict(value)
+        if "corridor_capacity" in value:
+            value["corridor_capacity"] = int(value["corridor_capacity"])
+        return cls(**value)
+
+    def to_dict(self) -> dict[str, float]:
+        return asdict(self)
 
 
 class StepStatistics(NamedTuple):

@@ -18,11 +18,12 @@ from pathlib import Path
 from typing import Any
 
 from sb3_corridor.baselines import BASELINES
-from sb3_corridor.cli_args import add_allow_pickle, seed
+from sb3_corridor.cli_args import add_allow_pickle, output_file, seed
 from sb3_corridor.envs.config import EnvConfig
 from sb3_corridor.envs.options import load_preset, parse_env_kwargs
 from sb3_corridor.envs.scenarios import SCENARIOS
 from sb3_corridor.evaluation.stats import delay_removed
+from sb3_corridor.sim.backend import BACKENDS
 from sb3_corridor.sim.config import ConfigError
 
 DEFAULT_POLICIES = ("nocontrol", "siren", "bluelight", "throttle", "heuristic", "empty")
@@ -88,8 +89,12 @@ def build_parser() -> argparse.ArgumentParser:
         default=min(2, os.cpu_count() or 1),
         help="worker processes (default: min(2, CPUs))",
     )
-    p.add_argument("--backend", choices=("libsumo", "traci"), default="libsumo")
-    p.add_argument("--json", metavar="FILE", help="write the summary as JSON")
+    p.add_argument(
+        "--backend",
+        choices=BACKENDS,
+        help="SUMO API (default auto: libsumo, traci for a second simulation in one process)",
+    )
+    p.add_argument("--json", type=output_file, metavar="FILE", help="write the summary as JSON")
     add_allow_pickle(p)
     p.add_argument("--no-progress", action="store_true", help="hide the progress bar")
     return p
@@ -100,7 +105,13 @@ def config_from_args(args: argparse.Namespace) -> EnvConfig:
     kwargs: dict[str, Any] = {"scenario": args.scenario} if args.scenario else {}
     kwargs.update(load_preset(args.config) if args.config else {})
     kwargs.update(parse_env_kwargs(args.env_kwargs))
-    kwargs["backend"] = args.backend
+    if args.backend is not None:
+        if kwargs.get("backend", args.backend) != args.backend:
+            raise ConfigError(
+                f"backend: --backend {args.backend} and the env option backend: "
+                f"{kwargs['backend']} disagree; give one"
+            )
+        kwargs["backend"] = args.backend
     for name in ("vehicles", "cv_rate", "road_length", "emv_speed", "lanes", "max_vehicles"):
         value = getattr(args, name)
         if value is not None:

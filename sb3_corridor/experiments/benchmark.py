@@ -17,7 +17,7 @@ import sys
 from pathlib import Path
 from typing import Any
 
-from sb3_corridor.cli_args import seed
+from sb3_corridor.cli_args import output_folder, seed
 from sb3_corridor.envs.config import EnvConfig
 from sb3_corridor.evaluation.runner import evaluate_policies
 from sb3_corridor.evaluation.stats import delay_removed, episode_seeds
@@ -197,7 +197,9 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--episodes", type=int, default=100, help="episodes per cell (default 100)")
     p.add_argument("--seed", type=seed, default=1, help="root of the evaluation seed list")
     p.add_argument("--jobs", type=int, default=2, help="worker processes (default 2)")
-    p.add_argument("--out", default="reports", help="report folder (default reports)")
+    p.add_argument(
+        "--out", type=output_folder, default="reports", help="report folder (default reports)"
+    )
     p.add_argument(
         "--cached-only",
         action="store_true",

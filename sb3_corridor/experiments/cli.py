@@ -24,7 +24,7 @@ from typing import Any
 import numpy as np
 
 from sb3_corridor.algos.registry import check_model
-from sb3_corridor.cli_args import add_allow_pickle, seed
+from sb3_corridor.cli_args import add_allow_pickle, output_folder, seed
 from sb3_corridor.envs.config import EnvConfig
 from sb3_corridor.evaluation.stats import delay_removed, episode_seeds
 from sb3_corridor.experiments.grid import CellCache, evaluate_cell, pooled
@@ -58,7 +58,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--episodes", type=int, default=100, help="episodes per cell (default 100)")
     p.add_argument("--seed", type=seed, default=1, help="root of the evaluation seed list")
     p.add_argument("--jobs", type=int, default=2, help="worker processes (default 2)")
-    p.add_argument("--out", default="reports", help="report folder (default reports)")
+    p.add_argument(
+        "--out", type=output_folder, default="reports", help="report folder (default reports)"
+    )
     add_allow_pickle(p)
     return p
 

@@ -24,7 +24,7 @@ from pathlib import Path
 
 import numpy as np
 
-from sb3_corridor.cli_args import add_allow_pickle, seed
+from sb3_corridor.cli_args import add_allow_pickle, output_folder, seed
 from sb3_corridor.envs.config import EnvConfig
 from sb3_corridor.envs.observation import NODE_FEATURES
 from sb3_corridor.sim.config import ConfigError
@@ -52,7 +52,9 @@ def build_parser() -> argparse.ArgumentParser:
     )
     p.add_argument("--cv-rate", default="0.67", help="episode: CV penetration")
     p.add_argument("--seed", type=seed, default=1, help="episode seed (default 1)")
-    p.add_argument("--out", default="plots", help="output folder (default plots)")
+    p.add_argument(
+        "--out", type=output_folder, default="plots", help="output folder (default plots)"
+    )
     add_allow_pickle(p)
     return p
 

@@ -2,7 +2,10 @@
 
 Two backends share one interface (the TraCI domain API):
 
-* ``"libsumo"`` (default): SUMO linked into this process. Fast (no socket), but SUMO
+* ``"auto"`` (default): libsumo for the first simulation of a process, traci for any
+  further one alive at the same time (with one warning line per process), so two
+  environments in one process work without a choice (PettingZoo's ``parallel_seed_test``).
+* ``"libsumo"``: SUMO linked into this process. Fast (no socket), but SUMO
   allows exactly **one** libsumo simulation per process, so parallel environments must
   live in subprocesses (SuperSuit ``num_cpus`` > 0, or the evaluation process pool).
 * ``"traci"``: SUMO runs as a child process and is driven over a socket. Slower, but
@@ -18,12 +21,14 @@ from __future__ import annotations
 
 import itertools
 import os
+import sys
 import threading
 from dataclasses import dataclass
 from types import ModuleType
 from typing import Any
 
-BACKENDS = ("libsumo", "traci")
+BACKENDS = ("auto", "libsumo", "traci")
+_AUTO_WARNED = False
 
 _LIBSUMO_LOCK = threading.Lock()
 _LIBSUMO_OWNER: object | None = None
@@ -122,15 +127,36 @@ class SumoConnection:
                 self.process.wait()
 
 
-def start_sumo(args: list[str], backend: str = "libsumo") -> SumoConnection:
+def _resolve(backend: str) -> str:
+    """The backend ``"auto"`` stands for now: libsumo while its slot is free."""
+    global _AUTO_WARNED
+    if backend != "auto":
+        return backend
+    with _LIBSUMO_LOCK:
+        free = _LIBSUMO_OWNER is None
+    if free:
+        return "libsumo"
+    if not _AUTO_WARNED:
+        _AUTO_WARNED = True
+        print(
+            "sb3_corridor: libsumo already runs a simulation in this process; further ones "
+            "use traci (slower; backend='traci' or subprocesses avoid this note)",
+            file=sys.stderr,
+        )
+    return "traci"
+
+
+def start_sumo(args: list[str], backend: str = "auto") -> SumoConnection:
     """Start SUMO with command-line ``args`` (without the binary) on ``backend``.
 
-    :raises BackendBusyError: libsumo is already running a simulation in this process
+    :raises BackendBusyError: ``"libsumo"`` asked while it already runs a simulation in
+        this process (``"auto"`` falls back to traci instead)
     :raises ValueError: unknown backend name
     """
     global _LIBSUMO_OWNER
     if backend not in BACKENDS:
         raise ValueError(f"backend must be one of {BACKENDS}, got {backend!r}")
+    backend = _resolve(backend)
     cmd = [sumo_binary("sumo"), *args]
     if backend == "libsumo":
         import libsumo

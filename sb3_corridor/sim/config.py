@@ -229,6 +229,19 @@ class ScenarioConfig:
                 "a finite number >= 0",
                 value,
             )
+        # every other field by its annotation, before any comparison below can raise a
+        # TypeError on a string ("emv_depart_pos: abc")
+        for f in fields(self):
+            value = getattr(self, f.name)
+            if f.type in ("float", "float | None") and value is not None:
+                ok = _is_number(value) and math.isfinite(value)
+                _check(ok, f.name, "a finite number" + (" or null" * ("None" in f.type)), value)
+            elif f.type in ("int", "int | None") and value is not None:
+                _check(
+                    isinstance(value, int) and not isinstance(value, bool), f.name, "an int", value
+                )
+            elif f.type == "str":
+                _check(isinstance(value, str), f.name, "a string", value)
         for name in ("bluelight", "sublane", "v2x"):
             value = getattr(self, name)
             _check(isinstance(value, bool), name, "true or false", value)

@@ -95,12 +95,13 @@ class CorridorSimulation:
     """Owns one SUMO simulation of the corridor scenario.
 
     :param config: scenario description (validated)
-    :param backend: ``"libsumo"`` (one per process) or ``"traci"``
+    :param backend: ``"auto"``, ``"libsumo"`` (one per process) or ``"traci"``
+        (``sim.backend``)
     :param cv_mode: ``"controlled"`` (CVs obey commands) or ``"sumo"`` (CVs drive like HVs)
     """
 
     def __init__(
-        self, config: ScenarioConfig, backend: str = "libsumo", cv_mode: str = "controlled"
+        self, config: ScenarioConfig, backend: str = "auto", cv_mode: str = "controlled"
     ) -> None:
         if cv_mode not in CV_MODES:
             raise ValueError(f"cv_mode must be one of {CV_MODES}, got {cv_mode!r}")

@@ -18,11 +18,10 @@ from typing import Any
 
 import yaml
 
+from sb3_corridor.resources import HYPERPARAMS_DIR
 from sb3_corridor.sim.config import ConfigError
+from sb3_corridor.training.algo_kwargs import check_algo_kwargs
 
-# the repository's hyperparams/ (editable install), else ./hyperparams
-_REPO_HYPERPARAMS = Path(__file__).resolve().parents[2] / "hyperparams"
-HYPERPARAMS_DIR = _REPO_HYPERPARAMS if _REPO_HYPERPARAMS.is_dir() else Path("hyperparams")
 RUN_KEYS = {
     "scenario",
     "policy",
@@ -141,4 +140,5 @@ def run_settings(
     given = {k: v for k, v in (eval_overrides or {}).items() if v is not None}
     run["eval"] = {**(run.get("eval") or {}), **given}
     run["env_kwargs"] = {**(run.get("env_kwargs") or {}), **(env_kwargs or {})}
+    check_algo_kwargs(algo, algo_kwargs)
     return run, algo_kwargs

@@ -76,8 +76,14 @@ def main(argv: list[str] | None = None) -> int:
     from sb3_corridor.envs.options import parse_env_kwargs
     from sb3_corridor.training.hyperparams import load_hyperparams, preset_block
     from sb3_corridor.tuning.export import best_block, export_block
-    from sb3_corridor.tuning.objective import TuneSettings
-    from sb3_corridor.tuning.study import finished, open_study, run_workers
+    from sb3_corridor.tuning.objective import TuneSettings, trial_run
+    from sb3_corridor.tuning.study import (
+        StorageError,
+        config_errors,
+        finished,
+        open_study,
+        run_workers,
+    )
 
     for name in ("n_trials", "n_jobs", "n_timesteps", "eval_freq", "eval_episodes"):
         value = getattr(args, name)
@@ -104,14 +110,25 @@ def main(argv: list[str] | None = None) -> int:
             env_kwargs=parse_env_kwargs(args.env_kwargs),
             seed=args.seed,
         )
-    except ConfigError as err:
+        trial_run(settings, 0)  # the fixed settings, before any worker or SUMO starts
+        study_args = (name, args.storage, study_dir, args.sampler, args.pruner, args.seed)
+        open_study(*study_args)  # the storage answers
+    except (ConfigError, StorageError) as err:
         parser.error(str(err))
-    study_args = (name, args.storage, study_dir, args.sampler, args.pruner, args.seed)
     if args.n_trials:
         study = run_workers(settings, study_args, args.n_trials, args.n_jobs, not args.no_progress)
     else:
         study = open_study(*study_args)
     print(f"study {name!r}: {finished(study)} finished trials ({study_dir})")
+    errors = config_errors(study)
+    if errors:  # a sampled value the env or the algorithm refuses: fix the search space
+        print(f"error: {len(errors)} trial(s) failed on their configuration: {errors[-1]}",
+              file=sys.stderr)  # fmt: skip
+        return 1
+    if args.n_trials and finished(study) < args.n_trials:
+        print(f"error: {finished(study)} of {args.n_trials} trials finished; the others "
+              "failed (see the warnings above)", file=sys.stderr)  # fmt: skip
+        return 1
     try:
         best = study.best_trial
         print(f"best trial #{best.number}: score {best.value:.3f}")

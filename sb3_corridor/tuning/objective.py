@@ -13,6 +13,7 @@ from typing import Any
 
 import optuna
 
+from sb3_corridor.sim.config import ConfigError
 from sb3_corridor.training.hyperparams import run_settings
 from sb3_corridor.training.run import TrainingRun
 from sb3_corridor.tuning.samplers import SAMPLERS
@@ -35,31 +36,52 @@ class TuneSettings:
     seed: int = 0
 
 
-def objective(trial: optuna.Trial, settings: TuneSettings) -> float:
-    """Train with the trial's hyperparameters; returns the best evaluation score."""
-    sampled_algo, sampled_env = SAMPLERS[settings.algo](trial)
+CONFIG_ERROR = "config_error"  # user attribute of a trial that failed on its configuration
+
+
+def trial_run(
+    settings: TuneSettings,
+    number: int,
+    sampled_algo: dict[str, Any] | None = None,
+    sampled_env: dict[str, Any] | None = None,
+) -> TrainingRun:
+    """The training run of trial ``number`` (nothing starts: ``train`` does); with no
+    sampled values, the study's fixed settings alone (checked before any trial runs).
+
+    :raises ConfigError: a preset, env option or hyperparameter that is not valid
+    """
     run, algo_kwargs = run_settings(
         settings.algo,
         settings.preset,
         settings.conf_file,
         settings.scenario,
-        algo_overrides=sampled_algo,
+        algo_overrides=sampled_algo or {},
         run_overrides={
             "n_timesteps": settings.n_timesteps,
             "save_freq": settings.eval_freq,
             "n_envs": settings.n_envs or None,
         },
         eval_overrides={"freq": settings.eval_freq, "episodes": settings.eval_episodes},
-        env_kwargs={**settings.env_kwargs, **sampled_env},
+        env_kwargs={**settings.env_kwargs, **(sampled_env or {})},
     )
-    training = TrainingRun(
+    return TrainingRun(
         settings.algo,
         run,
         algo_kwargs,
-        Path(settings.study_dir) / f"trial_{trial.number}",
-        seed=settings.seed + trial.number,
+        Path(settings.study_dir) / f"trial_{number}",
+        seed=settings.seed + number,
         verbose=0,
     )
+
+
+def objective(trial: optuna.Trial, settings: TuneSettings) -> float:
+    """Train with the trial's hyperparameters; returns the best evaluation score.
+
+    A configuration error (a sampled value the env or the algorithm refuses) is kept on
+    the trial (user attribute ``config_error``) before it fails, so the study's caller can
+    tell it from a crash and exit non-zero.
+    """
+    sampled_algo, sampled_env = SAMPLERS[settings.algo](trial)
     pruned = False
 
     def report(entry: dict[str, Any]) -> bool:
@@ -68,7 +90,12 @@ def objective(trial: optuna.Trial, settings: TuneSettings) -> float:
         pruned = trial.should_prune()
         return not pruned
 
-    training.train(progress_bar=False, on_evaluation=report)
+    try:
+        training = trial_run(settings, trial.number, sampled_algo, sampled_env)
+        training.train(progress_bar=False, on_evaluation=report)
+    except ConfigError as err:
+        trial.set_user_attr(CONFIG_ERROR, str(err))
+        raise
     if pruned:
         raise optuna.TrialPruned()
     return float(training.evaluation.best_score)

@@ -8,41 +8,70 @@ grace period and retried once.
 
 libsumo allows one simulation per process, so parallel trials are worker *processes*
 (``spawn``), never Optuna's ``n_jobs`` threads. The remaining trials are split between
-the workers up front, so the study ends with the requested number of finished trials
-(unless trials fail: they are caught, reported and count towards no total); workers on
-other machines sharing an RDB study stop once the study as a whole has enough.
+the workers as they go: a worker starts a trial only while the study (every worker, every
+machine) has fewer finished or running trials than requested, so it ends with exactly
+that many finished. A failed trial is replaced; a configuration error stops the workers
+and the command exits non-zero.
 """
 
 from __future__ import annotations
 
 import multiprocessing as mp
+import os
+import socket
 import time
+import zlib
 from pathlib import Path
 from typing import Any
 
+import numpy as np
 import optuna
 from optuna.trial import TrialState
 
 from sb3_corridor.progress import progress_bar
-from sb3_corridor.tuning.objective import TuneSettings, objective
+from sb3_corridor.tuning.objective import CONFIG_ERROR, TuneSettings, objective
 
 FINISHED = (TrialState.COMPLETE, TrialState.PRUNED)
 
 
-def make_storage(spec: str | None, study_dir: str | Path) -> Any:
-    """An Optuna storage from ``--storage`` (``None``: ``<study_dir>/journal.log``)."""
-    if spec and "://" in spec:
-        return optuna.storages.RDBStorage(
-            spec,
-            heartbeat_interval=60,
-            grace_period=180,
-            failed_trial_callback=optuna.storages.RetryFailedTrialCallback(max_retry=1),
-        )
-    path = Path(spec) if spec else Path(study_dir) / "journal.log"
-    path.parent.mkdir(parents=True, exist_ok=True)
-    from optuna.storages.journal import JournalFileBackend
+class StorageError(ValueError):
+    """``--storage`` cannot be opened (message: one line)."""
 
-    return optuna.storages.JournalStorage(JournalFileBackend(str(path)))
+
+def make_storage(spec: str | None, study_dir: str | Path) -> Any:
+    """An Optuna storage from ``--storage`` (``None``: ``<study_dir>/journal.log``).
+
+    A missing folder of a journal file or of an SQLite database is created.
+
+    :raises StorageError: an unknown URL scheme, a server that does not answer, a path
+        that cannot be written
+    """
+    try:
+        if spec and "://" in spec:
+            if spec.startswith("sqlite:///"):
+                Path(spec.removeprefix("sqlite:///")).parent.mkdir(parents=True, exist_ok=True)
+            return optuna.storages.RDBStorage(
+                spec,
+                heartbeat_interval=60,
+                grace_period=180,
+                failed_trial_callback=optuna.storages.RetryFailedTrialCallback(max_retry=1),
+            )
+        path = Path(spec) if spec else Path(study_dir) / "journal.log"
+        path.parent.mkdir(parents=True, exist_ok=True)
+        from optuna.storages.journal import JournalFileBackend
+
+        return optuna.storages.JournalStorage(JournalFileBackend(str(path)))
+    except Exception as err:  # SQLAlchemy, driver and OS errors: many types, one line
+        first = (str(err).strip().splitlines() or [type(err).__name__])[0]
+        raise StorageError(f"storage: cannot open {spec!r} ({first})") from None
+
+
+def worker_seed(seed: int, index: int) -> int:
+    """The sampler seed of worker ``index``: distinct per worker, per machine and per
+    process, so that the same command started on two machines (one shared study) does
+    not sample the same parameters; ``seed`` still changes them all."""
+    entropy = [seed, index, zlib.crc32(socket.gethostname().encode()), os.getpid()]
+    return int(np.random.SeedSequence(entropy).generate_state(1)[0])
 
 
 def make_sampler(name: str, seed: int) -> optuna.samplers.BaseSampler:
@@ -77,20 +106,40 @@ def finished(study: optuna.Study) -> int:
     return len(study.get_trials(deepcopy=False, states=FINISHED))
 
 
-def _worker(
-    settings: TuneSettings, study_args: tuple, index: int, n_trials: int, total: int
-) -> None:
+CLAIMED = (*FINISHED, TrialState.RUNNING, TrialState.WAITING)
+MAX_FAILURES_IN_A_ROW = 3  # a worker whose trials keep failing stops (the caller reports)
+
+
+def _worker(settings: TuneSettings, study_args: tuple, index: int, total: int) -> None:
+    """Run trials until the study (all workers, all machines) has ``total`` trials
+    finished or running, so it ends with exactly ``total`` finished (failed ones are
+    replaced, at most ``MAX_FAILURES_IN_A_ROW`` in a row)."""
     name, storage, study_dir, sampler, pruner, seed = study_args
     optuna.logging.set_verbosity(optuna.logging.WARNING)
-    study = open_study(name, storage, study_dir, sampler, pruner, seed + 1000 * index)
-    # the share bounds this worker; the callback stops it once the study as a whole
-    # (other machines included) has enough finished trials
-    study.optimize(
-        lambda t: objective(t, settings),
-        n_trials=n_trials,
-        catch=(RuntimeError, ValueError),
-        callbacks=[optuna.study.MaxTrialsCallback(total, states=FINISHED)],
-    )
+    study = open_study(name, storage, study_dir, sampler, pruner, worker_seed(seed, index))
+    failures = 0
+    while len(study.get_trials(deepcopy=False, states=CLAIMED)) < total:
+        mine: list[optuna.trial.FrozenTrial] = []  # this worker's trial, as it ended
+        study.optimize(
+            lambda t: objective(t, settings),
+            n_trials=1,
+            catch=(RuntimeError, ValueError),
+            callbacks=[lambda _, trial, mine=mine: mine.append(trial)],
+        )
+        last = mine[-1]
+        failures = failures + 1 if last.state == TrialState.FAIL else 0
+        if failures >= MAX_FAILURES_IN_A_ROW or CONFIG_ERROR in last.user_attrs:
+            break
+
+
+def fail_stale_trials(study: optuna.Study) -> list[int]:
+    """Mark the RUNNING trials of an embedded (journal) study failed: its one machine
+    runs no worker when a new command starts, so they are left by a killed run. (RDB
+    studies do this with heartbeats.) Returns their numbers."""
+    stale = study.get_trials(deepcopy=False, states=(TrialState.RUNNING,))
+    for trial in stale:
+        study.tell(trial.number, state=TrialState.FAIL)
+    return [t.number for t in stale]
 
 
 def run_workers(
@@ -98,13 +147,15 @@ def run_workers(
 ) -> optuna.Study:
     """Run the study's remaining trials (up to ``n_trials`` finished) in worker processes."""
     study = open_study(*study_args)
+    if not (study_args[1] and "://" in study_args[1]):
+        stale = fail_stale_trials(study)
+        if stale:
+            print(f"trials {stale} were left running by a killed run: marked failed, rerun")
     todo = max(n_trials - finished(study), 0)
-    shares = [todo // n_workers + (i < todo % n_workers) for i in range(n_workers)]
     ctx = mp.get_context("spawn")
     procs = [
-        ctx.Process(target=_worker, args=(settings, study_args, i, share, n_trials))
-        for i, share in enumerate(shares)
-        if share
+        ctx.Process(target=_worker, args=(settings, study_args, i, n_trials))
+        for i in range(min(n_workers, todo))
     ]
     for p in procs:
         p.start()
@@ -127,3 +178,9 @@ def run_workers(
     if bad:
         print(f"warning: {len(bad)} trial(s) failed: {[t.number for t in bad]}")
     return study
+
+
+def config_errors(study: optuna.Study) -> list[str]:
+    """The configuration errors that failed trials of the study (``objective``)."""
+    bad = study.get_trials(deepcopy=False, states=(TrialState.FAIL,))
+    return [t.user_attrs[CONFIG_ERROR] for t in bad if CONFIG_ERROR in t.user_attrs]

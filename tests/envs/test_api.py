@@ -7,6 +7,7 @@ import pytest
 from pettingzoo.test import parallel_api_test, parallel_seed_test
 
 from sb3_corridor.envs import CorridorParallelEnv
+from sb3_corridor.sim import backend
 from sb3_corridor.sim.backend import BackendBusyError
 from tests.conftest import rollout
 
@@ -17,9 +18,12 @@ def test_parallel_api_test(make_env, small_config):
     parallel_api_test(make_env(small_config), num_cycles=300)
 
 
-def test_parallel_seed_test(small_config):
-    # two simulations alive at once: libsumo allows one per process, so use traci here
-    parallel_seed_test(lambda: CorridorParallelEnv(small_config, backend="traci"), num_cycles=100)
+def test_parallel_seed_test_on_the_default_backend(small_config, capfd, monkeypatch):
+    monkeypatch.setattr(backend, "_AUTO_WARNED", False)
+    # two simulations alive at once: libsumo allows one per process, the default ("auto")
+    # runs the second over traci
+    parallel_seed_test(lambda: CorridorParallelEnv(small_config), num_cycles=100)
+    assert "further ones use traci" in capfd.readouterr().err
 
 
 def _trajectory(env: CorridorParallelEnv, seed: int) -> list[np.ndarray]:
@@ -107,9 +111,9 @@ def test_reward_terms_and_weights_in_info(make_env):
 
 
 def test_second_libsumo_simulation_in_one_process_is_refused(make_env, small_config):
-    make_env(small_config).reset(seed=0)
+    make_env(small_config, backend="libsumo").reset(seed=0)
     with pytest.raises(BackendBusyError, match="one simulation per process"):
-        make_env(small_config).reset(seed=0)
+        make_env(small_config, backend="libsumo").reset(seed=0)
 
 
 def test_hierarchical_mode_holds_the_plan_between_decisions(make_env):

@@ -64,9 +64,9 @@ def test_episode_end_resets_and_reports_metrics():
         vec.close()
 
 
-def test_several_libsumo_copies_in_one_process_are_refused_up_front():
+def test_several_explicit_libsumo_copies_in_one_process_are_refused_up_front():
     with pytest.raises(ConfigError, match="n_cpus must equal n_envs"):
-        make_vec_env(n_envs=2, n_cpus=0)
+        make_vec_env(n_envs=2, n_cpus=0, backend="libsumo")
 
 
 @pytest.mark.slow
