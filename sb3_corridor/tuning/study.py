@@ -54,7 +54,9 @@ def make_storage(spec: str | None, study_dir: str | Path) -> Any:
                 spec,
                 heartbeat_interval=60,
                 grace_period=180,
-                failed_trial_callback=optuna.storages.RetryFailedTrialCallback(max_retry=1),
+                heartbeat_stale_trial_callback=optuna.storages.RetryFailedTrialCallback(
+                    max_retry=1
+                ),
             )
         path = Path(spec) if spec else Path(study_dir) / "journal.log"
         path.parent.mkdir(parents=True, exist_ok=True)

@@ -1,0 +1,97 @@
+"""Every bad input of the trust issue is one error line naming the field, exit != 0, no
+traceback, before any simulation or worker starts (the fast tier's guard fails a test
+that starts one). In-process: ``main(argv)`` as the ``python -m`` entry points call it."""
+
+from __future__ import annotations
+
+import zipfile
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from sb3_corridor import diagnose, tune
+from sb3_corridor.benchmark.__main__ import main as benchmark
+from sb3_corridor.evaluation import cli as evaluate
+from sb3_corridor.experiments import cli as experiments
+from sb3_corridor.training import cli as train
+
+
+@pytest.fixture(scope="module")
+def files(tmp_path_factory) -> dict[str, Path]:
+    """A small model (4 vehicle rows), a text file named .zip, a truncated zip, a file."""
+    from sb3_corridor.algos import MAPPO
+    from tests.algos.scripted import ScriptedVecEnv
+
+    folder = tmp_path_factory.mktemp("inputs")
+    active = np.ones((3, 2), bool)
+    env = ScriptedVecEnv(active, np.zeros((2, 2)), np.zeros(2, bool), "hierarchical")
+    model = folder / "small.zip"
+    MAPPO("hier-gat", env, n_steps=2, batch_size=4).save(model)
+    text = folder / "text.zip"
+    text.write_text("not a model")
+    truncated = folder / "truncated.zip"
+    truncated.write_bytes(model.read_bytes()[:2000])
+    assert not zipfile.is_zipfile(text)
+    plain = folder / "plain_file"
+    plain.write_text("x")
+    return {"model": model, "text": text, "truncated": truncated, "file": plain}
+
+
+EVAL = ["--episodes", "1", "--no-progress", "--policy"]
+CASES = [
+    # (tool, argv, needle); <name> is a path of the ``files`` fixture
+    (evaluate.main, [*EVAL, "<text>"], "is not a saved SB3 model"),
+    (evaluate.main, [*EVAL, "<truncated>"], "is not a saved SB3 model"),
+    (evaluate.main, [*EVAL, "<model>"], "max_vehicles"),  # 9-12 vehicles > 4 rows
+    (evaluate.main, [*EVAL, "heuristic", "--env-kwargs", "hv_sigma:abc"], "hv_sigma must be"),
+    (evaluate.main, [*EVAL, "heuristic", "--env-kwargs", "emv_depart_pos:abc"], "emv_depart_pos"),
+    (evaluate.main, [*EVAL, "heuristic", "--env-kwargs", "reward_weights:[5,2"], "reward_weights"),
+    (evaluate.main, [*EVAL, "heuristic", "--env-kwargs", "bluelight:abc"], "bluelight must be"),
+    (evaluate.main, [*EVAL, "heuristic", "--env-kwargs", "planner_interval:true"], "planner_"),
+    (evaluate.main, [*EVAL, "heuristic", "--env-kwargs", "backend:X"], "backend must be one of"),
+    (
+        evaluate.main,
+        [*EVAL, "heuristic", "--env-kwargs", "backend:libsumo", "--backend", "traci"],
+        "disagree",
+    ),
+    (
+        evaluate.main,
+        [*EVAL, "heuristic", "--env-kwargs", "reward_constants:{a: 1}"],
+        "reward_constants: unknown field(s) ['a']",
+    ),
+    (evaluate.main, [*EVAL, "heuristic", "--json", "/nonexistent/x.json"], "argument --json"),
+    (evaluate.main, [*EVAL, "heuristic", "--seed", "-5"], "argument --seed"),
+    (train.main, ["-params", "n_epochs:-1"], "n_epochs must be an int >= 1, got -1"),
+    (train.main, ["-params", "gamma:2"], "gamma must be a number in (0, 1]"),
+    (train.main, ["-params", "gae_lamda:0.9"], "mappo has no hyperparameter 'gae_lamda'"),
+    (train.main, ["-params", "seed:3"], "'seed' is set by the run; use --seed"),
+    (train.main, ["--env-kwargs", "reward_weights:[5,2"], "is not a YAML value"),
+    (train.main, ["--env-kwargs", "reward_constants:{normal_speed: -1}"], "normal_speed must"),
+    (train.main, ["--env-kwargs", "emv_depart_pos:abc"], "emv_depart_pos must be"),
+    (train.main, ["-n", "nan"], "argument -n/--n-timesteps"),
+    (train.main, ["--seed", "-1"], "argument --seed"),
+    (tune.main, ["--storage", "foo://bar", "--n-trials", "1"], "storage: cannot open 'foo://bar'"),
+    (tune.main, ["--env-kwargs", "foo:1", "--n-trials", "1"], "unknown environment option"),
+    (experiments.main, ["penetration", "--out", "<file>"], "is a file, expected a folder"),
+    (diagnose.main, ["traffic", "--json", "/nonexistent/x.json"], "argument --json"),
+    (benchmark, ["env", "--json", "/nonexistent/x.json"], "argument --json"),
+]
+
+
+@pytest.mark.parametrize(("main", "argv", "needle"), CASES)
+def test_bad_input_is_one_line_before_anything_starts(
+    main, argv, needle, files, tmp_path, capsys, monkeypatch
+):
+    monkeypatch.chdir(tmp_path)  # nothing a test writes lands in the repository
+    paths = {f"<{k}>": str(v) for k, v in files.items()}
+    argv = [paths.get(a, a) for a in argv]
+    if main in (train.main, tune.main):
+        argv += ["-f", str(tmp_path / "logs")]
+    with pytest.raises(SystemExit) as exit_:
+        main(argv)
+    err = capsys.readouterr().err
+    assert exit_.value.code == 2, err
+    assert needle in err and "Traceback" not in err
+    assert len([line for line in err.splitlines() if "error" in line]) == 1, err
+    assert not list((tmp_path / "logs").glob("*/*_[0-9]*")), "a failed start left a run folder"
