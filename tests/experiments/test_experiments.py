@@ -74,7 +74,7 @@ def test_cells_are_cached_and_the_report_regenerates(tmp_path, capsys):
         (Column("light", "6 vehicles", {"vehicles": 6, "cv_rate": 1.0}),),
         rows=("gnn-mappo",),
     )
-    args = argparse.Namespace(episodes=2, seed=3, jobs=2, out=str(tmp_path))
+    args = argparse.Namespace(episodes=2, seed=3, jobs=2, out=str(tmp_path), allow_pickle=False)
     first = run_table(spec, {}, args, ["tiny"])
     assert "cached" not in capsys.readouterr().out
     assert len(list((tmp_path / "cells").glob("*.json"))) == 5  # the 5 baseline rows

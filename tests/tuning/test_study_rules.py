@@ -1,0 +1,80 @@
+"""How a study is run, without training: exact trial counts, distinct samplers per worker
+and machine, stale trials, configuration errors kept on the trial. No SUMO."""
+
+from __future__ import annotations
+
+import optuna
+import pytest
+from optuna.trial import TrialState
+
+from sb3_corridor.sim.config import ConfigError
+from sb3_corridor.tuning import objective as objective_module
+from sb3_corridor.tuning import study as study_module
+from sb3_corridor.tuning.objective import CONFIG_ERROR, TuneSettings
+
+
+def _settings(tmp_path, **kw) -> TuneSettings:
+    return TuneSettings("mappo", str(tmp_path), 600, 600, 1, preset="quick", **kw)
+
+
+def test_a_worker_counts_other_workers_running_trials(tmp_path, monkeypatch):
+    """Two trials finished and one running elsewhere: a worker for 4 runs exactly one."""
+    args = ("s", None, str(tmp_path), "random", "none", 0)
+    study = study_module.open_study(*args)
+    for _ in range(2):
+        study.tell(study.ask(), 1.0)
+    study.ask()  # another worker's (or machine's) trial, still running
+    ran = []
+    monkeypatch.setattr(study_module, "objective", lambda t, s: ran.append(t.number) or 0.5)
+    study_module._worker(_settings(tmp_path), args, 0, 4)
+    assert ran == [3]
+
+
+def test_a_worker_replaces_failed_trials_but_stops_on_a_configuration_error(tmp_path, monkeypatch):
+    args = ("s", None, str(tmp_path), "random", "none", 0)
+    calls = []
+
+    def flaky(trial, settings):
+        calls.append(trial.number)
+        if len(calls) == 1:
+            raise RuntimeError("a crash")  # replaced by a new trial
+        trial.set_user_attr(CONFIG_ERROR, "hyperparams: gamma must be ...")
+        raise ConfigError("hyperparams: gamma must be ...")
+
+    monkeypatch.setattr(study_module, "objective", flaky)
+    study_module._worker(_settings(tmp_path), args, 0, 5)
+    study = study_module.open_study(*args)
+    assert calls == [0, 1]
+    assert study_module.config_errors(study) == ["hyperparams: gamma must be ..."]
+
+
+def test_sampler_seeds_differ_per_worker_and_per_machine(monkeypatch):
+    seeds = {study_module.worker_seed(0, i) for i in range(4)}
+    assert len(seeds) == 4
+    here = study_module.worker_seed(0, 0)
+    monkeypatch.setattr(study_module.socket, "gethostname", lambda: "other-machine")
+    assert study_module.worker_seed(0, 0) != here  # the same command on another machine
+
+
+def test_trials_left_running_by_a_killed_run_are_failed(tmp_path):
+    study = study_module.open_study("s", None, str(tmp_path), "random", "none", 0)
+    study.ask()
+    assert study_module.fail_stale_trials(study) == [0]
+    assert study.trials[0].state == TrialState.FAIL
+
+
+def test_a_sampled_value_the_run_refuses_is_kept_on_the_trial(tmp_path, monkeypatch):
+    monkeypatch.setitem(objective_module.SAMPLERS, "mappo", lambda trial: ({"n_epochs": -1}, {}))
+    trial = optuna.create_study().ask()
+    with pytest.raises(ConfigError, match="n_epochs must be"):
+        objective_module.objective(trial, _settings(tmp_path))
+    assert "n_epochs must be" in trial.user_attrs[CONFIG_ERROR]
+
+
+def test_a_storage_that_does_not_open_is_one_line(tmp_path):
+    with pytest.raises(study_module.StorageError, match="cannot open 'foo://bar'") as err:
+        study_module.make_storage("foo://bar", tmp_path)
+    assert "\n" not in str(err.value)
+    # a missing folder of an SQLite file is created
+    study_module.make_storage(f"sqlite:///{tmp_path}/new/dir/x.db", tmp_path)
+    assert (tmp_path / "new" / "dir" / "x.db").exists()
