@@ -1,6 +1,6 @@
 """Every bad input of the trust issue is one error line naming the field, exit != 0, no
 traceback, before any simulation or worker starts (the fast tier's guard fails a test
-that starts one). In-process: ``main(argv)`` as the ``python -m`` entry points call it."""
+that starts one). Seeds and budgets: ``test_cli_args.py``. In-process: ``main(argv)`` as the ``python -m`` entry points call it."""
 
 from __future__ import annotations
 
@@ -61,7 +61,6 @@ CASES = [
         "reward_constants: unknown field(s) ['a']",
     ),
     (evaluate.main, [*EVAL, "heuristic", "--json", "/nonexistent/x.json"], "argument --json"),
-    (evaluate.main, [*EVAL, "heuristic", "--seed", "-5"], "argument --seed"),
     (train.main, ["-params", "n_epochs:-1"], "n_epochs must be an int >= 1, got -1"),
     (train.main, ["-params", "gamma:2"], "gamma must be a number in (0, 1]"),
     (train.main, ["-params", "gae_lamda:0.9"], "mappo has no hyperparameter 'gae_lamda'"),
@@ -69,10 +68,9 @@ CASES = [
     (train.main, ["--env-kwargs", "reward_weights:[5,2"], "is not a YAML value"),
     (train.main, ["--env-kwargs", "reward_constants:{normal_speed: -1}"], "normal_speed must"),
     (train.main, ["--env-kwargs", "emv_depart_pos:abc"], "emv_depart_pos must be"),
-    (train.main, ["-n", "nan"], "argument -n/--n-timesteps"),
-    (train.main, ["--seed", "-1"], "argument --seed"),
     (tune.main, ["--storage", "foo://bar", "--n-trials", "1"], "storage: cannot open 'foo://bar'"),
     (tune.main, ["--env-kwargs", "foo:1", "--n-trials", "1"], "unknown environment option"),
+    (tune.main, ["--storage", "postgresql://u@127.0.0.1:9/db", "--n-trials", "1"], "cannot open"),
     (experiments.main, ["penetration", "--out", "<file>"], "is a file, expected a folder"),
     (diagnose.main, ["traffic", "--json", "/nonexistent/x.json"], "argument --json"),
     (benchmark, ["env", "--json", "/nonexistent/x.json"], "argument --json"),

@@ -34,7 +34,7 @@ def _train(*args, **kw):
         (["-params", "gae_lamda:0", "--n-envs", "1"], "mappo has no hyperparameter 'gae_lamda'"),
         (["-params", "n_epochs:-1"], "hyperparams: n_epochs must be an int >= 1, got -1"),
         (["-params", "seed:3"], "'seed' is set by the run; use --seed"),
-        (["--env-kwargs", "reward_constants:{a:1}"], "reward_constants: unknown field(s) ['a']"),
+        (["--env-kwargs", "reward_constants:{a: 1}"], "reward_constants: unknown field(s) ['a']"),
         (["--env-kwargs", "emv_depart_pos:abc"], "emv_depart_pos must be a finite number"),
         (["--algo", "dqn"], "algo: unknown 'dqn'"),
         (["--preset", "huge"], "preset: 'huge' is not a block"),
