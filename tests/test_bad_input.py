@@ -1,6 +1,7 @@
 """Every bad input of the trust issue is one error line naming the field, exit != 0, no
 traceback, before any simulation or worker starts (the fast tier's guard fails a test
-that starts one). Seeds and budgets: ``test_cli_args.py``. In-process: ``main(argv)`` as the ``python -m`` entry points call it."""
+that starts one). Seeds and budgets: ``test_cli_args.py``. In-process: ``main(argv)`` as
+the ``python -m`` entry points call it."""
 
 from __future__ import annotations
 

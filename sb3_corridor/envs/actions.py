@@ -25,6 +25,10 @@ The strategies are the paper's (Sec. III-C): 0 aggressive yield, 1 normal yield,
 position, 3 accelerate; their meaning is learned through the controller, which is
 conditioned on them.
 
+``hierarchical-lateral``: ``Box([0, 0, -4, -1, -1], [3, lanes - 1, 4, 1, 1])``, the plan
+followed by ``lateral``'s three commands: the hierarchical policy with a lateral offset
+(what a rescue lane between lanes needs, on the sublane model).
+
 ``yield``: ``Discrete(2)``, the binary action of the MAAC / DQJL baseline: 0 keep going,
 1 yield, executed by the rule maneuvers of ``envs.maneuvers`` (the same ones the rule
 heuristic uses).
@@ -143,6 +147,7 @@ ACTION_TYPES: dict[str, ActionType] = {
         ActionType("control"),
         ActionType("lateral", lateral=True),
         ActionType("hierarchical", hierarchical=True),
+        ActionType("hierarchical-lateral", hierarchical=True, lateral=True),
         DiscreteActionType("yield"),
         DiscreteActionType("committed-yield", committed=True),
         DiscreteActionType("discrete"),
@@ -184,7 +189,12 @@ def action_mode_of_space(space: gymnasium.spaces.Space) -> str:
         if space.n == len(DISCRETE_ACCELS) * len(DISCRETE_LANES):
             return "discrete"
     elif isinstance(space, gymnasium.spaces.Box):
-        by_shape = {(2,): "control", (3,): "lateral", (4,): "hierarchical"}
+        by_shape = {
+            (2,): "control",
+            (3,): "lateral",
+            (4,): "hierarchical",
+            (5,): "hierarchical-lateral",
+        }
         if space.shape in by_shape:
             return by_shape[space.shape]
     raise ValueError(f"{space} is not an action space of the corridor env")

@@ -11,7 +11,8 @@ Architecture (paper Sec. III-C), all sizes configurable:
   together with the strategy, so that the head is trained by the policy gradient.
 * **controller**: a 2-layer graph encoder (32 d / 2 heads, 64 d / 2 heads) on the ego's
   local subgraph (vehicles within 30 m) -> ego embedding ‖ 32-d plan embedding -> MLP ->
-  mean [4 tanh(.), tanh(.)] of a Gaussian over [acceleration, lane command].
+  mean [4 tanh(.), tanh(.)] of a Gaussian over [acceleration, lane command] (and a third
+  tanh(.) for the lateral offset in the lateral action modes, `envs.actions`).
 * **critic** (centralized, CTDE): a 3-layer encoder (128 d, 4 heads) on the global graph ->
   mean ‖ max pool -> MLP [256, 256, 128] -> V. It is *agent-aware* (the MAPPO paper's
   agent-specific global state): the pooled graph is joined by the encoder's embedding
@@ -182,12 +183,15 @@ class CorridorPolicy(ActorCriticPolicy):
         self.action_output_gain = action_output_gain
         self.agent_aware_critic = bool(agent_aware_critic)
         self.layout = layout_from_space(observation_space)
-        width = 4 if self.hierarchical else 2
-        if action_space.shape != (width,):
-            mode = "hierarchical" if self.hierarchical else "control"
+        plan = 2 if self.hierarchical else 0
+        # [accel, lane] or, with the lateral action modes, [accel, lane, lateral offset]
+        self.control_dim = int(action_space.shape[0]) - plan if action_space.shape else 0
+        if len(action_space.shape) != 1 or self.control_dim not in (2, 3):
+            modes = "hierarchical or hierarchical-lateral" if plan else "control or lateral"
             raise ValueError(
-                f"policy variant {variant!r} needs the env's action_mode={mode!r} "
-                f"(a {width}-d action Box), got an action space of shape {action_space.shape}"
+                f"policy variant {variant!r} needs the env's action_mode {modes} "
+                f"(a {plan + 2}- or {plan + 3}-d action Box), got an action space of shape "
+                f"{action_space.shape}"
             )
         self.n_lanes = round(float(action_space.high[1])) + 1 if self.hierarchical else 0
         kwargs.setdefault("ortho_init", False)
@@ -229,10 +233,11 @@ class CorridorPolicy(ActorCriticPolicy):
             head_in = ctrl_out + a["plan_embedding"]
         else:
             head_in = plan_out
-        self.control_head = mlp((head_in, *a["control_hidden"], 2), last_act=False)
+        c = self.control_dim
+        self.control_head = mlp((head_in, *a["control_hidden"], c), last_act=False)
         self._init_action_outputs()
-        self.log_std = nn.Parameter(torch.full((2,), float(self.log_std_init)))
-        self.register_buffer("control_scale", torch.tensor([4.0, 1.0]))
+        self.log_std = nn.Parameter(torch.full((c,), float(self.log_std_init)))
+        self.register_buffer("control_scale", torch.tensor([4.0, 1.0, 1.0][:c]))
         self.value_norm = ValueNormalizer()  # identity until an algorithm updates it
         self._make_optimizer(lr_schedule(1))
 
@@ -485,7 +490,7 @@ class CorridorPolicy(ActorCriticPolicy):
         c_idx = torch.arange(n_l, device=obs.device).repeat(n_s)
         plans = torch.stack([s_idx, c_idx], 1).repeat(batch, 1)
         rows = torch.arange(batch, device=obs.device).repeat_interleave(n_s * n_l)
-        means = controller(plans, rows).view(batch, n_s * n_l, 2)
+        means = controller(plans, rows).view(batch, n_s * n_l, self.control_dim)
         logp = (
             dist.strategy.logits.log_softmax(-1)[:, s_idx]
             + dist.corridor.logits.log_softmax(-1)[:, c_idx]

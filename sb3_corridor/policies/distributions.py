@@ -61,12 +61,13 @@ class HybridDistribution:
         return torch.where(self.decision[:, None], new, self.held)
 
     def plan_from_actions(self, actions: torch.Tensor) -> torch.Tensor:
-        """The plan stored in a batch of actions (B, 4)."""
+        """The plan stored in a batch of actions (B, 2 + C): its first two entries."""
         return actions[:, :2].round().long()
 
     # -- stage 2: the continuous part ----------------------------------------------------
     def set_control(self, mean: torch.Tensor, log_std: torch.Tensor) -> HybridDistribution:
-        """Attach the controller's Gaussian (mean (B, 2), log_std (2,))."""
+        """Attach the controller's Gaussian (mean (B, C), log_std (C,); C = 2 or 3 with a
+        lateral command)."""
         self.gaussian = Normal(mean, log_std.exp().expand_as(mean), validate_args=False)
         return self
 
@@ -76,7 +77,8 @@ class HybridDistribution:
     # -- probabilities ---------------------------------------------------------------
     def log_prob(self, actions: torch.Tensor) -> torch.Tensor:
         """(B,) log-probability of full actions (categorical part on decision steps only)."""
-        logp = self.gaussian.log_prob(actions[:, -2:]).sum(-1)
+        width = self.gaussian.mean.shape[-1]  # accel, lane [, lateral offset]
+        logp = self.gaussian.log_prob(actions[:, -width:]).sum(-1)
         if self.discrete:
             plan = self.plan_from_actions(actions)
             s = plan[:, 0].clamp(0, self.strategy.logits.shape[-1] - 1)
@@ -139,8 +141,8 @@ class JointPlanDistribution:
     and entropy it reproduces.
 
     :param plan_logp: (B, P) log-probabilities of the P = S x L plans (index s * L + c)
-    :param means: (B, P, 2) controller means per plan
-    :param log_std: (2,) log standard deviation
+    :param means: (B, P, C) controller means per plan (C = 2, or 3 with a lateral command)
+    :param log_std: (C,) log standard deviation
     :param n_lanes: L (0 for a flat policy: P = 1, no plan in the action)
     :param held_index: (B,) plan index held on non-decision steps (``None``: flat policy)
     :param decision: (B,) bool, True on the planner's decision steps
@@ -171,7 +173,8 @@ class JointPlanDistribution:
         d = self.distribution
         idx = self._plan_index(actions).clamp(0, d.plan_logp.shape[1] - 1)
         mean = d.means[torch.arange(actions.shape[0]), idx]
-        logp = Normal(mean, d.std.expand_as(mean), validate_args=False).log_prob(actions[:, -2:])
+        control = actions[:, -mean.shape[-1] :]
+        logp = Normal(mean, d.std.expand_as(mean), validate_args=False).log_prob(control)
         return d.plan_logp.gather(1, idx[:, None])[:, 0] + logp.sum(-1)
 
     def entropy(self) -> torch.Tensor:
