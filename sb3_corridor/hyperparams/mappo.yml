@@ -59,8 +59,9 @@ paper:
 # paper presets (whose vehicle counts do not fit a jam). Curriculum over density
 # (veh/km/lane, turned into the road's vehicle counts) and penetration, as the paper's
 # over vehicles and penetration; model selection on the whole range (all three density
-# levels' vehicle counts at the medium bottleneck, 0-100 % CV). The learned policies do
-# not issue lateral commands yet: their CVs change lanes and speed, the humans comply.
+# levels' vehicle counts at the medium bottleneck, 0-100 % CV). With the default action
+# mode the CVs change lanes and speed; --env-kwargs action_mode:hierarchical-lateral adds
+# a lateral offset command (a rescue lane inside the lanes).
 congested:
   env_kwargs:
     max_vehicles: 72          # the congested preset's padding (3 lanes / 400 m fit)
