@@ -127,13 +127,19 @@ def step_statistics(
     road_length: float,
     corridor_length: float,
     free_speed: np.ndarray,
+    y: np.ndarray,
+    width: np.ndarray,
+    lateral: bool,
 ) -> tuple[int, int, float, float, float]:
     """(vehicles in the corridor zone, CVs present, sum of their speeds, sum of |accel|,
     sum over present background vehicles of max(0, 1 - v / v_free)).
 
-    The zone is the EMV's lane from its front to ``corridor_length`` ahead, cut at the
-    segment end; a vehicle is in it when its front is ahead of the EMV's front and its
-    rear before the zone's end.
+    The zone runs from the EMV's front to ``corridor_length`` ahead, cut at the segment
+    end; a vehicle is in it when its front is ahead of the EMV's front, its rear before
+    the zone's end, and it is in the EMV's path: in its lane, or with ``lateral`` (the
+    sublane model, where a rescue lane opens *inside* the lanes) overlapping the EMV's
+    width at its lateral position. Without sublanes every vehicle keeps its lane centre,
+    so both tests agree there.
     """
     x_emv = x[0]
     end = min(x_emv + corridor_length, road_length)
@@ -142,7 +148,11 @@ def step_statistics(
     for j in range(1, x.shape[0]):
         if not present[j]:
             continue
-        if lane[j] == lane[0] and x[j] > x_emv and x[j] - length[j] < end:
+        if lateral:
+            in_path = abs(y[j] - y[0]) < 0.5 * (width[j] + width[0])
+        else:
+            in_path = lane[j] == lane[0]
+        if in_path and x[j] > x_emv and x[j] - length[j] < end:
             n_block += 1
         lag += max(0.0, 1.0 - speed[j] / free_speed[j])
     n_cv = 0

@@ -11,9 +11,14 @@ r_t = sum_k w_k r_k with, per step:
 Weights default to the paper's [5, 2, 1, 0.5, 0.2]; every raw term is reported in
 ``info["reward_terms"]``.
 
-The *corridor zone* is the stretch of the EMV's current lane from its front bumper to
+The *corridor zone* is the stretch of the EMV's path from its front bumper to
 ``corridor_length`` (50 m) ahead, cut at the segment end; a background vehicle blocks it
-when its front is ahead of the EMV's front and its rear is inside the stretch.
+when its front is ahead of the EMV's front, its rear is inside the stretch, and it is in
+the path: in the EMV's lane (the paper), or, on the sublane model (``congested``), where
+its width overlaps the EMV's at the EMV's lateral position. On the sublane model a rescue
+lane opens inside the lanes, so lane membership would count a vehicle pressed to its lane
+edge as blocking and r2 would not pay for the corridor at all; without sublanes every
+vehicle is at its lane centre and the two tests agree.
 """
 
 from __future__ import annotations
@@ -134,6 +139,7 @@ def step_statistics(
     n_block, n_cv, v_sum, a_sum, lag = _step_statistics(
         snap.x, snap.length, snap.lane, snap.present, snap.speed, snap.accel,
         cv_rows, scenario.road_length, corridor_length, snap.free_speed,
+        snap.y, snap.width, scenario.uses_sublanes,
     )  # fmt: skip
     if n_cv == 0:
         return StepStatistics(n_block, 0, 0.0, 0.0, lag)

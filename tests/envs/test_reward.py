@@ -62,6 +62,29 @@ def test_zone_edges():
     assert step_statistics(snap2, cfg, np.array([1]), 50.0).n_block == 0
 
 
+def test_on_the_sublane_model_the_zone_is_the_emv_s_lateral_path():
+    """A rescue lane: the EMV between the lanes, vehicles pressed to their lane edges do
+    not block it, one that stays at its lane centre beside the EMV's path does; by lane
+    the zone counts every vehicle of the EMV's lane, rescue lane or not."""
+    sub = ScenarioConfig(sublane=True)
+    w = 3.5  # make_snapshot's lane width; EMV 2.16 m wide at the lane boundary
+    snap = make_snapshot(
+        x=[100, 120, 125, 130, 135],
+        lane=[0, 0, 1, 0, 1],
+        lat=[0.5 * w - 0.01, -0.8, 0.8, 0.0, -0.2],  # edges, centre (lane 0), near centre
+        width=[2.16, 1.8, 1.8, 1.8, 1.8],
+    )
+    # lane 0 centre 1.75 vs EMV 3.49: |dy| 1.74 < 1.98 blocks; lane 1 at 5.05: 1.56 blocks
+    assert step_statistics(snap, sub, np.arange(1, 5), 50.0).n_block == 2
+    assert step_statistics(snap, ScenarioConfig(), np.arange(1, 5), 50.0).n_block == 2
+    edges = make_snapshot(
+        x=[100, 120, 125], lane=[0, 0, 1], lat=[0.5 * w - 0.01, -0.8, 0.8],
+        width=[2.16, 1.8, 1.8],
+    )  # fmt: skip
+    assert step_statistics(edges, sub, np.arange(1, 3), 50.0).n_block == 0
+    assert step_statistics(edges, ScenarioConfig(), np.arange(1, 3), 50.0).n_block == 1
+
+
 def test_terms_and_weighted_sum():
     cfg = ScenarioConfig()
     snap = make_snapshot(
