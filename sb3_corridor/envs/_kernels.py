@@ -148,10 +148,8 @@ def step_statistics(
     for j in range(1, x.shape[0]):
         if not present[j]:
             continue
-        if lateral:
-            in_path = abs(y[j] - y[0]) < 0.5 * (width[j] + width[0])
-        else:
-            in_path = lane[j] == lane[0]
+        overlap = abs(y[j] - y[0]) < 0.5 * (width[j] + width[0])
+        in_path = overlap if lateral else lane[j] == lane[0]
         if in_path and x[j] > x_emv and x[j] - length[j] < end:
             n_block += 1
         lag += max(0.0, 1.0 - speed[j] / free_speed[j])
