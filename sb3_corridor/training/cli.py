@@ -87,6 +87,12 @@ def build_parser() -> argparse.ArgumentParser:
         "torch's); see python -m sb3_corridor.benchmark threads",
     )
     p.add_argument(
+        "--pretrain",
+        metavar="RULE",
+        help="warm start: clone a rule (e.g. heuristic) into the actor and fit the critic "
+        "to its returns before RL (training.pretrain; yml 'pretrain:' sets its options)",
+    )
+    p.add_argument(
         "--no-curriculum",
         action="store_true",
         help="sample uniformly over all curriculum stages (ablation)",
@@ -133,6 +139,7 @@ RUN_FLAGS = {
     "save_freq": "--save-freq",
     "num_threads": "--num-threads",
     "no_curriculum": "--no-curriculum",
+    "pretrain": "--pretrain",
 }
 NOT_GIVEN = (None, [], False)  # argparse defaults of RUN_FLAGS
 
@@ -154,7 +161,7 @@ def settings_from_args(
     from sb3_corridor.envs.options import parse_env_kwargs
     from sb3_corridor.training.hyperparams import run_settings
 
-    keys = ("policy", "n_timesteps", "n_envs", "save_freq", "num_threads")
+    keys = ("policy", "n_timesteps", "n_envs", "save_freq", "num_threads", "pretrain")
     run, algo_kwargs = run_settings(
         args.algo,
         args.preset,

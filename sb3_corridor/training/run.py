@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import json
 import os
 import shutil
 import sys
@@ -29,6 +30,7 @@ from sb3_corridor.evaluation.stats import episode_seeds
 from sb3_corridor.policies import POLICY_ALIASES, action_mode_for
 from sb3_corridor.sim.config import ConfigError, ScenarioConfig
 from sb3_corridor.training.hyperparams import RUN_KEYS
+from sb3_corridor.training.pretrain import PretrainSettings, pretrain
 
 # env action mode of the algorithms that bring their own network (not a CorridorPolicy)
 OWN_ACTION_MODE = {"maac": "committed-yield", "qmix": "discrete"}
@@ -149,6 +151,7 @@ class TrainingRun:
             self.config.check_sampling(
                 self.config.scenario.replace(vehicles=stage.vehicles, cv_rate=stage.cv_rate)
             )
+        self.pretrain = PretrainSettings.from_any(run.get("pretrain"))
         ev = run.get("eval") or {}
         self.eval_freq = int(float(ev.get("freq", 50_000)))
         self.eval_config = self.config.replace(
@@ -197,6 +200,19 @@ class TrainingRun:
         if self.verbose:
             print(f"resuming {ckpt} at {model.num_timesteps} timesteps")
         return model
+
+    def _warm_start(self, model, progress: bool) -> None:
+        """``pretrain``: clone the rule into the actor, fit the critic (``training.pretrain``);
+        the statistics go to ``pretrain.json``."""
+        try:
+            stats = pretrain(model, self.pretrain, self.config.scenario, progress)
+        except BaseException:
+            model.env.close()
+            raise
+        (self.run_dir / "pretrain.json").write_text(json.dumps(stats, indent=1))
+        if self.verbose:
+            shown = ", ".join(f"{k.split('/')[1]} {v:.3g}" for k, v in stats.items())
+            print(f"warm start from {self.pretrain.rule}: {shown}")
 
     def _checkpoints(self) -> list[Path]:
         """The run's checkpoints, the one ``run_state.json`` names first, then the others
@@ -347,6 +363,8 @@ class TrainingRun:
             return out
 
         callbacks.append(ResumableCheckpoint(self.run_dir, self.save_freq, extra_state))
+        if self.pretrain is not None and self.state is None:
+            self._warm_start(model, progress_bar)
         remaining = self.total - model.num_timesteps
         try:
             if remaining > 0:
