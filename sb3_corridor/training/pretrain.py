@@ -33,7 +33,7 @@ from sb3_corridor.baselines import get_baseline
 from sb3_corridor.progress import progress_bar
 from sb3_corridor.sim.config import ConfigError, ScenarioConfig
 
-TARGET_MARGIN = 0.95  # share of the tanh range a cloned command may reach
+TARGET_MARGIN = 0.999  # share of the tanh range a cloned command may reach (atanh: 3.8)
 
 
 @dataclass(frozen=True)
@@ -133,13 +133,27 @@ def discounted_returns(rewards: np.ndarray, dones: np.ndarray, gamma: float) -> 
     return out
 
 
-def _batches(n: int, size: int, rng: np.random.Generator):
-    order = rng.permutation(n)
-    for start in range(0, n, size):
-        yield order[start : start + size]
+def _batches(step_of_row: np.ndarray, size: int, rng: np.random.Generator):
+    """Row indices in batches of about ``size`` rows made of whole vector steps, in a
+    random order of steps: the slots of one step share their global graph, so the policy
+    encodes it once per batch (``policies.dedup``) instead of once per row."""
+    steps, starts = np.unique(step_of_row, return_index=True)
+    ends = np.append(starts[1:], len(step_of_row))
+    batch: list[np.ndarray] = []
+    rows = 0
+    for k in rng.permutation(len(steps)):
+        batch.append(np.arange(starts[k], ends[k]))
+        rows += ends[k] - starts[k]
+        if rows >= size:
+            yield np.concatenate(batch)
+            batch, rows = [], 0
+    if batch:
+        yield np.concatenate(batch)
 
 
-def fit(model, data, settings: PretrainSettings, seed: int = 0) -> dict[str, float]:
+def fit(
+    model, data, settings: PretrainSettings, seed: int = 0, progress: bool = True
+) -> dict[str, float]:
     """Clone the rule's commands into the controller and fit the critic to the returns."""
     policy = model.policy
     obs, cmd, rew, done = data
@@ -154,6 +168,8 @@ def fit(model, data, settings: PretrainSettings, seed: int = 0) -> dict[str, flo
     x_v = torch.as_tensor(obs[keep])
     g = torch.as_tensor(returns[keep], dtype=torch.float32)[:, None]
     rng = np.random.default_rng(seed)
+    step_x = np.nonzero(active)[0]  # rows are step-major: obs[active] keeps step order
+    step_v = np.nonzero(keep)[0]
     prefixes = _CONTROLLER if policy.hierarchical else _FLAT_ACTOR
     unit = policy.control_scale  # each command's half range
     actor = [p for n, p in policy.named_parameters() if n.startswith(prefixes)]
@@ -163,14 +179,14 @@ def fit(model, data, settings: PretrainSettings, seed: int = 0) -> dict[str, flo
     policy.value_norm.update(g)
     policy.set_training_mode(True)
     stats: dict[str, float] = {}
-    for _ in range(settings.epochs):
-        for idx in _batches(len(x), settings.batch_size, rng):
+    for _ in progress_bar(range(settings.epochs), desc="warm start epochs", enabled=progress):
+        for idx in _batches(step_x, settings.batch_size, rng):
             loss = ((_control_mean(policy, x[idx]) - y[idx]) / unit).square().sum(-1).mean()
             opt_a.zero_grad()
             loss.backward()
             opt_a.step()
             stats["pretrain/actor_mse"] = float(loss.detach())
-        for idx in _batches(len(x_v), settings.batch_size, rng):
+        for idx in _batches(step_v, settings.batch_size, rng):
             v = policy.predict_values(x_v[idx])
             norm = policy.value_norm
             loss = (norm.normalize(v) - norm.normalize(g[idx])).square().mean()
@@ -208,5 +224,5 @@ def pretrain(model, settings: PretrainSettings, scenario: ScenarioConfig, progre
     if not hasattr(model.policy, "control_dim"):
         raise ConfigError("pretrain: needs a CorridorPolicy (hier-gat, flat-gat, gcn, mlp...)")
     data = collect(model, settings, scenario, progress)
-    stats = fit(model, data, settings, seed=int(model.seed or 0))
+    stats = fit(model, data, settings, seed=int(model.seed or 0), progress=progress)
     return stats

@@ -38,7 +38,7 @@ def test_the_clone_drives_like_the_rule_and_leaves_the_planner_alone(variant, mo
     acts, _ = model.predict(obs, deterministic=True)
     control = acts[:, -2:]
     # throttle: full acceleration (the target kept inside the tanh range), keep the lane
-    np.testing.assert_allclose(control[:, 0], 4.0 * 0.95, atol=0.3)
+    np.testing.assert_allclose(control[:, 0], 4.0, atol=0.3)
     np.testing.assert_allclose(control[:, 1], 0.0, atol=0.1)
     # RL starts from the clone with 0.3 x each command's half range of noise
     np.testing.assert_allclose(model.policy.log_std.exp().detach().numpy(), [1.2, 0.3], rtol=1e-5)
