@@ -69,6 +69,8 @@ CASES = [
     (train.main, ["--env-kwargs", "reward_weights:[5,2"], "is not a YAML value"),
     (train.main, ["--env-kwargs", "reward_constants:{normal_speed: -1}"], "normal_speed must"),
     (train.main, ["--env-kwargs", "emv_depart_pos:abc"], "emv_depart_pos must be"),
+    (train.main, ["--pretrain", "dance"], "pretrain: unknown rule 'dance'"),
+    (train.main, ["--pretrain", "{rule: heuristic, steps: 0}"], "steps must be an int >= 1"),
     (tune.main, ["--storage", "foo://bar", "--n-trials", "1"], "storage: cannot open 'foo://bar'"),
     (tune.main, ["--env-kwargs", "foo:1", "--n-trials", "1"], "unknown environment option"),
     (tune.main, ["--storage", "postgresql://u@127.0.0.1:9/db", "--n-trials", "1"], "cannot open"),

@@ -90,7 +90,8 @@ def build_parser() -> argparse.ArgumentParser:
         "--pretrain",
         metavar="RULE",
         help="warm start: clone a rule (e.g. heuristic) into the actor and fit the critic "
-        "to its returns before RL (training.pretrain; yml 'pretrain:' sets its options)",
+        "to its returns before RL; a YAML mapping sets its options, e.g. "
+        "'{rule: heuristic, epochs: 20}' (training.pretrain.PretrainSettings)",
     )
     p.add_argument(
         "--no-curriculum",
@@ -161,14 +162,19 @@ def settings_from_args(
     from sb3_corridor.envs.options import parse_env_kwargs
     from sb3_corridor.training.hyperparams import run_settings
 
-    keys = ("policy", "n_timesteps", "n_envs", "save_freq", "num_threads", "pretrain")
+    keys = ("policy", "n_timesteps", "n_envs", "save_freq", "num_threads")
+    overrides = {key: getattr(args, key) for key in keys}
+    if args.pretrain is not None:
+        overrides["pretrain"] = parse_env_kwargs([f"pretrain:{args.pretrain}"], "pretrain")[
+            "pretrain"
+        ]
     run, algo_kwargs = run_settings(
         args.algo,
         args.preset,
         args.conf_file,
         args.scenario or "paper",
         algo_overrides=parse_env_kwargs(args.hyperparams, "hyperparams"),
-        run_overrides={key: getattr(args, key) for key in keys},
+        run_overrides=overrides,
         eval_overrides={"freq": args.eval_freq, "episodes": args.eval_episodes},
         env_kwargs=parse_env_kwargs(args.env_kwargs),
     )
