@@ -6,6 +6,10 @@ signal? See :mod:`sb3_corridor.evaluation.yield_signal`.
 ``traffic``: the density, speed and flow each scenario produces on the segment
 (:mod:`sb3_corridor.evaluation.traffic_state`), i.e. its point on the fundamental diagram.
 
+``returns RUN``: the return of the baselines and the run's best model under the run's own
+training reward, with each reward term (:mod:`sb3_corridor.evaluation.returns`): does the
+reward rank the policies as T_EMV does?
+
 ``training RUN [RUN ...]``: the update statistics a run logged (explained variance of the
 critic, approx. KL, clip fraction, entropy, actor / critic gradient norms), mean over the
 last quarter of its updates (:func:`sb3_corridor.experiments.training_logs.update_statistics`).
@@ -16,6 +20,8 @@ Examples::
         --rollouts 100 --vehicles 9-12 --cv-rate 0.67-1.0
     python -m sb3_corridor.diagnose traffic --episodes 50
     python -m sb3_corridor.diagnose training logs/mappo/quick_1 logs/mappo/quick_2
+    python -m sb3_corridor.diagnose returns logs/mappo/congested-quick_1 --vehicles 30 \
+        --cv-rate 0.67 --episodes 10
 """
 
 from __future__ import annotations
@@ -39,10 +45,14 @@ def main(argv: list[str] | None = None) -> int:
         formatter_class=argparse.RawDescriptionHelpFormatter,
     )
     p.add_argument(
-        "target", choices=["yield-signal", "traffic", "training"], help="what to diagnose"
+        "target",
+        choices=["yield-signal", "traffic", "training", "returns"],
+        help="what to diagnose",
     )
     p.add_argument(
-        "model", nargs="*", help="yield-signal: saved model .zip (MAAC); training: run folders"
+        "model",
+        nargs="*",
+        help="yield-signal: saved model .zip (MAAC); training: run folders; returns: one run",
     )
     p.add_argument(
         "--scenarios",
@@ -68,6 +78,8 @@ def main(argv: list[str] | None = None) -> int:
         return _traffic(p, args)
     if args.target == "training":
         return _training(p, args)
+    if args.target == "returns":
+        return _returns(p, args)
     if len(args.model) != 1:
         p.error("yield-signal: one model (.zip) is required")
     args.model = args.model[0]
@@ -102,6 +114,40 @@ def _traffic(p: argparse.ArgumentParser, args: argparse.Namespace) -> int:
         p.error(f"scenarios: unknown {unknown}; choose from {', '.join(SCENARIOS)}")
     rows = traffic_state.measure_scenarios(args.scenarios, args.episodes, args.seed)
     print(traffic_state.format_rows(rows))
+    if args.json:
+        with open(args.json, "w") as fh:
+            json.dump(rows, fh, indent=2)
+    return 0
+
+
+def _returns(p: argparse.ArgumentParser, args: argparse.Namespace) -> int:
+    from pathlib import Path
+
+    from sb3_corridor.evaluation import returns
+    from sb3_corridor.evaluation.stats import episode_seeds
+
+    if len(args.model) != 1:
+        p.error("returns: one run folder is required")
+    run = Path(args.model[0])
+    policies = ["nocontrol", "throttle", "heuristic"]
+    if (run / "best_model.zip").exists():
+        policies.append(str(run / "best_model.zip"))
+    try:
+        config = returns.run_env_config(run, vehicles=args.vehicles, cv_rate=args.cv_rate)
+        rows = returns.episode_returns(
+            policies,
+            config,
+            episode_seeds(args.seed, args.episodes),
+            not args.no_progress,
+            args.allow_pickle,
+        )
+    except (ConfigError, ValueError) as err:
+        p.error(str(err))
+    print(returns.format_rows(rows))
+    print(
+        f"\nmean over {args.episodes} episodes (seed {args.seed}); terms: episode sum "
+        "(per-step mean), unweighted; return: the weighted team reward with the time penalty"
+    )
     if args.json:
         with open(args.json, "w") as fh:
             json.dump(rows, fh, indent=2)

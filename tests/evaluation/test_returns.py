@@ -1,0 +1,39 @@
+"""``diagnose returns``: the baselines' returns under a run's training reward."""
+
+from __future__ import annotations
+
+import json
+
+import pytest
+import yaml
+
+from sb3_corridor import diagnose
+from sb3_corridor.envs.config import EnvConfig
+
+
+@pytest.mark.slow
+def test_returns_rank_the_policies_under_the_run_s_reward(tmp_path, capsys):
+    run = tmp_path / "run"
+    run.mkdir()
+    env = EnvConfig.from_kwargs(vehicles="6-8", time_limit=60.0, time_penalty=9.0).to_dict()
+    (run / "config.yml").write_text(yaml.safe_dump({"algo": "mappo", "env": env}))
+    out = tmp_path / "r.json"
+    code = diagnose.main(["returns", str(run), "--vehicles", "8", "--cv-rate", "1.0",
+                          "--episodes", "2", "--no-progress", "--json", str(out)])  # fmt: skip
+    assert code == 0
+    rows = {r["policy"]: r for r in json.loads(out.read_text())}
+    assert set(rows) == {"nocontrol", "throttle", "heuristic"}  # no model in the folder
+    for r in rows.values():
+        # the return is the weighted terms minus the time penalty, summed over the episode
+        steps = r["term_sum"]["emv_progress"] / r["term_step"]["emv_progress"]
+        assert r["return"] < 0 and steps > 0
+    # with a time penalty a quicker EMV earns more
+    by_time = sorted(rows.values(), key=lambda r: r["t_emv"])
+    assert by_time[0]["return"] >= by_time[-1]["return"]
+    assert "| heuristic |" in capsys.readouterr().out
+
+
+def test_a_run_without_config_is_one_line(tmp_path, capsys):
+    with pytest.raises(SystemExit):
+        diagnose.main(["returns", str(tmp_path)])
+    assert "has no config.yml" in capsys.readouterr().err
