@@ -16,10 +16,10 @@ ZOO_CONFIGS_DIR = Path(str(files("sb3_corridor") / "zoo_configs"))
 
 
 def zoo_config(name_or_path: str) -> Path:
-    """A scenario config by path, or by the name of a shipped one (``simple``,
-    ``zoo_configs/simple.yml`` from any directory)."""
+    """A scenario config by path, or a shipped one by name (``simple``, ``simple.yml``,
+    ``zoo_configs/simple.yml``, from any directory); any other path is taken as given."""
     path = Path(name_or_path)
-    if path.exists():
+    if path.exists() or path.parent not in (Path("."), Path("zoo_configs")):
         return path
     shipped = ZOO_CONFIGS_DIR / (path.name if path.suffix else f"{path.name}.yml")
     return shipped if shipped.exists() else path

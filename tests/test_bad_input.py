@@ -66,6 +66,8 @@ CASES = [
     (train.main, ["-params", "gamma:2"], "gamma must be a number in (0, 1]"),
     (train.main, ["-params", "gae_lamda:0.9"], "mappo has no hyperparameter 'gae_lamda'"),
     (train.main, ["-params", "seed:3"], "'seed' is set by the run; use --seed"),
+    (train.main, ["-params", "learning_rate:1e-3"], "write 1.0e-3, not 1e-3"),
+    (train.main, ["--algo", "qmix", "--pretrain", "heuristic"], "warm starts a CorridorPolicy"),
     (train.main, ["--env-kwargs", "reward_weights:[5,2"], "is not a YAML value"),
     (train.main, ["--env-kwargs", "reward_constants:{normal_speed: -1}"], "normal_speed must"),
     (train.main, ["--env-kwargs", "emv_depart_pos:abc"], "emv_depart_pos must be"),

@@ -3,10 +3,10 @@
 from __future__ import annotations
 
 import pickle
-import zipfile
 from pathlib import Path
 from typing import Any
 
+import gymnasium
 from stable_baselines3.common.base_class import BaseAlgorithm
 
 from sb3_corridor import algos
@@ -35,16 +35,19 @@ _LOAD_ERRORS = (
     KeyError,
     TypeError,
     AttributeError,
+    AssertionError,
+    IndexError,
     EOFError,
     OSError,
     pickle.UnpicklingError,
-    zipfile.BadZipFile,
+    gymnasium.error.Error,
 )
 
 
 def _class_for(data: dict[str, Any]) -> type[BaseAlgorithm]:
-    module = (data.get("policy_class") or {}).get("__module__", "")
-    return _BY_POLICY_MODULE.get(module, MAPPO)
+    entry = data.get("policy_class")
+    module = entry.get("__module__") if isinstance(entry, dict) else None
+    return _BY_POLICY_MODULE.get(module if isinstance(module, str) else "", MAPPO)
 
 
 def model_class(path: str | Path) -> type[BaseAlgorithm]:

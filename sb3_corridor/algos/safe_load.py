@@ -32,6 +32,9 @@ ALLOW_PICKLE_HINT = (
 )
 
 
+MAX_SPACE_SIZE = 1_000_000  # values of a rebuilt space: a corridor observation is ~3000
+
+
 class UnsafeModelError(ValueError):
     """A model file that the weights-only loader refuses (message: one line)."""
 
@@ -114,6 +117,8 @@ def _parse_array(text: Any, shape: Iterable[int], dtype: str, key: str) -> np.nd
         raise UnsafeModelError(f"{key}: bounds are not text")
     tokens = text.replace("[", " ").replace("]", " ").split()
     size = int(np.prod(shape))
+    if not 0 <= size <= MAX_SPACE_SIZE:
+        raise UnsafeModelError(f"{key}: shape {shape} is not a space this loader rebuilds")
     if "..." in tokens:  # numpy abbreviates long arrays; only a constant one is rebuilt
         values = set(tokens) - {"..."}
         if len(values) != 1:
@@ -188,12 +193,17 @@ def safe_custom_objects(
     :raises UnsafeModelError: an entry that only unpickling could rebuild
     """
     overrides = overrides or {}
+    # plain JSON that SB3's ``load`` acts on: a saved ``env`` id goes to ``gym.make``,
+    # which imports the module the id names; a model is always loaded without it
+    objects: dict[str, Any] = {"env": None}
+    entry = data.get("policy_class")
+    if not (isinstance(entry, dict) and ":serialized:" in entry):
+        raise UnsafeModelError(f"policy_class is {type(entry).__name__}, not a saved class")
     defaults = {
         name: p.default
         for name, p in inspect.signature(algo_class.__init__).parameters.items()
         if p.default is not inspect.Parameter.empty
     }
-    objects: dict[str, Any] = {}
     for key, entry in data.items():
         if not (isinstance(entry, dict) and ":serialized:" in entry):
             continue

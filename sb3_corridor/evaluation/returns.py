@@ -86,4 +86,3 @@ def format_rows(rows: list[dict[str, Any]]) -> str:
             f"| {r['policy']} | {r['return']:.1f} | {r['t_emv']:.2f} | " + " | ".join(cells) + " |"
         )
     return "\n".join(lines)
-

@@ -128,13 +128,12 @@ class SumoConnection:
 
 
 def _resolve(backend: str) -> str:
-    """The backend ``"auto"`` stands for now: libsumo while its slot is free."""
+    """The backend ``"auto"`` stands for now: libsumo while its slot is free (read under
+    ``_LIBSUMO_LOCK``, which the caller holds)."""
     global _AUTO_WARNED
     if backend != "auto":
         return backend
-    with _LIBSUMO_LOCK:
-        free = _LIBSUMO_OWNER is None
-    if free:
+    if _LIBSUMO_OWNER is None:
         return "libsumo"
     if not _AUTO_WARNED:
         _AUTO_WARNED = True
@@ -153,25 +152,28 @@ def start_sumo(args: list[str], backend: str = "auto") -> SumoConnection:
         this process (``"auto"`` falls back to traci instead)
     :raises ValueError: unknown backend name
     """
-    global _LIBSUMO_OWNER
     if backend not in BACKENDS:
         raise ValueError(f"backend must be one of {BACKENDS}, got {backend!r}")
-    backend = _resolve(backend)
     cmd = [sumo_binary("sumo"), *args]
+    with _LIBSUMO_LOCK:  # one decision and one start: two threads never both take libsumo
+        return _start_locked(cmd, _resolve(backend))
+
+
+def _start_locked(cmd: list[str], backend: str) -> SumoConnection:
+    """Start SUMO on a resolved backend; the caller holds ``_LIBSUMO_LOCK``."""
+    global _LIBSUMO_OWNER
     if backend == "libsumo":
         import libsumo
 
-        with _LIBSUMO_LOCK:
-            if _LIBSUMO_OWNER is not None:
-                raise BackendBusyError(
-                    "libsumo allows one simulation per process and one is already running here: "
-                    "close the other environment, run environments in subprocesses "
-                    "(e.g. SuperSuit num_cpus>0), or use backend='traci'"
-                )
-            libsumo.start(cmd)
-            conn = SumoConnection(api=libsumo, backend="libsumo")
-            _LIBSUMO_OWNER = conn
-        return conn
+        if _LIBSUMO_OWNER is not None:
+            raise BackendBusyError(
+                "libsumo allows one simulation per process and one is already running here: "
+                "close the other environment, run environments in subprocesses "
+                "(e.g. SuperSuit num_cpus>0), or use backend='traci'"
+            )
+        libsumo.start(cmd)
+        _LIBSUMO_OWNER = SumoConnection(api=libsumo, backend="libsumo")
+        return _LIBSUMO_OWNER
     import traci
 
     label = f"sb3_corridor_{os.getpid()}_{next(_TRACI_LABELS)}"

@@ -25,6 +25,9 @@ def _int(v: Any) -> bool:
     return _number(v) and float(v).is_integer()
 
 
+# YAML 1.1 (PyYAML) reads 1e-3 as text; a schedule cannot come from YAML anyway
+_NUMBER_HINT = "a number {} (write 1.0e-3, not 1e-3: YAML reads the latter as text)"
+
 _RULES: dict[str, tuple[Callable[[Any], bool], str]] = {
     "n_steps": (lambda v: _int(v) and v >= 1, "an int >= 1"),
     "batch_size": (lambda v: _int(v) and v >= 1, "an int >= 1"),
@@ -34,12 +37,12 @@ _RULES: dict[str, tuple[Callable[[Any], bool], str]] = {
     "gradient_steps": (lambda v: _int(v) and (v >= 1 or v == -1), "an int >= 1 (or -1)"),
     "target_update_interval": (lambda v: _int(v) and v >= 1, "an int >= 1"),
     "train_freq": (lambda v: not _number(v) or (_int(v) and v >= 1), "an int >= 1"),
-    "learning_rate": (lambda v: not _number(v) or v > 0, "a number > 0 (or a schedule)"),
+    "learning_rate": (lambda v: _number(v) and v > 0, _NUMBER_HINT.format("> 0")),
     "critic_learning_rate": (lambda v: v is None or (_number(v) and v > 0), "a number > 0"),
     "gamma": (lambda v: _number(v) and 0 < v <= 1, "a number in (0, 1]"),
     "gae_lambda": (lambda v: _number(v) and 0 <= v <= 1, "a number in [0, 1]"),
-    "clip_range": (lambda v: not _number(v) or v > 0, "a number > 0"),
-    "clip_range_vf": (lambda v: v is None or not _number(v) or v > 0, "null or a number > 0"),
+    "clip_range": (lambda v: _number(v) and v > 0, _NUMBER_HINT.format("> 0")),
+    "clip_range_vf": (lambda v: v is None or (_number(v) and v > 0), "null or a number > 0"),
     "ent_coef": (lambda v: _number(v) and v >= 0, "a number >= 0"),
     "vf_coef": (lambda v: _number(v) and v >= 0, "a number >= 0"),
     "max_grad_norm": (lambda v: _number(v) and v > 0, "a number > 0"),

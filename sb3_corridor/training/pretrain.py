@@ -28,6 +28,7 @@ from typing import Any
 
 import numpy as np
 import torch
+from stable_baselines3.common.vec_env import VecMonitor
 
 from sb3_corridor.baselines import get_baseline
 from sb3_corridor.progress import progress_bar
@@ -69,6 +70,8 @@ class PretrainSettings:
         if unknown:
             raise ConfigError(f"pretrain: unknown field(s) {sorted(unknown)}")
         out = cls(**value)
+        if not isinstance(out.rule, str):
+            raise ConfigError(f"pretrain: rule must be a baseline name, got {out.rule!r}")
         _rule(out.rule)
         for name in ("steps", "epochs", "batch_size"):
             v = getattr(out, name)
@@ -94,7 +97,10 @@ def _rule(name: str):
 def collect(model, settings: PretrainSettings, scenario: ScenarioConfig, progress: bool):
     """(obs (T, N, D), rule commands (T, N, C), rewards (T, N), dones (T, N)) of rule
     rollouts in ``model.env``; hierarchical actions carry the policy's own plan."""
-    policy, env = model.policy, model.env
+    policy = model.policy
+    # step under the monitor: rule episodes are not training episodes (monitor.csv);
+    # learn() resets the monitor with the env
+    env = model.env.venv if isinstance(model.env, VecMonitor) else model.env
     act = _rule(settings.rule).act
     plan_width = env.action_space.shape[0] - policy.control_dim
     obs = env.reset()
@@ -159,9 +165,14 @@ def fit(
     obs, cmd, rew, done = data
     active = obs[..., policy.layout.active.start] > 0.5
     returns = discounted_returns(rew, done.astype(np.float64), model.gamma)
-    horizon = min(len(obs) // 4, int(5 / (1 - model.gamma)))  # returns the cut biases
+    # the last steps' returns are cut by the end of the data: not fitted
+    horizon = len(obs) // 4 if model.gamma >= 1 else min(len(obs) // 4, int(5 / (1 - model.gamma)))
     keep = active.copy()
     keep[len(obs) - horizon :] = False
+    if not keep.any():
+        raise ConfigError(
+            f"pretrain: no CV acted in {len(obs)} rule steps; collect more (pretrain steps)"
+        )
     x = torch.as_tensor(obs[active])
     scale = policy.control_scale.numpy() * TARGET_MARGIN
     y = torch.as_tensor(np.clip(cmd[active], -scale, scale))

@@ -152,6 +152,11 @@ class TrainingRun:
                 self.config.scenario.replace(vehicles=stage.vehicles, cv_rate=stage.cv_rate)
             )
         self.pretrain = PretrainSettings.from_any(run.get("pretrain"))
+        if self.pretrain is not None and run["policy"] not in POLICY_ALIASES:
+            raise ConfigError(
+                f"pretrain: warm starts a CorridorPolicy ({', '.join(POLICY_ALIASES)}), "
+                f"not {algo}'s {run['policy']!r}"
+            )
         ev = run.get("eval") or {}
         self.eval_freq = int(float(ev.get("freq", 50_000)))
         self.eval_config = self.config.replace(
@@ -204,11 +209,7 @@ class TrainingRun:
     def _warm_start(self, model, progress: bool) -> None:
         """``pretrain``: clone the rule into the actor, fit the critic (``training.pretrain``);
         the statistics go to ``pretrain.json``."""
-        try:
-            stats = pretrain(model, self.pretrain, self.config.scenario, progress)
-        except BaseException:
-            model.env.close()
-            raise
+        stats = pretrain(model, self.pretrain, self.config.scenario, progress)
         (self.run_dir / "pretrain.json").write_text(json.dumps(stats, indent=1))
         if self.verbose:
             shown = ", ".join(f"{k.split('/')[1]} {v:.3g}" for k, v in stats.items())
@@ -299,8 +300,12 @@ class TrainingRun:
 
         :param on_evaluation: ``PeriodicEvaluation``'s ``on_result`` (``False`` stops)
         """
-        created = not self.run_dir.exists()
-        self.run_dir.mkdir(parents=True, exist_ok=True)
+        self.run_dir.parent.mkdir(parents=True, exist_ok=True)
+        try:  # atomic: of two processes given the same new folder, one creates it
+            self.run_dir.mkdir()
+            created = True
+        except FileExistsError:
+            created = False
         if self.state is None:
             save_config(
                 self.run_dir,
@@ -324,6 +329,8 @@ class TrainingRun:
         try:
             env = self._make_env()
             model = self._build_model(env)
+            if self.pretrain is not None and self.state is None:
+                self._warm_start(model, progress_bar)
         except BaseException:
             if env is not None:  # else the simulation processes keep the interpreter alive
                 env.close()
@@ -363,8 +370,6 @@ class TrainingRun:
             return out
 
         callbacks.append(ResumableCheckpoint(self.run_dir, self.save_freq, extra_state))
-        if self.pretrain is not None and self.state is None:
-            self._warm_start(model, progress_bar)
         remaining = self.total - model.num_timesteps
         try:
             if remaining > 0:

@@ -112,7 +112,7 @@ def main(argv: list[str] | None = None) -> int:
         )
         trial_run(settings, 0)  # the fixed settings, before any worker or SUMO starts
         study_args = (name, args.storage, study_dir, args.sampler, args.pruner, args.seed)
-        open_study(*study_args)  # the storage answers
+        start = len(open_study(*study_args).get_trials(deepcopy=False))  # the storage answers
     except (ConfigError, StorageError) as err:
         parser.error(str(err))
     if args.n_trials:
@@ -120,7 +120,7 @@ def main(argv: list[str] | None = None) -> int:
     else:
         study = open_study(*study_args)
     print(f"study {name!r}: {finished(study)} finished trials ({study_dir})")
-    errors = config_errors(study)
+    errors = config_errors(study, since=start)
     if errors:  # a sampled value the env or the algorithm refuses: fix the search space
         print(f"error: {len(errors)} trial(s) failed on their configuration: {errors[-1]}",
               file=sys.stderr)  # fmt: skip

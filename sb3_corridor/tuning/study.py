@@ -108,7 +108,10 @@ def finished(study: optuna.Study) -> int:
     return len(study.get_trials(deepcopy=False, states=FINISHED))
 
 
-CLAIMED = (*FINISHED, TrialState.RUNNING, TrialState.WAITING)
+# WAITING trials (an RDB study's retries of a dead worker's trial) are not counted: the
+# next ``ask`` takes them up
+CLAIMED = (*FINISHED, TrialState.RUNNING)
+WORKER_ATTR = "worker"  # user attribute: "<host>:<pid>" of the process running the trial
 MAX_FAILURES_IN_A_ROW = 3  # a worker whose trials keep failing stops (the caller reports)
 
 
@@ -119,11 +122,23 @@ def _worker(settings: TuneSettings, study_args: tuple, index: int, total: int) -
     name, storage, study_dir, sampler, pruner, seed = study_args
     optuna.logging.set_verbosity(optuna.logging.WARNING)
     study = open_study(name, storage, study_dir, sampler, pruner, worker_seed(seed, index))
+    me = f"{socket.gethostname()}:{os.getpid()}"
+
+    def run(trial: optuna.Trial) -> float:
+        trial.set_user_attr(WORKER_ATTR, me)
+        return objective(trial, settings)
+
     failures = 0
-    while len(study.get_trials(deepcopy=False, states=CLAIMED)) < total:
+    # a trial is started only while the study has fewer than ``total`` finished or
+    # running ones; workers that check within the same instant may still each start one
+    while True:
+        if storage and "://" in storage:  # heartbeats: fail a dead worker's trial first
+            optuna.storages.fail_stale_trials(study)
+        if len(study.get_trials(deepcopy=False, states=CLAIMED)) >= total:
+            break
         mine: list[optuna.trial.FrozenTrial] = []  # this worker's trial, as it ended
         study.optimize(
-            lambda t: objective(t, settings),
+            run,
             n_trials=1,
             catch=(RuntimeError, ValueError),
             callbacks=[lambda _, trial, mine=mine: mine.append(trial)],
@@ -134,11 +149,29 @@ def _worker(settings: TuneSettings, study_args: tuple, index: int, total: int) -
             break
 
 
+def _alive(worker: str | None) -> bool:
+    """Whether ``"<host>:<pid>"`` is a live process of this machine (another machine's
+    cannot be checked: taken as alive)."""
+    host, _, pid = (worker or "").rpartition(":")
+    if not pid.isdigit():
+        return False  # a trial of a run before workers were recorded
+    if host != socket.gethostname():
+        return True
+    try:
+        os.kill(int(pid), 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:
+        return True
+    return True
+
+
 def fail_stale_trials(study: optuna.Study) -> list[int]:
-    """Mark the RUNNING trials of an embedded (journal) study failed: its one machine
-    runs no worker when a new command starts, so they are left by a killed run. (RDB
-    studies do this with heartbeats.) Returns their numbers."""
-    stale = study.get_trials(deepcopy=False, states=(TrialState.RUNNING,))
+    """Mark failed the RUNNING trials of an embedded (journal) study whose worker process
+    is gone (a killed run); trials of live workers (another ``tune`` command on the same
+    study) are left alone. (RDB studies do this with heartbeats.) Returns their numbers."""
+    running = study.get_trials(deepcopy=False, states=(TrialState.RUNNING,))
+    stale = [t for t in running if not _alive(t.user_attrs.get(WORKER_ATTR))]
     for trial in stale:
         study.tell(trial.number, state=TrialState.FAIL)
     return [t.number for t in stale]
@@ -182,7 +215,12 @@ def run_workers(
     return study
 
 
-def config_errors(study: optuna.Study) -> list[str]:
-    """The configuration errors that failed trials of the study (``objective``)."""
+def config_errors(study: optuna.Study, since: int = 0) -> list[str]:
+    """The configuration errors that failed trials numbered ``since`` or later
+    (``objective``): a command reports its own, not those of earlier commands."""
     bad = study.get_trials(deepcopy=False, states=(TrialState.FAIL,))
-    return [t.user_attrs[CONFIG_ERROR] for t in bad if CONFIG_ERROR in t.user_attrs]
+    return [
+        t.user_attrs[CONFIG_ERROR]
+        for t in bad
+        if CONFIG_ERROR in t.user_attrs and t.number >= since
+    ]

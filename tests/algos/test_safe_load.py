@@ -136,6 +136,31 @@ def test_what_only_pickle_could_rebuild_is_refused_in_one_line(saved, tmp_path, 
     assert not marker.exists()
 
 
+def test_a_saved_env_id_never_reaches_gym_make(saved, tmp_path, monkeypatch):
+    """SB3's load makes the saved ``env`` (gym.make imports the id's module): dropped."""
+    import importlib
+
+    imported = []
+    real = importlib.import_module
+    monkeypatch.setattr(importlib, "import_module", lambda n, *a: imported.append(n) or real(n, *a))
+    evil = _tamper(
+        saved["mappo-hier-gat"], tmp_path / "env.zip", lambda d: d.update(env="this:X-v0")
+    )
+    model = load_model(evil)
+    assert "this" not in imported and model.get_env() is None
+
+
+@pytest.mark.parametrize("value", ["MlpPolicy", {"__module__": ["x"]}])
+def test_malformed_metadata_is_one_line(saved, tmp_path, value):
+    bad = _tamper(
+        saved["mappo-hier-gat"], tmp_path / "m.zip", lambda d: d.update(policy_class=value)
+    )
+    for check in (load_model, check_model):
+        with pytest.raises(ValueError) as err:
+            check(bad)
+        assert "\n" not in str(err.value)
+
+
 def test_a_payload_in_the_weights_never_runs(saved, tmp_path):
     marker = tmp_path / "ran"
     evil = tmp_path / "weights.zip"

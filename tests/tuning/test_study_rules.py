@@ -63,6 +63,26 @@ def test_trials_left_running_by_a_killed_run_are_failed(tmp_path):
     assert study.trials[0].state == TrialState.FAIL
 
 
+def test_a_live_worker_s_trial_is_not_failed_a_dead_one_s_is(tmp_path):
+    import os
+    import socket
+
+    def exists(pid: int) -> bool:
+        try:
+            os.kill(pid, 0)
+        except ProcessLookupError:
+            return False
+        return True
+
+    dead = next(p for p in range(2**22 - 1, 1000, -1) if not exists(p))  # no such process
+    study = study_module.open_study("s", None, str(tmp_path), "random", "none", 0)
+    host = socket.gethostname()
+    for pid in (os.getpid(), dead):
+        study.ask().set_user_attr(study_module.WORKER_ATTR, f"{host}:{pid}")
+    assert study_module.fail_stale_trials(study) == [1]
+    assert [t.state for t in study.trials] == [TrialState.RUNNING, TrialState.FAIL]
+
+
 def test_a_sampled_value_the_run_refuses_is_kept_on_the_trial(tmp_path, monkeypatch):
     monkeypatch.setitem(objective_module.SAMPLERS, "mappo", lambda trial: ({"n_epochs": -1}, {}))
     trial = optuna.create_study().ask()
