@@ -29,6 +29,14 @@ conditioned on them.
 followed by ``lateral``'s three commands: the hierarchical policy with a lateral offset
 (what a rescue lane between lanes needs, on the sublane model).
 
+``residual-lateral`` / ``hierarchical-residual``: the spaces of ``lateral`` /
+``hierarchical-lateral``, but the three commands are *corrections* added to the rule
+rescue lane's (``baselines.heuristic.RescueLanePolicy``, computed by the env from each
+CV's own observation; results clipped to the command ranges). A zero action is the rule
+exactly, so a policy whose output starts near zero starts at the rule and learns only
+deviations from it (residual policy learning, Silver et al. 2018). The policy records
+the mode (its ``action_mode``), since the spaces do not tell it apart.
+
 ``yield``: ``Discrete(2)``, the binary action of the MAAC / DQJL baseline: 0 keep going,
 1 yield, executed by the rule maneuvers of ``envs.maneuvers`` (the same ones the rule
 heuristic uses).
@@ -83,12 +91,14 @@ class ActionType:
     :param lateral: the action carries a lateral offset command (needs sublanes)
     :param committed: yields are held by the env and asked only where they can matter
         (``committed-yield``)
+    :param residual: the commands are corrections added to the rule rescue lane's
     """
 
     name: str
     hierarchical: bool = False
     lateral: bool = False
     committed: bool = False
+    residual: bool = False
 
     def space(self, lanes: int) -> gymnasium.spaces.Space:
         """The per-agent action space on a road with ``lanes`` lanes."""
@@ -114,6 +124,9 @@ class ActionType:
             if env.decision_step:
                 env.hold_plan(cmd[:, :2])
             cmd = cmd[:, 2:]
+        if self.residual:  # a slot that sent nothing (NaN) still sends nothing
+            limit = np.array([ACCEL_LIMIT, 1.0, 1.0])
+            cmd = np.clip(env.rule_commands(k) + cmd, -limit, limit)
         return Commands(cmd[:, 0], cmd[:, 1], cmd[:, 2] if self.lateral else None)
 
 
@@ -148,6 +161,8 @@ ACTION_TYPES: dict[str, ActionType] = {
         ActionType("lateral", lateral=True),
         ActionType("hierarchical", hierarchical=True),
         ActionType("hierarchical-lateral", hierarchical=True, lateral=True),
+        ActionType("residual-lateral", lateral=True, residual=True),
+        ActionType("hierarchical-residual", hierarchical=True, lateral=True, residual=True),
         DiscreteActionType("yield"),
         DiscreteActionType("committed-yield", committed=True),
         DiscreteActionType("discrete"),
@@ -180,8 +195,9 @@ def discrete_commands(actions: np.ndarray) -> np.ndarray:
 def action_mode_of_space(space: gymnasium.spaces.Space) -> str:
     """The action mode whose space ``space`` is (the inverse of :func:`make_action_space`).
 
-    ``Discrete(2)`` reads as ``yield``; ``committed-yield`` shares that space, so a policy
-    trained on it says so itself (its ``action_mode`` attribute, see ``model_action_mode``).
+    ``Discrete(2)`` reads as ``yield``; ``committed-yield`` shares that space, as the
+    residual modes share the lateral ones', so a policy trained on one says so itself (its
+    ``action_mode`` attribute, see ``model_action_mode``).
     """
     if isinstance(space, gymnasium.spaces.Discrete):
         if space.n == 2:

@@ -83,6 +83,7 @@ class CorridorParallelEnv(ParallelEnv):
         self.no_action = self.action_type.missing(self.config.scenario.lanes)
         self._v2x: V2XChannel | None = None
         self._maneuvers = Maneuvers(normal_speed=self.config.reward_constants.normal_speed)
+        self._rule: Any = None  # the residual modes' rule, built on first use
         self._last_obs = np.zeros((n, self._encoder.layout.size), dtype=np.float32)
         self._t = 0  # env steps taken in this episode
         self._sampling = self.config.scenario
@@ -272,6 +273,17 @@ class CorridorParallelEnv(ParallelEnv):
         k = len(yielding)
         view = LocalView.decode(self._last_obs[:k], self.layout, self.config.scenario)
         return self._maneuvers.commands(view, yielding, self.config.scenario)
+
+    def rule_commands(self, k: int) -> np.ndarray:
+        """[accel, lane, lateral] (k, 3) of the rule rescue lane for the episode's CVs, from
+        the observations they acted on (the residual action modes add to these)."""
+        if self._rule is None:
+            # imported here: the rule (baselines) is built on this package's maneuvers and
+            # observation layout, so a module-level import would be circular
+            from sb3_corridor.baselines.heuristic import RescueLanePolicy
+
+            self._rule = RescueLanePolicy()
+        return self._rule.act(self._last_obs[:k], self.layout, self.config.scenario)
 
     def _ask_yield_decisions(self, obs: np.ndarray) -> None:
         """``committed-yield``: release yields that no longer matter, then mark in ``obs``

@@ -46,7 +46,7 @@ import torch
 from stable_baselines3.common.policies import ActorCriticPolicy
 from torch import nn
 
-from sb3_corridor.envs.actions import STRATEGIES
+from sb3_corridor.envs.actions import STRATEGIES, action_type
 from sb3_corridor.envs.observation import (
     LOCAL_FEATURES,
     NODE_FEATURES,
@@ -127,6 +127,9 @@ class CorridorPolicy(ActorCriticPolicy):
     :param agent_aware_critic: join the ego's embedding, local observation and held plan
         to the critic's pooled graph (``False``: the pooled graph alone, as models saved
         before this option; those are detected by :meth:`load_state_dict`)
+    :param action_mode: the env action mode when the action space does not tell it (the
+        residual modes share the lateral modes' spaces, ``envs.actions``); ``None``: the
+        one the space implies
     """
 
     default_variant = "hier-gat"
@@ -152,6 +155,7 @@ class CorridorPolicy(ActorCriticPolicy):
         critic_lr_scale: float = 1.0,
         action_output_gain: float | None = ACTION_OUTPUT_GAIN,
         agent_aware_critic: bool = True,
+        action_mode: str | None = None,
         **kwargs: Any,
     ) -> None:
         variant = variant or self.default_variant
@@ -194,6 +198,14 @@ class CorridorPolicy(ActorCriticPolicy):
                 f"{action_space.shape}"
             )
         self.n_lanes = round(float(action_space.high[1])) + 1 if self.hierarchical else 0
+        if action_mode is not None:
+            own = action_type(action_mode)
+            if own.space(max(self.n_lanes, 2)).shape != action_space.shape:
+                raise ValueError(
+                    f"action_mode {action_mode!r} does not match an action space of shape "
+                    f"{action_space.shape}"
+                )
+        self.action_mode = action_mode
         kwargs.setdefault("ortho_init", False)
         super().__init__(observation_space, action_space, lr_schedule, **kwargs)
 
@@ -318,6 +330,7 @@ class CorridorPolicy(ActorCriticPolicy):
             critic_lr_scale=self.critic_lr_scale,
             action_output_gain=self.action_output_gain,
             agent_aware_critic=self.agent_aware_critic,
+            action_mode=self.action_mode,
             **self.arch,
         )
         return data

@@ -23,6 +23,7 @@ from sb3_corridor.callbacks import (
 )
 from sb3_corridor.callbacks.checkpoint import REPLAY_FILE
 from sb3_corridor.callbacks.curriculum import parse_stages, uniform_stage
+from sb3_corridor.envs.actions import action_type
 from sb3_corridor.envs.config import EnvConfig
 from sb3_corridor.envs.scenarios import DEFAULT_SCENARIO
 from sb3_corridor.envs.vec import make_vec_env
@@ -151,6 +152,11 @@ class TrainingRun:
             self.config.check_sampling(
                 self.config.scenario.replace(vehicles=stage.vehicles, cv_rate=stage.cv_rate)
             )
+        if policy in POLICY_ALIASES and action_type(self.config.action_mode).residual:
+            # the residual modes share the lateral modes' spaces: the model must say which
+            kwargs = dict(self.algo_kwargs.get("policy_kwargs") or {})
+            kwargs["action_mode"] = self.config.action_mode
+            self.algo_kwargs = {**self.algo_kwargs, "policy_kwargs": kwargs}
         self.pretrain = PretrainSettings.from_any(run.get("pretrain"))
         if self.pretrain is not None and run["policy"] not in POLICY_ALIASES:
             raise ConfigError(

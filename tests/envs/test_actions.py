@@ -13,9 +13,11 @@ from sb3_corridor.envs.actions import (
 )
 
 
-@pytest.mark.parametrize("mode", [m for m in ACTION_MODES if m != "committed-yield"])
+@pytest.mark.parametrize("mode", ACTION_MODES)
 def test_action_mode_of_space_inverts_make_action_space(mode):
-    assert action_mode_of_space(make_action_space(mode, lanes=3)) == mode
+    want = {"committed-yield": "yield", "residual-lateral": "lateral"}
+    want["hierarchical-residual"] = "hierarchical-lateral"
+    assert action_mode_of_space(make_action_space(mode, lanes=3)) == want.get(mode, mode)
 
 
 def test_a_policy_names_the_mode_its_space_cannot_tell():

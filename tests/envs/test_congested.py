@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 from sb3_corridor.baselines import RescueLanePolicy, get_baseline
-from sb3_corridor.envs.actions import ACTION_TYPES, action_mode_of_space, action_type
+from sb3_corridor.envs.actions import action_type
 from sb3_corridor.envs.config import EnvConfig
 from sb3_corridor.envs.observation import ObservationLayout
 from sb3_corridor.envs.scenarios import SCENARIOS
@@ -95,9 +95,7 @@ def test_paper_draws_unchanged_by_driver_draws():
 
 
 # ------------------------------------------------------------------ action types
-def test_action_types_round_trip_through_their_spaces():
-    for name, kind in ACTION_TYPES.items():  # committed-yield shares yield's Discrete(2)
-        assert action_mode_of_space(kind.space(2)) == ("yield" if kind.committed else name)
+def test_action_types_know_their_spaces():  # the round trip: tests/envs/test_actions.py
     assert action_type("lateral").space(2).shape == (3,)
     with pytest.raises(ValueError, match="action_mode"):
         action_type("teleport")
@@ -354,3 +352,19 @@ def test_congested_passes_the_pettingzoo_seed_test():
     # two simulations alive at once: libsumo allows one per process, so use traci here
     config = congested(cv_rate=0.67, v2x_loss=0.3, action_mode="lateral", backend="traci")
     parallel_seed_test(lambda: CorridorParallelEnv(config), num_cycles=60)
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("mode", ["residual-lateral", "hierarchical-residual"])
+def test_a_zero_residual_is_the_rule_and_a_correction_changes_the_episode(make_env, mode):
+    rule = get_baseline("heuristic").env_config(congested(cv_rate=0.67))
+    env = make_env(rule)
+    want = rollout(env, 5, _policy("heuristic", env))
+    env.close()
+    env = make_env(rule.replace(action_mode=mode))
+    zero = np.zeros(env.action_space(env.possible_agents[0]).shape, np.float32)
+    assert rollout(env, 5, lambda e, obs: dict.fromkeys(e.agents, zero)) == want
+    braking = zero.copy()
+    braking[-3] = -8.0  # every CV brakes fully, whatever the rule says (clipped to -4)
+    got = rollout(env, 5, lambda e, obs: dict.fromkeys(e.agents, braking))
+    assert got["t_emv"] != want["t_emv"]
