@@ -121,7 +121,7 @@ def planner_attention(
         raise ValueError("attention: no CV is active at this step")
     with torch.no_grad():
         g, _, _ = policy._global_graphs(torch.as_tensor(active[:1]))
-        layer = policy.planner_encoder.layers[0]
+        layer = policy.planner.encoder.layers[0]
         _, alpha = layer.forward_dense(g.x, g.union, g.edge_attr, g.mask, return_attention=True)
     n = int(g.mask[0].sum())
     is_cv = g.x[0, :n, 5].numpy() > 0.5

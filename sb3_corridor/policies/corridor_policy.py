@@ -31,6 +31,10 @@ planner-sized global encoder outputs the continuous action directly, no plan), `
 ``mlp`` (w/o graph: MLPs on the 19-d local observation for planner and controller, an
 MLP on the flattened global state for the critic).
 
+The three parts are modules of their own (``policies.components``: ``policy.planner``,
+``policy.controller``, ``policy.critic``), each built once as a graph or an MLP variant;
+models saved before that split load through :func:`remap_state_dict`.
+
 The planner and the critic run once per *distinct* global graph in a batch (all agent
 slots of one env step share it, see ``policies.dedup``), and padded vehicle rows beyond
 the largest real graph of the batch are cropped before the dense layers.
@@ -47,17 +51,15 @@ from stable_baselines3.common.policies import ActorCriticPolicy
 from torch import nn
 
 from sb3_corridor.envs.actions import STRATEGIES, action_type
-from sb3_corridor.envs.observation import (
-    LOCAL_FEATURES,
-    NODE_FEATURES,
-    RAW_FEATURES,
-    ObservationLayout,
-)
-from sb3_corridor.graph.builder import DenseGraph, GraphConfig, build_graph, within_radius
-from sb3_corridor.nn import GraphEncoder
-from sb3_corridor.nn.mlp import mlp
+from sb3_corridor.envs.observation import ObservationLayout
+from sb3_corridor.graph.builder import GraphConfig
 from sb3_corridor.nn.value_norm import ValueNormalizer
-from sb3_corridor.policies.dedup import unique_rows
+from sb3_corridor.policies.components import (
+    GlobalGraphs,
+    build_components,
+    global_graphs,
+    plan_onehot,
+)
 from sb3_corridor.policies.distributions import (
     IMPOSSIBLE,
     HybridDistribution,
@@ -77,16 +79,6 @@ ACTION_OUTPUT_GAIN = 0.01  # SB3 ActorCriticPolicy: orthogonal gain of the actio
 def layout_from_space(space: gymnasium.spaces.Space) -> ObservationLayout:
     """Recover the observation layout (``max_vehicles``) from the flat Box's size."""
     return ObservationLayout.from_size(int(np.prod(space.shape)))
-
-
-def _masked_mean(h: torch.Tensor, mask: torch.Tensor) -> torch.Tensor:
-    w = mask.to(h.dtype)[..., None]
-    return (h * w).sum(1) / w.sum(1).clamp_min(1.0)
-
-
-def _masked_max(h: torch.Tensor, mask: torch.Tensor) -> torch.Tensor:
-    out = h.masked_fill(~mask[..., None], float("-inf")).amax(1)
-    return torch.where(torch.isfinite(out), out, torch.zeros_like(out))
 
 
 def _keep_lr_scales(optimizer: torch.optim.Optimizer, *_: Any) -> None:
@@ -210,53 +202,35 @@ class CorridorPolicy(ActorCriticPolicy):
         super().__init__(observation_space, action_space, lr_schedule, **kwargs)
 
     # ------------------------------------------------------------------ building
-    def _encoder(self, dims: tuple[int, ...], heads: int) -> GraphEncoder:
-        return GraphEncoder(
-            NODE_FEATURES,
-            dims,
-            heads=heads,
-            edge_dim=4 if self.edge_features else None,
-            attention=self.encoder_kind == "gat",
-        )
-
     def _build(self, lr_schedule) -> None:
-        a = self.arch
-        graph = self.encoder_kind != "mlp"
-        m = self.layout.max_vehicles
-        if graph:
-            self.planner_encoder = self._encoder(a["planner_dims"], a["planner_heads"])
-            self.critic_encoder = self._encoder(a["critic_dims"], a["critic_heads"])
-            plan_out = self.planner_encoder.out_dim
-        else:
-            self.planner_encoder = mlp((LOCAL_FEATURES, *a["mlp_dims"]))
-            self.critic_encoder = mlp((m * (NODE_FEATURES + 1), *a["mlp_dims"]))
-            plan_out = a["mlp_dims"][-1]
-        self.value_head = mlp((self._critic_in(), *a["critic_mlp"], 1), last_act=False)
-        if self.hierarchical:
-            self.strategy_head = nn.Linear(plan_out, len(STRATEGIES))
-            self.corridor_head = nn.Linear(plan_out, self.n_lanes)
-            self.plan_embed = nn.Linear(len(STRATEGIES) + self.n_lanes, a["plan_embedding"])
-            if graph:
-                self.controller_encoder = self._encoder(a["controller_dims"], a["controller_heads"])
-                ctrl_out = self.controller_encoder.out_dim
-            else:
-                self.controller_encoder = mlp((LOCAL_FEATURES, *a["controller_dims"]))
-                ctrl_out = a["controller_dims"][-1]
-            head_in = ctrl_out + a["plan_embedding"]
-        else:
-            head_in = plan_out
-        c = self.control_dim
-        self.control_head = mlp((head_in, *a["control_hidden"], c), last_act=False)
+        """Planner, Controller and Critic, of the variant's kind (``policies.components``)."""
+        parts = build_components(
+            self.encoder_kind,
+            self.arch,
+            self.layout,
+            n_lanes=self.n_lanes,
+            control_dim=self.control_dim,
+            edge_features=self.edge_features,
+            agent_aware=self.agent_aware_critic,
+            graph_config=self.graph_config,
+            deduplicate=self.deduplicate,
+        )
+        self.planner, self.critic, self.controller = parts.planner, parts.critic, parts.controller
+        self.uses_graphs = self.encoder_kind != "mlp"
         self._init_action_outputs()
-        self.log_std = nn.Parameter(torch.full((c,), float(self.log_std_init)))
-        self.register_buffer("control_scale", torch.tensor([4.0, 1.0, 1.0][:c]))
+        self.log_std = nn.Parameter(torch.full((self.control_dim,), float(self.log_std_init)))
         self.value_norm = ValueNormalizer()  # identity until an algorithm updates it
         self._make_optimizer(lr_schedule(1))
+
+    @property
+    def control_scale(self) -> torch.Tensor:
+        """Half range of each command (the controller's tanh outputs times this)."""
+        return self.controller.scale
 
     def _make_optimizer(self, lr: float) -> None:
         """Two param groups, actor then critic, each with its ``lr_scale`` (the critic's is
         ``critic_lr_scale``); MAPPO clips and schedules them separately."""
-        critic = {id(p) for m in (self.critic_encoder, self.value_head) for p in m.parameters()}
+        critic = {id(p) for p in self.critic.parameters()}
         groups = [
             {"params": [p for p in self.parameters() if id(p) not in critic], "lr_scale": 1.0},
             {"params": [p for p in self.parameters() if id(p) in critic],
@@ -268,34 +242,21 @@ class CorridorPolicy(ActorCriticPolicy):
         # SB3's own schedule (PPO.train / TRPO after PPO.load) sets one lr on every group
         self.optimizer.register_step_pre_hook(_keep_lr_scales)
 
-    def _critic_in(self, agent_aware: bool | None = None) -> int:
-        """Input size of the value head (pooled graph [+ the slot's own features])."""
-        aware = self.agent_aware_critic if agent_aware is None else agent_aware
-        if self.encoder_kind == "mlp":
-            size = self.arch["mlp_dims"][-1]
-        else:
-            out = self.critic_encoder.out_dim
-            size = 2 * out + (out if aware else 0)  # mean ‖ max [‖ ego node]
-        if aware:
-            size += LOCAL_FEATURES
-            if self.hierarchical:
-                size += len(STRATEGIES) + self.n_lanes + 1  # held plan one-hot, decision
-        return size
-
     def load_state_dict(self, state_dict, strict: bool = True, assign: bool = False):
-        """PyTorch's, recognising models saved with the pooled-graph-only critic.
+        """PyTorch's, reading models saved before the Planner / Controller / Critic split
+        (their keys are renamed, :func:`remap_state_dict`) and models saved with the
+        pooled-graph-only critic.
 
         Models saved before ``agent_aware_critic`` existed have a value head whose input is
         the pooled graph alone; their critic is rebuilt that way (and the optimizer with
         it, before SB3 loads the optimizer state) so that they load and act as before.
         """
-        w = state_dict.get("value_head.0.weight")
-        legacy = self._critic_in(agent_aware=False)
+        state_dict = remap_state_dict(state_dict)
+        w = state_dict.get("critic.head.0.weight")
+        legacy = self.critic.input_dim(self.critic.out_dim, False, self.critic.n_lanes)
         if self.agent_aware_critic and w is not None and w.shape[1] == legacy:
             self.agent_aware_critic = False
-            a = self.arch
-            device = self.value_head[0].weight.device
-            self.value_head = mlp((legacy, *a["critic_mlp"], 1), last_act=False).to(device)
+            self.critic.rebuild_head(agent_aware=False)
             lr = self.optimizer.param_groups[0]["lr"] / self.optimizer.param_groups[0]["lr_scale"]
             self._make_optimizer(lr)
         return super().load_state_dict(state_dict, strict=strict, assign=assign)
@@ -314,9 +275,9 @@ class CorridorPolicy(ActorCriticPolicy):
         """
         if self.action_output_gain is None:
             return  # PyTorch's default init (models trained before this option)
-        outputs = [self.control_head[-1]]
+        outputs = [self.controller.head[-1]]
         if self.hierarchical:
-            outputs += [self.strategy_head, self.corridor_head]
+            outputs += [self.planner.strategy_head, self.planner.corridor_head]
         for layer in outputs:
             nn.init.orthogonal_(layer.weight, gain=self.action_output_gain)
             nn.init.zeros_(layer.bias)
@@ -335,130 +296,47 @@ class CorridorPolicy(ActorCriticPolicy):
         )
         return data
 
-    # ------------------------------------------------------------------ graphs
-    def _global_graphs(self, obs: torch.Tensor) -> tuple[DenseGraph, torch.Tensor, torch.Tensor]:
-        """Distinct global graphs of the batch, each agent's graph index, and raw (U, M, 5)."""
-        lay = self.layout
-        shared = obs[:, lay.shared]
-        if self.deduplicate:
-            shared, inverse = unique_rows(shared)
-        else:
-            inverse = torch.arange(obs.shape[0], device=obs.device)
-        m = lay.max_vehicles
-        n_nodes, n_raw = m * NODE_FEATURES, m * RAW_FEATURES
-        nodes = shared[:, :n_nodes].reshape(-1, m, NODE_FEATURES)
-        raw = shared[:, n_nodes : n_nodes + n_raw].reshape(-1, m, RAW_FEATURES)
-        mask = shared[:, n_nodes + n_raw :] > 0.5
-        # rows are filled from 0 upward: crop padding beyond the largest real graph
-        real = mask.any(0).nonzero()
-        keep = int(real.max()) + 1 if real.numel() else 1
-        nodes, raw, mask = nodes[:, :keep], raw[:, :keep], mask[:, :keep]
-        return build_graph(nodes, raw, mask, self.graph_config), inverse, raw
+    # ------------------------------------------------------------------ parts
+    def _global_graphs(self, obs: torch.Tensor) -> GlobalGraphs | None:
+        """The batch's distinct global graphs (``None`` when no part reads graphs)."""
+        if not self.uses_graphs:
+            return None
+        return global_graphs(obs, self.layout, self.graph_config, self.deduplicate)
 
-    @staticmethod
-    def _encode(encoder: GraphEncoder, g: DenseGraph) -> torch.Tensor:
-        return encoder.forward_dense(g.x, g.union, g.edge_attr, g.mask)
-
-    # ------------------------------------------------------------------ heads
-    def _values(self, obs: torch.Tensor, graphs=None) -> torch.Tensor:
+    def _values(self, obs: torch.Tensor, graphs: GlobalGraphs | None = None) -> torch.Tensor:
         """V per row (denormalised); exactly 0 for inactive slots (see module)."""
-        lay = self.layout
-        if self.encoder_kind == "mlp":
-            m = lay.max_vehicles
-            state = torch.cat([obs[:, lay.nodes], obs[:, lay.mask]], dim=1)
-            if self.deduplicate:
-                state, inverse = unique_rows(state)
-            else:
-                inverse = torch.arange(obs.shape[0], device=obs.device)
-            feats = [self.critic_encoder(state.reshape(-1, m * (NODE_FEATURES + 1)))[inverse]]
-        else:
-            g, inverse, _ = graphs if graphs is not None else self._global_graphs(obs)
-            h = self._encode(self.critic_encoder, g)
-            pooled = torch.cat([_masked_mean(h, g.mask), _masked_max(h, g.mask)], dim=-1)
-            feats = [pooled[inverse]]
-            if self.agent_aware_critic:
-                ego = obs[:, lay.ego_index][:, 0].round().long().clamp(0, h.shape[1] - 1)
-                feats.append(h[inverse, ego])
-        if self.agent_aware_critic:
-            feats.append(obs[:, lay.local])
-            if self.hierarchical:
-                held = torch.cat([obs[:, lay.strategy], obs[:, lay.corridor]], 1).round().long()
-                feats += [self._plan_onehot(held).to(obs.dtype), obs[:, lay.decision]]
-        v = self.value_norm.denormalize(self.value_head(torch.cat(feats, dim=1)))
-        return v * (obs[:, lay.active] > 0.5).to(v.dtype)
+        if graphs is None:
+            graphs = self._global_graphs(obs)
+        v = self.value_norm.denormalize(self.critic(obs, self.layout, graphs))
+        return v * (obs[:, self.layout.active] > 0.5).to(v.dtype)
 
-    def _actor(self, obs: torch.Tensor, graphs=None):
-        """Build the distribution; returns (dist, controller_fn(plan) -> mean)."""
+    def _actor(self, obs: torch.Tensor, graphs: GlobalGraphs | None = None):
+        """Build the distribution; returns (dist, controller_fn(plan) -> mean), the
+        function ``None`` for a flat policy (its control mean is already set)."""
         lay = self.layout
-        ego = obs[:, lay.ego_index][:, 0].round().long()
-        if self.encoder_kind == "mlp":
-            local = obs[:, lay.local]
-            emb = self.planner_encoder(local)
-            corridor_in = emb
-            z = self.controller_encoder(local) if self.hierarchical else None
-        else:
-            g, inverse, raw = graphs if graphs is not None else self._global_graphs(obs)
-            h = self._encode(self.planner_encoder, g)  # (U, M', D)
-            ego = ego.clamp(max=h.shape[1] - 1)
-            emb = h[inverse, ego]
-            corridor_in = _masked_mean(h, g.mask)[inverse]
-            z = None
-            if self.hierarchical:
-                z = self._local_embedding(g, raw, inverse, ego)
+        if graphs is None:
+            graphs = self._global_graphs(obs)
+        emb, corridor_in = self.planner.embed(obs, lay, graphs)
         if not self.hierarchical:
             dist = HybridDistribution()
-            mean = torch.tanh(self.control_head(emb)) * self.control_scale
-            return dist.set_control(mean, self.log_std), None
+            return dist.set_control(self.controller.mean(emb), self.log_std), None
+        z = self.controller.context(obs, lay, graphs, emb)
         dist = HybridDistribution(
-            self.strategy_head(emb),
-            self.corridor_head(corridor_in),
+            *self.planner.plan_logits(emb, corridor_in),
             obs[:, lay.decision][:, 0] > 0.5,
             torch.cat([obs[:, lay.strategy], obs[:, lay.corridor]], dim=1),
         )
 
         def controller(plan: torch.Tensor, rows: torch.Tensor | None = None) -> torch.Tensor:
             """Control mean of each row's ``plan`` (rows of the batch: ``rows``, else all)."""
-            onehot = self._plan_onehot(plan).to(z.dtype)
-            f = torch.cat([z if rows is None else z[rows], self.plan_embed(onehot)], dim=1)
-            return torch.tanh(self.control_head(f)) * self.control_scale
+            onehot = plan_onehot(plan, self.n_lanes)
+            return self.controller.mean(z if rows is None else z[rows], onehot)
 
         return dist, controller
 
-    def _plan_onehot(self, plan: torch.Tensor) -> torch.Tensor:
-        """One-hot strategy ‖ one-hot corridor lane of integer plans (B, 2)."""
-        top = len(STRATEGIES)
-        return torch.cat(
-            [
-                nn.functional.one_hot(plan[:, 0].clamp(0, top - 1), top),
-                nn.functional.one_hot(plan[:, 1].clamp(0, self.n_lanes - 1), self.n_lanes),
-            ],
-            dim=1,
-        )
-
-    def _local_embedding(
-        self, g: DenseGraph, raw: torch.Tensor, inverse: torch.Tensor, ego: torch.Tensor
-    ) -> torch.Tensor:
-        """Controller embedding of each agent's ego node on its 30 m local subgraph."""
-        idx = torch.arange(ego.shape[0], device=ego.device)
-        # "within r_local" once per distinct graph, then one row per agent
-        near = within_radius(raw, g.mask, self.graph_config.local_radius)  # (U, M, M)
-        keep = near[inverse, ego]  # (B, M)
-        # gather each agent's local nodes to the front and crop to the largest local graph
-        k = max(int(keep.sum(1).max()), 1)
-        order = torch.argsort((~keep).to(torch.int8), dim=1, stable=True)[:, :k]  # (B, K)
-        kept = torch.gather(keep, 1, order)
-        rows = inverse[:, None]
-        x = g.x[rows, order]  # (B, K, 8)
-        adj = g.union[rows[:, :, None], order[:, :, None], order[:, None, :]]
-        adj = adj & (kept[:, :, None] & kept[:, None, :])
-        edge = g.edge_attr[rows[:, :, None], order[:, :, None], order[:, None, :]]
-        h = self.controller_encoder.forward_dense(x, adj, edge, kept)
-        ego_pos = (order == ego[:, None]).to(torch.int8).argmax(1)
-        return h[idx, ego_pos]
-
     # ------------------------------------------------------------------ SB3 API
     def forward(self, obs: torch.Tensor, deterministic: bool = False):
-        graphs = None if self.encoder_kind == "mlp" else self._global_graphs(obs)
+        graphs = self._global_graphs(obs)
         actions, log_prob = self._act(obs, deterministic, graphs)
         return actions, self._values(obs, graphs), log_prob
 
@@ -473,7 +351,7 @@ class CorridorPolicy(ActorCriticPolicy):
         return actions, (dist.log_prob(actions) if log_prob else None)
 
     def evaluate_actions(self, obs: torch.Tensor, actions: torch.Tensor):
-        graphs = None if self.encoder_kind == "mlp" else self._global_graphs(obs)
+        graphs = self._global_graphs(obs)
         dist, controller = self._actor(obs, graphs)
         if controller is not None:
             dist.set_control(controller(dist.plan_from_actions(actions)), self.log_std)
@@ -515,20 +393,19 @@ class CorridorPolicy(ActorCriticPolicy):
 
     # ------------------------------------------------------------------ inspection
     def parameter_counts(self) -> dict[str, int]:
-        """Trainable parameters per component (planner / controller / critic / total)."""
+        """Trainable parameters per component (planner / controller / critic / total;
+        ``heads``: the plan heads, plan embedding, control head and ``log_std``)."""
 
         def count(*mods: nn.Module | None) -> int:
             return sum(p.numel() for m in mods if m is not None for p in m.parameters())
 
-        actor_extra = [
-            getattr(self, n, None)
-            for n in ("strategy_head", "corridor_head", "plan_embed", "control_head")
-        ]
+        heads = [getattr(self.planner, n, None) for n in ("strategy_head", "corridor_head")]
+        heads += [getattr(self.controller, "plan_embed", None), self.controller.head]
         out = {
-            "planner": count(self.planner_encoder),
-            "controller": count(getattr(self, "controller_encoder", None)),
-            "heads": count(*actor_extra) + self.log_std.numel(),
-            "critic": count(self.critic_encoder, self.value_head),
+            "planner": count(self.planner.encoder),
+            "controller": count(self.controller.encoder),
+            "heads": count(*heads) + self.log_std.numel(),
+            "critic": count(self.critic),
         }
         out["actor"] = out["planner"] + out["controller"] + out["heads"]
         out["total"] = out["actor"] + out["critic"]
@@ -578,3 +455,29 @@ def action_mode_for(policy: str | type[CorridorPolicy]) -> str:
     """The env ``action_mode`` a policy (short name or class) needs."""
     cls = POLICY_ALIASES[policy] if isinstance(policy, str) else policy
     return "hierarchical" if VARIANTS[cls.default_variant]["hierarchical"] else "control"
+
+
+# state-dict keys of models saved before the Planner / Controller / Critic split
+_RENAMED = (
+    ("planner_encoder.", "planner.encoder."),
+    ("strategy_head.", "planner.strategy_head."),
+    ("corridor_head.", "planner.corridor_head."),
+    ("plan_embed.", "controller.plan_embed."),
+    ("controller_encoder.", "controller.encoder."),
+    ("control_head.", "controller.head."),
+    ("critic_encoder.", "critic.encoder."),
+    ("value_head.", "critic.head."),
+    ("control_scale", "controller.scale"),
+)
+
+
+def remap_state_dict(state_dict: dict[str, Any]) -> dict[str, Any]:
+    """``state_dict`` with the keys of the pre-split layout renamed (others unchanged)."""
+    out = {}
+    for key, value in state_dict.items():
+        for old, new in _RENAMED:
+            if key.startswith(old):
+                key = new + key[len(old) :]
+                break
+        out[key] = value
+    return out

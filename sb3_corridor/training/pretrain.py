@@ -184,7 +184,7 @@ def fit(
     prefixes = _CONTROLLER if policy.hierarchical else _FLAT_ACTOR
     unit = policy.control_scale  # each command's half range
     actor = [p for n, p in policy.named_parameters() if n.startswith(prefixes)]
-    critic = [*policy.critic_encoder.parameters(), *policy.value_head.parameters()]
+    critic = list(policy.critic.parameters())
     opt_a = torch.optim.Adam(actor, lr=settings.learning_rate)
     opt_c = torch.optim.Adam(critic, lr=settings.learning_rate)
     policy.value_norm.update(g)
@@ -225,8 +225,8 @@ def _control_mean(policy, obs: torch.Tensor) -> torch.Tensor:
 
 # what is cloned: the controller (the planner's encoder and heads are left as they are),
 # or the whole actor of a flat policy
-_CONTROLLER = ("controller_encoder.", "plan_embed.", "control_head.")
-_FLAT_ACTOR = ("planner_encoder.", "control_head.")
+_CONTROLLER = ("controller.",)
+_FLAT_ACTOR = ("planner.encoder.", "controller.")
 
 
 def pretrain(model, settings: PretrainSettings, scenario: ScenarioConfig, progress: bool = True):

@@ -31,7 +31,7 @@ def test_a_lateral_policy_learns_and_acts_in_bounds(variant, mode):
     before = {k: v.clone() for k, v in model.policy.state_dict().items()}
     model.learn(2 * T * SLOTS)
     after = model.policy.state_dict()
-    assert not torch.equal(before["control_head.0.weight"], after["control_head.0.weight"])
+    assert not torch.equal(before["controller.head.0.weight"], after["controller.head.0.weight"])
     acts, _ = model.predict(env.reset(), deterministic=False)
     space = env.action_space
     assert acts.shape == (SLOTS, space.shape[0]) and action_mode_of_space(space) == mode

@@ -160,7 +160,7 @@ def test_log_prob_ignores_the_planner_off_decision_steps(hier_obs):
     with torch.no_grad():
         acts, _, _ = policy(obs_t)
         _, lp1, ent1 = policy.evaluate_actions(obs_t, acts)
-        policy.strategy_head.bias.add_(torch.tensor([5.0, -5.0, 0.0, 1.0]))
+        policy.planner.strategy_head.bias.add_(torch.tensor([5.0, -5.0, 0.0, 1.0]))
         _, lp2, ent2 = policy.evaluate_actions(obs_t, acts)
     off = (obs_t[:, policy.layout.decision][:, 0] < 0.5) & (obs_t[:, 0] > 0.5)
     on = (obs_t[:, policy.layout.decision][:, 0] > 0.5) & (obs_t[:, 0] > 0.5)
@@ -177,13 +177,13 @@ def test_planner_and_critic_run_once_per_distinct_graph(hier_obs):
     rows, inverse = unique_rows(obs_t[:, policy.layout.shared])
     assert torch.equal(rows[inverse], obs_t[:, policy.layout.shared])
     seen = []
-    orig = policy.planner_encoder.forward_dense
+    orig = policy.planner.encoder.forward_dense
 
     def spy(h, *args):
         seen.append(h.shape[0])
         return orig(h, *args)
 
-    policy.planner_encoder.forward_dense = spy
+    policy.planner.encoder.forward_dense = spy
     torch.manual_seed(0)
     with torch.no_grad():
         a1, v1, lp1 = policy(obs_t, deterministic=True)
