@@ -45,6 +45,11 @@ CASES = [
     (evaluate.main, [*EVAL, "<text>"], "is not a saved SB3 model"),
     (evaluate.main, [*EVAL, "<truncated>"], "is not a saved SB3 model"),
     (evaluate.main, [*EVAL, "<model>"], "max_vehicles"),  # 9-12 vehicles > 4 rows
+    (evaluate.main, [*EVAL, "pretrained:nope"], "no pretrained model 'nope'"),
+    (evaluate.main, [*EVAL, "heuristic{foo: 1}"], "no option 'foo'"),
+    (evaluate.main, [*EVAL, "heuristic{slow_distance: x}"], "slow_distance must be a number"),
+    (evaluate.main, [*EVAL, "heuristic{oops"], "as a mapping"),
+    (evaluate.main, [*EVAL, "throttle{reaction_distance: 1}"], "only heuristic takes options"),
     (evaluate.main, [*EVAL, "heuristic", "--env-kwargs", "hv_sigma:abc"], "hv_sigma must be"),
     (evaluate.main, [*EVAL, "heuristic", "--env-kwargs", "emv_depart_pos:abc"], "emv_depart_pos"),
     (evaluate.main, [*EVAL, "heuristic", "--env-kwargs", "reward_weights:[5,2"], "reward_weights"),

@@ -21,7 +21,8 @@ centre. A CV without EMV information drives on.
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, fields, replace
+from typing import Any
 
 import numpy as np
 
@@ -109,6 +110,31 @@ class CorridorHeuristic:
         """Actions of the rule that fits ``scenario`` (see ``needs_lateral``)."""
         rule = self.rescue_lane if needs_lateral(scenario) else self.lane_based
         return rule.act(obs, layout, scenario)
+
+    @classmethod
+    def with_options(cls, **options: Any) -> CorridorHeuristic:
+        """The heuristic with some constants changed: each option is a field of
+        :class:`RescueLanePolicy` or :class:`HeuristicPolicy` (``reaction_distance`` sets
+        both); ``ValueError`` naming the option for an unknown name or a non-number."""
+        rules = {"rescue_lane": RescueLanePolicy(), "lane_based": HeuristicPolicy()}
+        names = {
+            key: {f.name for f in fields(rule) if f.name != "maneuvers"}
+            for key, rule in rules.items()
+        }
+        known = sorted(names["rescue_lane"] | names["lane_based"])
+        for option, value in options.items():
+            if option not in known:
+                raise ValueError(
+                    f"policy: heuristic has no option {option!r}; options: {', '.join(known)}"
+                )
+            if isinstance(value, bool) or not isinstance(value, (int, float)):
+                raise ValueError(f"policy: heuristic option {option} must be a number")
+        return cls(
+            **{
+                key: replace(rule, **{k: float(v) for k, v in options.items() if k in names[key]})
+                for key, rule in rules.items()
+            }
+        )
 
 
 def needs_lateral(scenario: ScenarioConfig) -> bool:

@@ -112,9 +112,46 @@ BASELINES: dict[str, Baseline] = {
 }
 
 
-def get_baseline(name: str) -> Baseline:
-    """Look up a baseline; unknown names raise ``KeyError`` listing the known ones."""
+def split_options(policy: str) -> tuple[str, dict[str, Any]]:
+    """``"heuristic{reaction_distance: 300}"`` -> ``("heuristic", {"reaction_distance":
+    300})``; a name without options -> ``(name, {})``. ``ValueError`` for a malformed
+    mapping."""
+    name, brace, rest = policy.partition("{")
+    if not brace:
+        return policy, {}
+    import yaml
+
     try:
-        return BASELINES[name]
+        options = yaml.safe_load(brace + rest)
+    except yaml.YAMLError:
+        options = None
+    if not isinstance(options, dict):
+        raise ValueError(
+            f"policy: {policy!r}: write the options as a mapping, e.g. "
+            "'heuristic{reaction_distance: 300}'"
+        )
+    return name.strip(), options
+
+
+def is_baseline(policy: str) -> bool:
+    """Whether ``policy`` names a baseline (with options or without)."""
+    return split_options(policy)[0] in BASELINES
+
+
+def get_baseline(name: str) -> Baseline:
+    """Look up a baseline; unknown names raise ``KeyError`` listing the known ones.
+
+    ``heuristic`` takes options: ``"heuristic{reaction_distance: 300, slow_distance:
+    60}"`` is the rule with those constants (``CorridorHeuristic.with_options``; a bad
+    option raises ``ValueError``)."""
+    base, options = split_options(name)
+    try:
+        baseline = BASELINES[base]
     except KeyError:
-        raise KeyError(f"unknown baseline {name!r}; choose from {', '.join(BASELINES)}") from None
+        raise KeyError(f"unknown baseline {base!r}; choose from {', '.join(BASELINES)}") from None
+    if not options:
+        return baseline
+    if base != "heuristic":
+        raise ValueError(f"policy: only heuristic takes options, not {base!r}")
+    rule = CorridorHeuristic.with_options(**options)
+    return Baseline(name, baseline.description, baseline.overrides, rule.act)

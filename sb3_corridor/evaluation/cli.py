@@ -43,8 +43,8 @@ def build_parser() -> argparse.ArgumentParser:
         metavar="POLICY",
         help="baseline name(s) ("
         + "; ".join(f"{b.name}: {b.description}" for b in BASELINES.values())
-        + ") and/or saved model .zip "
-        f"path(s); default: {' '.join(DEFAULT_POLICIES)}",
+        + "), saved model .zip path(s) and/or shipped models pretrained:<name> "
+        f"(pretrained:list lists them); default: {' '.join(DEFAULT_POLICIES)}",
     )
     p.add_argument("--episodes", type=int, default=100, help="episodes per policy (default 100)")
     p.add_argument(
@@ -184,6 +184,11 @@ def main(argv: list[str] | None = None) -> int:
         parser.error(f"--episodes must be an int >= 1, got {args.episodes}")
     if args.n_jobs < 1:
         parser.error(f"--n-jobs must be an int >= 1, got {args.n_jobs}")
+    if "pretrained:list" in args.policy:
+        from sb3_corridor.pretrained import format_list
+
+        print(format_list())
+        return 0
     try:
         config = config_from_args(args)
         for policy in args.policy:

@@ -21,10 +21,11 @@ from typing import Any
 
 import numpy as np
 
-from sb3_corridor.baselines import BASELINES, get_baseline
+from sb3_corridor.baselines import BASELINES, get_baseline, is_baseline
 from sb3_corridor.envs.config import EnvConfig
 from sb3_corridor.envs.corridor_env import CorridorParallelEnv
 from sb3_corridor.evaluation.stats import summarize
+from sb3_corridor.pretrained import is_pretrained, model_file
 from sb3_corridor.progress import progress_bar
 
 METRIC_KEYS = (
@@ -39,19 +40,26 @@ METRIC_KEYS = (
 def check_policy(policy: str, allow_pickle: bool = False) -> str:
     """Validate a policy name or model path; returns it, raises ``ValueError`` otherwise
     (a model file that is not a model, or that the weights-only loader refuses)."""
-    if policy in BASELINES:
+    if is_baseline(policy):
+        get_baseline(policy)  # options are checked here
         return policy
-    if policy.endswith(".zip"):
-        if not os.path.isfile(policy):
-            raise ValueError(f"policy: model file {policy!r} does not exist")
+    if is_pretrained(policy) or policy.endswith(".zip"):
+        path = model_path(policy)
+        if not os.path.isfile(path):
+            raise ValueError(f"policy: model file {path!r} does not exist")
         from sb3_corridor.algos.registry import check_model
 
-        check_model(policy, allow_pickle)
+        check_model(path, allow_pickle)
         return policy
     raise ValueError(
         f"policy: unknown {policy!r}; choose from {', '.join(BASELINES)} "
-        "or the path of a saved model (.zip)"
+        "or the path of a saved model (.zip) or pretrained:<name> (pretrained:list)"
     )
+
+
+def model_path(policy: str) -> str:
+    """The file of a saved-model policy: a path, or a shipped ``pretrained:<name>``."""
+    return model_file(policy) if is_pretrained(policy) else policy
 
 
 class _PolicyRunner:
@@ -64,12 +72,12 @@ class _PolicyRunner:
         self._recurrent = False
         self._state = None
         self._start = None
-        if policy in BASELINES:
+        if is_baseline(policy):
             self._act = get_baseline(policy).act
         else:  # trained models: loaded lazily, per worker
             from sb3_corridor.algos.registry import is_recurrent, load_model
 
-            self._model = load_model(policy, allow_pickle=allow_pickle)
+            self._model = load_model(model_path(policy), allow_pickle=allow_pickle)
             self._recurrent = is_recurrent(self._model)
 
     def reset(self) -> None:
@@ -234,12 +242,12 @@ def runner_config(
 
     :param model: the already loaded model of ``policy`` (loaded here if ``None``)
     """
-    if policy in BASELINES:
+    if is_baseline(policy):
         return get_baseline(policy).env_config(config)
     if model is None:
         from sb3_corridor.algos.registry import load_model
 
-        model = load_model(policy, allow_pickle=allow_pickle)
+        model = load_model(model_path(policy), allow_pickle=allow_pickle)
     return model_env_config(model, config)
 
 

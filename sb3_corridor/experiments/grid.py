@@ -19,6 +19,7 @@ from typing import Any
 from sb3_corridor.envs.config import EnvConfig
 from sb3_corridor.evaluation.runner import METRIC_KEYS, evaluate_policies
 from sb3_corridor.evaluation.stats import summarize
+from sb3_corridor.pretrained import is_pretrained, model_file
 
 # the code a cell's result depends on: the simulation and env for every cell, plus the
 # networks and algorithms for trained models
@@ -40,6 +41,9 @@ def code_version(parts: tuple[str, ...]) -> str:
 
 
 def _policy_id(policy: str) -> str:
+    if is_pretrained(policy):  # a shipped file changes with the package: hash its bytes
+        data = Path(model_file(policy)).read_bytes()
+        return f"{policy}:{hashlib.sha1(data).hexdigest()}@{code_version(_MODEL_CODE)}"
     if not policy.endswith(".zip"):
         return f"{policy}@{code_version(_ENV_CODE)}"
     st = os.stat(policy)

@@ -368,3 +368,17 @@ def test_a_zero_residual_is_the_rule_and_a_correction_changes_the_episode(make_e
     braking[-3] = -8.0  # every CV brakes fully, whatever the rule says (clipped to -4)
     got = rollout(env, 5, lambda e, obs: dict.fromkeys(e.agents, braking))
     assert got["t_emv"] != want["t_emv"]
+
+
+def test_heuristic_options_change_only_the_named_constants():
+    from sb3_corridor.baselines.heuristic import CorridorHeuristic
+
+    rule = CorridorHeuristic.with_options(reaction_distance=300, slow_distance=60)
+    assert rule.rescue_lane.reaction_distance == 300 == rule.lane_based.reaction_distance
+    assert rule.rescue_lane.slow_distance == 60
+    assert rule.rescue_lane.resume_margin == RescueLanePolicy().resume_margin
+    named = get_baseline("heuristic{reaction_distance: 300, slow_distance: 60}")
+    assert named.name == "heuristic{reaction_distance: 300, slow_distance: 60}"
+    assert named.env_config(congested()).action_mode == "lateral"
+    with pytest.raises(ValueError, match="no option 'speed'"):
+        CorridorHeuristic.with_options(speed=1)
