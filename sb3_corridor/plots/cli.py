@@ -41,7 +41,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("kind", choices=KINDS)
     p.add_argument("--models", default="logs", help="folder of training runs (curves)")
     p.add_argument("--reports", default="reports", help="experiment reports (sweeps)")
-    p.add_argument("--policy", help="baseline name or model zip (episode)")
+    p.add_argument("--policy", help="baseline name, model zip or pretrained:<name> (episode)")
     p.add_argument(
         "--scenario",
         default="paper",
@@ -131,8 +131,10 @@ def planner_attention(
 
 
 def plot_episode(args: argparse.Namespace, out: Path) -> list[Path]:
+    from sb3_corridor.evaluation.runner import model_path
     from sb3_corridor.plots import figures
     from sb3_corridor.plots.recording import record_episode, save_episode
+    from sb3_corridor.pretrained import is_pretrained
 
     if not args.policy:
         raise ConfigError("episode: --policy (a baseline name or a model zip) is required")
@@ -150,10 +152,11 @@ def plot_episode(args: argparse.Namespace, out: Path) -> list[Path]:
     ]
     if (traj["strategy"] >= 0).any():
         made.append(figures.strategy_timeline(traj, out / "strategies.png"))
-    if args.policy.endswith(".zip"):
+    if args.policy.endswith(".zip") or is_pretrained(args.policy):
         try:
             # the first decision step (every step of the episode start is one)
-            alpha, labels = planner_attention(args.policy, traj["obs"][0], args.allow_pickle)
+            path = model_path(args.policy)
+            alpha, labels = planner_attention(path, traj["obs"][0], args.allow_pickle)
             made.append(figures.attention_map(alpha, labels, out / "attention.png"))
         except ValueError as err:
             print(f"skipping the attention map: {err}")

@@ -317,6 +317,16 @@ def test_the_benchmark_summary_gives_each_policys_share_per_column():
     assert rows["throttle"] == "| throttle | 10 % | 20 % | 100 % |"
     assert rows["heuristic"] == "| heuristic | 50 % | 80 % | n/a |"
     assert summary([]) == []
+    results[0]["rows"].append({"policy": "pretrained:x", "t_emv": {"mean": 19.0}})
+    rows = {line.split(" | ")[0][2:]: line for line in summary(results, ("pretrained:x",))[4:]}
+    assert rows["pretrained:x"] == "| pretrained:x | 70 % | n/a | n/a |"
+
+
+def test_benchmark_models_join_every_congested_column_and_no_paper_one():
+    from sb3_corridor.experiments.benchmark import _grid
+
+    for section, _, env, policies in _grid(("m.zip",)):
+        assert ("m.zip" in policies) == (env["scenario"] != "paper"), section
 
 
 def test_reports_written_before_collision_rate_still_read():
