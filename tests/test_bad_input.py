@@ -47,7 +47,11 @@ CASES = [
     (evaluate.main, [*EVAL, "<model>"], "max_vehicles"),  # 9-12 vehicles > 4 rows
     (evaluate.main, [*EVAL, "pretrained:nope"], "no pretrained model 'nope'"),
     (evaluate.main, [*EVAL, "heuristic{foo: 1}"], "no option 'foo'"),
-    (evaluate.main, [*EVAL, "heuristic{slow_distance: x}"], "slow_distance must be a number"),
+    (
+        evaluate.main,
+        [*EVAL, "heuristic{slow_distance: x}"],
+        "slow_distance must be a finite number",
+    ),
     (evaluate.main, [*EVAL, "heuristic{oops"], "as a mapping"),
     (evaluate.main, [*EVAL, "throttle{reaction_distance: 1}"], "only heuristic takes options"),
     (evaluate.main, [*EVAL, "heuristic", "--env-kwargs", "hv_sigma:abc"], "hv_sigma must be"),

@@ -122,19 +122,32 @@ class CorridorHeuristic:
             for key, rule in rules.items()
         }
         known = sorted(names["rescue_lane"] | names["lane_based"])
+        values = {}
         for option, value in options.items():
             if option not in known:
                 raise ValueError(
                     f"policy: heuristic has no option {option!r}; options: {', '.join(known)}"
                 )
-            if isinstance(value, bool) or not isinstance(value, (int, float)):
-                raise ValueError(f"policy: heuristic option {option} must be a number")
+            values[option] = _number(option, value)
         return cls(
             **{
-                key: replace(rule, **{k: float(v) for k, v in options.items() if k in names[key]})
+                key: replace(rule, **{k: v for k, v in values.items() if k in names[key]})
                 for key, rule in rules.items()
             }
         )
+
+
+def _number(option: str, value: Any) -> float:
+    """A finite number from an option value (YAML reads ``1e3`` as text: accepted too)."""
+    try:
+        number = float(value) if not isinstance(value, bool) else float("nan")
+    except (TypeError, ValueError):
+        number = float("nan")
+    if not np.isfinite(number):
+        raise ValueError(
+            f"policy: heuristic option {option} must be a finite number, got {value!r}"
+        )
+    return number
 
 
 def needs_lateral(scenario: ScenarioConfig) -> bool:

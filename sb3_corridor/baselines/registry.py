@@ -114,10 +114,11 @@ BASELINES: dict[str, Baseline] = {
 
 def split_options(policy: str) -> tuple[str, dict[str, Any]]:
     """``"heuristic{reaction_distance: 300}"`` -> ``("heuristic", {"reaction_distance":
-    300})``; a name without options -> ``(name, {})``. ``ValueError`` for a malformed
-    mapping."""
+    300})``; anything else (a name without options, a model path that happens to hold a
+    brace) -> ``(policy, {})``. ``ValueError`` for a malformed mapping after a baseline's
+    name."""
     name, brace, rest = policy.partition("{")
-    if not brace:
+    if not brace or name.strip() not in BASELINES:
         return policy, {}
     import yaml
 

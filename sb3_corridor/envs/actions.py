@@ -29,13 +29,15 @@ conditioned on them.
 followed by ``lateral``'s three commands: the hierarchical policy with a lateral offset
 (what a rescue lane between lanes needs, on the sublane model).
 
-``residual-lateral`` / ``hierarchical-residual``: the spaces of ``lateral`` /
+``residual-lateral`` / ``hierarchical-residual``: the layout of ``lateral`` /
 ``hierarchical-lateral``, but the three commands are *corrections* added to the rule
 rescue lane's (``baselines.heuristic.RescueLanePolicy``, computed by the env from each
-CV's own observation; results clipped to the command ranges). A zero action is the rule
-exactly, so a policy whose output starts near zero starts at the rule and learns only
-deviations from it (residual policy learning, Silver et al. 2018). The policy records
-the mode (its ``action_mode``), since the spaces do not tell it apart.
+CV's own observation; results clipped to the command ranges). A correction spans twice
+its command's range (``Box([.., -8, -2, -2], [.., 8, 2, 2])``), so every command is
+reachable from every rule command (SB3 clips actions to the space: with the command
+ranges themselves, a rule at full acceleration could not be made to brake). A zero
+action is the rule exactly, so a policy whose output starts near zero starts at the rule
+and learns only deviations from it (residual policy learning, Silver et al. 2018).
 
 ``yield``: ``Discrete(2)``, the binary action of the MAAC / DQJL baseline: 0 keep going,
 1 yield, executed by the rule maneuvers of ``envs.maneuvers`` (the same ones the rule
@@ -105,6 +107,8 @@ class ActionType:
         low, high = [-ACCEL_LIMIT, -1.0], [ACCEL_LIMIT, 1.0]
         if self.lateral:
             low, high = [*low, -1.0], [*high, 1.0]
+        if self.residual:  # corrections: any command from any rule command (module doc)
+            low, high = [2 * v for v in low], [2 * v for v in high]
         if self.hierarchical:
             low = [0.0, 0.0, *low]
             high = [float(len(STRATEGIES) - 1), float(lanes - 1), *high]
@@ -169,6 +173,7 @@ ACTION_TYPES: dict[str, ActionType] = {
     )
 }
 ACTION_MODES = tuple(ACTION_TYPES)
+RESIDUAL_OF = {"lateral": "residual-lateral", "hierarchical-lateral": "hierarchical-residual"}
 DISCRETE_MODES = tuple(n for n, t in ACTION_TYPES.items() if isinstance(t, DiscreteActionType))
 
 
@@ -195,9 +200,9 @@ def discrete_commands(actions: np.ndarray) -> np.ndarray:
 def action_mode_of_space(space: gymnasium.spaces.Space) -> str:
     """The action mode whose space ``space`` is (the inverse of :func:`make_action_space`).
 
-    ``Discrete(2)`` reads as ``yield``; ``committed-yield`` shares that space, as the
-    residual modes share the lateral ones', so a policy trained on one says so itself (its
-    ``action_mode`` attribute, see ``model_action_mode``).
+    ``Discrete(2)`` reads as ``yield``; ``committed-yield`` shares that space, so a policy
+    trained on it says so itself (its ``action_mode`` attribute, see ``model_action_mode``).
+    The residual modes have the lateral modes' shapes and twice their control bounds.
     """
     if isinstance(space, gymnasium.spaces.Discrete):
         if space.n == 2:
@@ -212,7 +217,10 @@ def action_mode_of_space(space: gymnasium.spaces.Space) -> str:
             (5,): "hierarchical-lateral",
         }
         if space.shape in by_shape:
-            return by_shape[space.shape]
+            mode = by_shape[space.shape]
+            if action_type(mode).lateral and float(space.high[-1]) > 1.0:
+                return RESIDUAL_OF[mode]
+            return mode
     raise ValueError(f"{space} is not an action space of the corridor env")
 
 

@@ -227,6 +227,7 @@ def main(argv: list[str] | None = None) -> int:
     args = p.parse_args(argv)
     if args.episodes < 1 or args.jobs < 1:
         p.error("--episodes and --jobs must be >= 1")
+    args.models = list(dict.fromkeys(m for m in args.models if m not in POLICIES))
     try:  # every model before the first cell: a bad one fails in one line, not an hour in
         for model in args.models:
             check_policy(model, args.allow_pickle)

@@ -38,8 +38,6 @@ from sb3_corridor.nn import GraphEncoder
 from sb3_corridor.nn.mlp import mlp
 from sb3_corridor.policies.dedup import unique_rows
 
-CONTROL_SCALE = (4.0, 1.0, 1.0)  # half range of [accel m/s^2, lane command, lateral offset]
-
 
 class GlobalGraphs(NamedTuple):
     """The distinct global graphs of a batch, each row's graph index and raw (U, M', 5)."""
@@ -168,6 +166,8 @@ class Controller(nn.Module):
         planner's embedding
     :param head: context [‖ plan embedding] -> one output per command (2: [accel, lane],
         3: + lateral offset)
+    :param scale: half range of each command (the action space's): the mean is
+        ``scale * tanh(head(.))``
     :param radius: [m] local subgraph radius (graph variant)
     """
 
@@ -176,6 +176,7 @@ class Controller(nn.Module):
         plan_embed: nn.Module | None,
         encoder: nn.Module | None,
         head: nn.Sequential,
+        scale: tuple[float, ...],
         radius: float = 0.0,
     ) -> None:
         super().__init__()
@@ -183,8 +184,7 @@ class Controller(nn.Module):
             self.plan_embed = plan_embed
         self.encoder = encoder
         self.head = head
-        control_dim = head[-1].out_features
-        self.register_buffer("scale", torch.tensor(CONTROL_SCALE[:control_dim]))
+        self.register_buffer("scale", torch.tensor(scale, dtype=torch.float32))
         self.radius = radius
 
     def context(
@@ -360,14 +360,15 @@ def build_components(
     layout: ObservationLayout,
     *,
     n_lanes: int,
-    control_dim: int,
+    control_scale: tuple[float, ...],
     edge_features: bool,
     agent_aware: bool,
     graph_config: GraphConfig,
     deduplicate: bool,
 ) -> Components:
     """Planner, Controller and Critic of an encoder ``kind`` (``gat``, ``gcn``, ``mlp``);
-    ``n_lanes`` 0 builds a flat policy (no plan).
+    ``n_lanes`` 0 builds a flat policy (no plan); ``control_scale``: half range of each
+    command (one controller output each).
 
     The modules are created in one fixed order (planner encoder, critic encoder, value
     head, plan heads, plan embedding, controller encoder, control head): the order of
@@ -407,14 +408,16 @@ def build_components(
             ctrl_enc = mlp((LOCAL_FEATURES, *arch["controller_dims"]))
             head_in = arch["controller_dims"][-1]
         head_in += arch["plan_embedding"]
-    control_head = mlp((head_in, *arch["control_hidden"], control_dim), last_act=False)
+    control_head = mlp((head_in, *arch["control_hidden"], len(control_scale)), last_act=False)
     planner = (GraphPlanner if graph else MLPPlanner)(plan_enc, plan_out, heads)
     critic = critic_cls(
         critic_enc, critic_out, value_head, arch["critic_mlp"], agent_aware, n_lanes, deduplicate
     )
     if not n_lanes:
-        controller = Controller(None, None, control_head)
+        controller = Controller(None, None, control_head, control_scale)
     else:
         ctrl_cls = GraphController if graph else MLPController
-        controller = ctrl_cls(plan_embed, ctrl_enc, control_head, graph_config.local_radius)
+        controller = ctrl_cls(
+            plan_embed, ctrl_enc, control_head, control_scale, graph_config.local_radius
+        )
     return Components(planner, controller, critic)

@@ -183,7 +183,11 @@ class CorridorPolicy(ActorCriticPolicy):
         # [accel, lane] or, with the lateral action modes, [accel, lane, lateral offset]
         self.control_dim = int(action_space.shape[0]) - plan if action_space.shape else 0
         if len(action_space.shape) != 1 or self.control_dim not in (2, 3):
-            modes = "hierarchical or hierarchical-lateral" if plan else "control or lateral"
+            modes = (
+                "hierarchical, hierarchical-lateral or hierarchical-residual"
+                if plan
+                else "control, lateral or residual-lateral"
+            )
             raise ValueError(
                 f"policy variant {variant!r} needs the env's action_mode {modes} "
                 f"(a {plan + 2}- or {plan + 3}-d action Box), got an action space of shape "
@@ -191,13 +195,16 @@ class CorridorPolicy(ActorCriticPolicy):
             )
         self.n_lanes = round(float(action_space.high[1])) + 1 if self.hierarchical else 0
         if action_mode is not None:
-            own = action_type(action_mode)
-            if own.space(max(self.n_lanes, 2)).shape != action_space.shape:
+            own = action_type(action_mode).space(max(self.n_lanes, 2))
+            if own.shape != action_space.shape or not np.allclose(own.high, action_space.high):
                 raise ValueError(
-                    f"action_mode {action_mode!r} does not match an action space of shape "
-                    f"{action_space.shape}"
+                    f"action_mode {action_mode!r} does not match the action space "
+                    f"{action_space} (a model saved with other bounds for this mode?)"
                 )
         self.action_mode = action_mode
+        # half range of each command, from the space (residual corrections: twice the range)
+        low, high = action_space.low[plan:], action_space.high[plan:]
+        self._control_scale = tuple(float(v) for v in (high - low) / 2)
         kwargs.setdefault("ortho_init", False)
         super().__init__(observation_space, action_space, lr_schedule, **kwargs)
 
@@ -209,7 +216,7 @@ class CorridorPolicy(ActorCriticPolicy):
             self.arch,
             self.layout,
             n_lanes=self.n_lanes,
-            control_dim=self.control_dim,
+            control_scale=self._control_scale,
             edge_features=self.edge_features,
             agent_aware=self.agent_aware_critic,
             graph_config=self.graph_config,

@@ -158,6 +158,11 @@ class TrainingRun:
             kwargs["action_mode"] = self.config.action_mode
             self.algo_kwargs = {**self.algo_kwargs, "policy_kwargs": kwargs}
         self.pretrain = PretrainSettings.from_any(run.get("pretrain"))
+        if self.pretrain is not None and action_type(self.config.action_mode).residual:
+            raise ConfigError(
+                f"pretrain: action_mode {self.config.action_mode} already starts at the rule "
+                "(its actions are corrections to it); drop pretrain or the residual mode"
+            )
         if self.pretrain is not None and run["policy"] not in POLICY_ALIASES:
             raise ConfigError(
                 f"pretrain: warm starts a CorridorPolicy ({', '.join(POLICY_ALIASES)}), "

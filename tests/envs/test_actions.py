@@ -15,9 +15,8 @@ from sb3_corridor.envs.actions import (
 
 @pytest.mark.parametrize("mode", ACTION_MODES)
 def test_action_mode_of_space_inverts_make_action_space(mode):
-    want = {"committed-yield": "yield", "residual-lateral": "lateral"}
-    want["hierarchical-residual"] = "hierarchical-lateral"
-    assert action_mode_of_space(make_action_space(mode, lanes=3)) == want.get(mode, mode)
+    want = mode if mode != "committed-yield" else "yield"  # it shares yield's Discrete(2)
+    assert action_mode_of_space(make_action_space(mode, lanes=3)) == want
 
 
 def test_a_policy_names_the_mode_its_space_cannot_tell():

@@ -364,8 +364,10 @@ def test_a_zero_residual_is_the_rule_and_a_correction_changes_the_episode(make_e
     env = make_env(rule.replace(action_mode=mode))
     zero = np.zeros(env.action_space(env.possible_agents[0]).shape, np.float32)
     assert rollout(env, 5, lambda e, obs: dict.fromkeys(e.agents, zero)) == want
+    space = env.action_space(env.possible_agents[0])
     braking = zero.copy()
-    braking[-3] = -8.0  # every CV brakes fully, whatever the rule says (clipped to -4)
+    braking[-3] = space.low[-3]  # every CV brakes fully, whatever the rule says
+    assert braking[-3] + env.config.scenario.cv_accel <= -4.0  # reachable from full throttle
     got = rollout(env, 5, lambda e, obs: dict.fromkeys(e.agents, braking))
     assert got["t_emv"] != want["t_emv"]
 
@@ -382,3 +384,16 @@ def test_heuristic_options_change_only_the_named_constants():
     assert named.env_config(congested()).action_mode == "lateral"
     with pytest.raises(ValueError, match="no option 'speed'"):
         CorridorHeuristic.with_options(speed=1)
+    assert (
+        CorridorHeuristic.with_options(reaction_distance="1e3").rescue_lane.reaction_distance == 1e3
+    )
+    with pytest.raises(ValueError, match="finite"):
+        CorridorHeuristic.with_options(slow_distance=float("nan"))
+
+
+def test_a_model_path_with_a_brace_is_not_read_as_options():
+    from sb3_corridor.baselines import is_baseline
+    from sb3_corridor.baselines.registry import split_options
+
+    assert split_options("runs/{seed: 1}/model.zip") == ("runs/{seed: 1}/model.zip", {})
+    assert not is_baseline("runs/{a}/model.zip") and is_baseline("heuristic{slow_distance: 0}")

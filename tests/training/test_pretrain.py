@@ -68,3 +68,19 @@ def test_a_rule_with_other_commands_than_the_policy_is_refused():
     model = _model("flat-gat", "lateral")  # 3 commands; the lane-based rule sends 2
     with pytest.raises(ConfigError, match="sends 2 commands, the policy 3"):
         pretrain(model, PretrainSettings(rule="heuristic", steps=2), ScenarioConfig(), False)
+
+
+def test_pretrain_refuses_a_residual_action_mode(tmp_path):
+    from sb3_corridor.training.hyperparams import run_settings
+    from sb3_corridor.training.run import TrainingRun
+
+    run, algo_kwargs = run_settings(
+        "mappo",
+        "quick",
+        None,
+        "congested",
+        run_overrides={"pretrain": "heuristic"},
+        env_kwargs={"action_mode": "hierarchical-residual"},
+    )
+    with pytest.raises(ConfigError, match="already starts at the rule"):
+        TrainingRun("mappo", run, algo_kwargs, tmp_path)
