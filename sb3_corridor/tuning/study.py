@@ -54,9 +54,7 @@ def make_storage(spec: str | None, study_dir: str | Path) -> Any:
                 spec,
                 heartbeat_interval=60,
                 grace_period=180,
-                heartbeat_stale_trial_callback=optuna.storages.RetryFailedTrialCallback(
-                    max_retry=1
-                ),
+                heartbeat_stale_trial_callback=_retry_stale(max_retry=1),
             )
         path = Path(spec) if spec else Path(study_dir) / "journal.log"
         path.parent.mkdir(parents=True, exist_ok=True)
@@ -224,3 +222,12 @@ def config_errors(study: optuna.Study, since: int = 0) -> list[str]:
         for t in bad
         if CONFIG_ERROR in t.user_attrs and t.number >= since
     ]
+
+
+def _retry_stale(max_retry: int):
+    """Optuna's callback that re-queues a trial whose worker died (``RetryFailedTrial
+    Callback`` before Optuna 4.9 renamed it)."""
+    import optuna
+
+    cls = getattr(optuna.storages, "RetryHeartbeatStaleTrialCallback", None)
+    return (cls or optuna.storages.RetryFailedTrialCallback)(max_retry=max_retry)
