@@ -16,7 +16,8 @@ from the corridor (the leftmost lane's CVs to the left edge, all others to the r
 keeps following the traffic (full acceleration command, SUMO's car following caps it);
 one still boxed in (not at its edge) when the EMV is within ``slow_distance`` slows
 towards ``hold_speed``; once the EMV is ``resume_margin`` ahead it returns to the lane
-centre. A CV without EMV information drives on.
+centre. A CV without EMV information drives on. (That rule lives in
+``envs.maneuvers``, next to the yield maneuvers: the residual action modes add to it.)
 """
 
 from __future__ import annotations
@@ -26,7 +27,7 @@ from typing import Any
 
 import numpy as np
 
-from sb3_corridor.envs.maneuvers import LocalView, Maneuvers, in_yield_range
+from sb3_corridor.envs.maneuvers import LocalView, Maneuvers, RescueLanePolicy, in_yield_range
 from sb3_corridor.envs.observation import ObservationLayout
 from sb3_corridor.sim.config import ScenarioConfig
 
@@ -52,49 +53,6 @@ class HeuristicPolicy:
     def wants_yield(self, view: LocalView, scenario: ScenarioConfig) -> np.ndarray:
         """Whether each CV yields under this rule: ahead of the EMV in its lane, close."""
         return in_yield_range(view, scenario, self.reaction_distance)
-
-
-@dataclass(frozen=True)
-class RescueLanePolicy:
-    """Rule rescue lane with lateral moves (``lateral`` action mode, sublane model).
-
-    :param reaction_distance: [m] react when the EMV is at most this far behind (its V2X
-        broadcasts reach 300 m; reacting at 100 m and slowing within 30 m removed far less
-        of the delay at partial penetration: ``reports/findings.md``)
-    :param resume_margin: [m] back to the lane centre once the EMV's front is this far
-        ahead of the CV's: clear of its rear, also when the information is a few
-        messages old (1.5 s at 12 m/s = 18 m). Returning as soon as it was level made
-        losing V2X messages look *better* (``reports/findings.md``)
-    :param slow_distance: [m] a CV still boxed in this close to the EMV slows down
-    :param boxed_tolerance: [m] farther than this from its lateral target counts as boxed in
-    :param hold_speed: [m/s] do not slow below this
-    :param slow_accel: [m/s^2] deceleration while slowing
-    """
-
-    reaction_distance: float = 200.0
-    resume_margin: float = 30.0
-    slow_distance: float = 30.0
-    boxed_tolerance: float = 0.3
-    hold_speed: float = 1.0
-    slow_accel: float = -2.0
-
-    def act(
-        self, obs: np.ndarray, layout: ObservationLayout, scenario: ScenarioConfig
-    ) -> np.ndarray:
-        """Actions (n, 3) = [accel, lane, lateral] for a batch of observations (n, size)."""
-        view = LocalView.decode(obs, layout, scenario)
-        not_passed = view.emv_known & (view.emv_behind > -self.resume_margin)
-        react = view.active & not_passed & (view.emv_behind <= self.reaction_distance)
-        leftmost = (view.lane >= scenario.lanes - 1) & (scenario.lanes > 1)
-        lateral = np.where(react, np.where(leftmost, 1.0, -1.0), 0.0)
-        room = (scenario.lane_width - scenario.vehicle_width) / 2
-        off_target = np.abs(view.lat - lateral * room) > self.boxed_tolerance
-        boxed = react & (view.emv_behind > 0) & off_target
-        slow = boxed & (view.emv_behind <= self.slow_distance) & (view.speed > self.hold_speed)
-        accel = np.where(slow, self.slow_accel, scenario.cv_accel)
-        out = np.stack([accel, np.zeros(len(obs)), lateral], axis=1).astype(np.float32)
-        out[~view.active] = 0.0
-        return out
 
 
 @dataclass(frozen=True)

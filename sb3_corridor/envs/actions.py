@@ -31,7 +31,7 @@ followed by ``lateral``'s three commands: the hierarchical policy with a lateral
 
 ``residual-lateral`` / ``hierarchical-residual``: the layout of ``lateral`` /
 ``hierarchical-lateral``, but the three commands are *corrections* added to the rule
-rescue lane's (``baselines.heuristic.RescueLanePolicy``, computed by the env from each
+rescue lane's (``envs.maneuvers.RescueLanePolicy``, computed by the env from each
 CV's own observation; results clipped to the command ranges). A correction spans twice
 its command's range (``Box([.., -8, -2, -2], [.., 8, 2, 2])``), so every command is
 reachable from every rule command (SB3 clips actions to the space: with the command
@@ -61,19 +61,35 @@ commands (right, keep, left), index ``5 * lane + accel``, for value-based baseli
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import TYPE_CHECKING, Any, NamedTuple
+from typing import Any, NamedTuple, Protocol
 
 import gymnasium
 import numpy as np
-
-if TYPE_CHECKING:
-    from sb3_corridor.envs.corridor_env import CorridorParallelEnv
 
 ACCEL_LIMIT = 4.0  # [m/s^2] command range of the acceleration action
 STRATEGIES = ("aggressive_yield", "normal_yield", "hold", "accelerate")
 DISCRETE_ACCELS = (-3.0, -1.5, 0.0, 1.5, 3.0)
 DISCRETE_LANES = (-1.0, 0.0, 1.0)
 YIELD_REACTION_DISTANCE = 100.0  # [m] committed-yield: decide when the EMV is this close
+
+
+class ActionEnv(Protocol):
+    """What decoding needs of the env (``CorridorParallelEnv`` has it): declared here so
+    that the action types do not import the env that imports them."""
+
+    no_action: np.ndarray
+    possible_agents: list[str]
+
+    @property
+    def decision_step(self) -> bool: ...
+
+    def hold_plan(self, plan: np.ndarray) -> None: ...
+
+    def commit_yields(self, yielding: np.ndarray) -> np.ndarray: ...
+
+    def yield_commands(self, yielding: np.ndarray) -> np.ndarray: ...
+
+    def rule_commands(self, k: int) -> np.ndarray: ...
 
 
 class Commands(NamedTuple):
@@ -118,7 +134,7 @@ class ActionType:
         """The action of a slot that sent none: no command (the env keeps one copy)."""
         return np.full(self.space(lanes).shape, np.nan)
 
-    def commands(self, env: CorridorParallelEnv, actions: dict[str, Any], k: int) -> Commands:
+    def commands(self, env: ActionEnv, actions: dict[str, Any], k: int) -> Commands:
         """Decode the first ``k`` slots' actions (a missing one sends no command)."""
         none = env.no_action  # built once: a Box per call cost 4x SUMO's step (profiled)
         cmd = np.array(
@@ -143,7 +159,7 @@ class DiscreteActionType(ActionType):
             return gymnasium.spaces.Discrete(2)
         return gymnasium.spaces.Discrete(len(DISCRETE_ACCELS) * len(DISCRETE_LANES))
 
-    def commands(self, env: CorridorParallelEnv, actions: dict[str, Any], k: int) -> Commands:
+    def commands(self, env: ActionEnv, actions: dict[str, Any], k: int) -> Commands:
         idx = np.array(
             [np.asarray(actions.get(a, -1)).reshape(()) for a in env.possible_agents[:k]],
             dtype=int,

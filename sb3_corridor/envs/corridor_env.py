@@ -35,7 +35,7 @@ from sb3_corridor.envs.actions import (
     action_type,
 )
 from sb3_corridor.envs.config import EnvConfig
-from sb3_corridor.envs.maneuvers import LocalView, Maneuvers, in_yield_range
+from sb3_corridor.envs.maneuvers import LocalView, Maneuvers, RescueLanePolicy, in_yield_range
 from sb3_corridor.envs.metrics import EpisodeMetrics
 from sb3_corridor.envs.observation import ObservationEncoder
 from sb3_corridor.envs.reward import reward_terms, step_statistics, team_reward
@@ -83,7 +83,7 @@ class CorridorParallelEnv(ParallelEnv):
         self.no_action = self.action_type.missing(self.config.scenario.lanes)
         self._v2x: V2XChannel | None = None
         self._maneuvers = Maneuvers(normal_speed=self.config.reward_constants.normal_speed)
-        self._rule: Any = None  # the residual modes' rule, built on first use
+        self._rule = RescueLanePolicy()  # the residual action modes add to its commands
         self._last_obs = np.zeros((n, self._encoder.layout.size), dtype=np.float32)
         self._t = 0  # env steps taken in this episode
         self._sampling = self.config.scenario
@@ -277,12 +277,6 @@ class CorridorParallelEnv(ParallelEnv):
     def rule_commands(self, k: int) -> np.ndarray:
         """[accel, lane, lateral] (k, 3) of the rule rescue lane for the episode's CVs, from
         the observations they acted on (the residual action modes add to these)."""
-        if self._rule is None:
-            # imported here: the rule (baselines) is built on this package's maneuvers and
-            # observation layout, so a module-level import would be circular
-            from sb3_corridor.baselines.heuristic import RescueLanePolicy
-
-            self._rule = RescueLanePolicy()
         return self._rule.act(self._last_obs[:k], self.layout, self.config.scenario)
 
     def _ask_yield_decisions(self, obs: np.ndarray) -> None:

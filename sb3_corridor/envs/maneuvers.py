@@ -18,6 +18,9 @@ that "yield" means the same maneuver everywhere. Everything reads only each CV's
 **Keep going** (``yielding`` False): track the normal traffic speed with a proportional
 speed controller (``cruise_gain``), never change lane.
 
+**Rescue lane** (:class:`RescueLanePolicy`, sublane model): the rule heuristic's lateral
+moves (``baselines.heuristic``), also the base the residual action modes add to.
+
 SUMO's safety checks stay on underneath (``sim.simulation``), so an optimistic gap rule
 cannot cause a collision by itself.
 """
@@ -135,5 +138,48 @@ class Maneuvers:
         accel = np.where(yielding, np.where(move_over & safe, 0.0, hold), cruise)
         lane_cmd = np.where(move_over & safe, direction, 0.0)
         out = np.stack([accel, lane_cmd], axis=1).astype(np.float32)
+        out[~view.active] = 0.0
+        return out
+
+
+@dataclass(frozen=True)
+class RescueLanePolicy:
+    """Rule rescue lane with lateral moves (``lateral`` action mode, sublane model).
+
+    :param reaction_distance: [m] react when the EMV is at most this far behind (its V2X
+        broadcasts reach 300 m; reacting at 100 m and slowing within 30 m removed far less
+        of the delay at partial penetration: ``reports/findings.md``)
+    :param resume_margin: [m] back to the lane centre once the EMV's front is this far
+        ahead of the CV's: clear of its rear, also when the information is a few
+        messages old (1.5 s at 12 m/s = 18 m). Returning as soon as it was level made
+        losing V2X messages look *better* (``reports/findings.md``)
+    :param slow_distance: [m] a CV still boxed in this close to the EMV slows down
+    :param boxed_tolerance: [m] farther than this from its lateral target counts as boxed in
+    :param hold_speed: [m/s] do not slow below this
+    :param slow_accel: [m/s^2] deceleration while slowing
+    """
+
+    reaction_distance: float = 200.0
+    resume_margin: float = 30.0
+    slow_distance: float = 30.0
+    boxed_tolerance: float = 0.3
+    hold_speed: float = 1.0
+    slow_accel: float = -2.0
+
+    def act(
+        self, obs: np.ndarray, layout: ObservationLayout, scenario: ScenarioConfig
+    ) -> np.ndarray:
+        """Actions (n, 3) = [accel, lane, lateral] for a batch of observations (n, size)."""
+        view = LocalView.decode(obs, layout, scenario)
+        not_passed = view.emv_known & (view.emv_behind > -self.resume_margin)
+        react = view.active & not_passed & (view.emv_behind <= self.reaction_distance)
+        leftmost = (view.lane >= scenario.lanes - 1) & (scenario.lanes > 1)
+        lateral = np.where(react, np.where(leftmost, 1.0, -1.0), 0.0)
+        room = (scenario.lane_width - scenario.vehicle_width) / 2
+        off_target = np.abs(view.lat - lateral * room) > self.boxed_tolerance
+        boxed = react & (view.emv_behind > 0) & off_target
+        slow = boxed & (view.emv_behind <= self.slow_distance) & (view.speed > self.hold_speed)
+        accel = np.where(slow, self.slow_accel, scenario.cv_accel)
+        out = np.stack([accel, np.zeros(len(obs)), lateral], axis=1).astype(np.float32)
         out[~view.active] = 0.0
         return out
