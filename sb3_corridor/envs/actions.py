@@ -67,6 +67,7 @@ import gymnasium
 import numpy as np
 
 ACCEL_LIMIT = 4.0  # [m/s^2] command range of the acceleration action
+COMMAND_LIMITS = (ACCEL_LIMIT, 1.0, 1.0)  # half range of [accel, lane, lateral offset]
 STRATEGIES = ("aggressive_yield", "normal_yield", "hold", "accelerate")
 DISCRETE_ACCELS = (-3.0, -1.5, 0.0, 1.5, 3.0)
 DISCRETE_LANES = (-1.0, 0.0, 1.0)
@@ -120,11 +121,10 @@ class ActionType:
 
     def space(self, lanes: int) -> gymnasium.spaces.Space:
         """The per-agent action space on a road with ``lanes`` lanes."""
-        low, high = [-ACCEL_LIMIT, -1.0], [ACCEL_LIMIT, 1.0]
-        if self.lateral:
-            low, high = [*low, -1.0], [*high, 1.0]
+        high = list(COMMAND_LIMITS[: 3 if self.lateral else 2])
         if self.residual:  # corrections: any command from any rule command (module doc)
-            low, high = [2 * v for v in low], [2 * v for v in high]
+            high = [2 * v for v in high]
+        low = [-v for v in high]
         if self.hierarchical:
             low = [0.0, 0.0, *low]
             high = [float(len(STRATEGIES) - 1), float(lanes - 1), *high]
@@ -145,7 +145,7 @@ class ActionType:
                 env.hold_plan(cmd[:, :2])
             cmd = cmd[:, 2:]
         if self.residual:  # a slot that sent nothing (NaN) still sends nothing
-            limit = np.array([ACCEL_LIMIT, 1.0, 1.0])
+            limit = np.array(COMMAND_LIMITS)
             cmd = np.clip(env.rule_commands(k) + cmd, -limit, limit)
         return Commands(cmd[:, 0], cmd[:, 1], cmd[:, 2] if self.lateral else None)
 
