@@ -43,6 +43,19 @@ def main(argv: list[str] | None = None) -> int:
         help="train: MAPPO rollout + update iterations measured (default 3)",
     )  # fmt: skip
     parser.add_argument(
+        "--compare", metavar="REF",
+        help="train: also measure git revision REF of this checkout, alternating with the "
+        "current code, each in a fresh process; prints both and the ratio",
+    )  # fmt: skip
+    parser.add_argument(
+        "--rounds", type=int, default=2,
+        help="train --compare: alternating measurements per side (default 2)",
+    )  # fmt: skip
+    parser.add_argument(
+        "--markdown", type=output_file, metavar="FILE",
+        help="train --compare: also write the before / after speed table (Markdown)",
+    )  # fmt: skip
+    parser.add_argument(
         "--algos", nargs="+", default=["mappo", "qmix"], choices=ALGORITHM_NAMES,
         help="threads: algorithms measured (default mappo qmix)",
     )  # fmt: skip
@@ -63,6 +76,12 @@ def main(argv: list[str] | None = None) -> int:
         parser.error(f"--calls must be >= 1, got {args.calls}")
     if args.iterations < 1:
         parser.error(f"--iterations must be >= 1, got {args.iterations}")
+    if args.rounds < 1:
+        parser.error(f"--rounds must be >= 1, got {args.rounds}")
+    if args.target != "train" and (args.compare or args.markdown):
+        parser.error("--compare and --markdown apply to the train target only")
+    if args.markdown and not args.compare:
+        parser.error("--markdown needs --compare REF (the table is before / after)")
     if args.n_timesteps < 1:
         parser.error(f"--n-timesteps must be >= 1, got {args.n_timesteps}")
     if any(t < 0 for t in args.threads):
@@ -82,7 +101,14 @@ def main(argv: list[str] | None = None) -> int:
     elif args.target == "train":
         from sb3_corridor.benchmark import train as bench
 
-        result = bench.run(iterations=args.iterations)
+        try:
+            result = bench.run(iterations=args.iterations, compare=args.compare, rounds=args.rounds)
+        except (ValueError, RuntimeError) as exc:
+            parser.exit(2, f"error: {exc}\n")
+        if args.markdown:
+            command = "python -m sb3_corridor.benchmark " + " ".join(argv or sys.argv[1:])
+            with open(args.markdown, "w") as fh:
+                fh.write(bench.markdown(result, command) + "\n")
     else:
         from sb3_corridor.benchmark import threads as bench
 

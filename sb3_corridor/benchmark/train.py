@@ -1,45 +1,69 @@
 """MAPPO training throughput and the projected time of the paper's curriculum.
 
 Runs MAPPO with ``hyperparams/mappo.yml``'s ``default`` block (hierarchical GAT policy,
-4 simulations in 4 processes, 10 epochs) for ``iterations`` rollout + update cycles on the
-paper's middle curriculum stage (9-12 vehicles, 33-67 % CVs, 9 agent slots), and splits
-the wall time into
+4 simulations in 4 processes, n_steps 128, batch 2304, 10 epochs: the paper preset's
+hyperparameters) on the paper's middle curriculum stage (9-12 vehicles, 33-67 % CVs, 9
+agent slots). One warm-up iteration (the simulations' start, the first reset, torch's
+first calls) is run and not timed; then ``iterations`` rollout + update cycles are timed
+and their wall time is split into
 
-* ``env_s``: waiting for the simulations (``VecEnv.step``),
-* ``forward_s``: the rest of rollout collection (policy forward, buffer),
+* ``env_s``: the simulations stepping (``VecEnv.step_async`` + ``step_wait``: with more
+  simulation processes than cores, a woken worker can take the core already during
+  ``step_async``),
+* ``forward_s``: the rest of rollout collection (policy forward, buffer, SB3's loop),
 * ``update_s``: ``MAPPO.train`` (the PPO epochs).
 
 ``agent_steps_per_s`` counts SB3 timesteps (one per agent slot per env step).
 ``projected_paper_curriculum_h`` = 10,000 episodes x the measured mean episode length
 (env steps) x 9 slots / agent_steps_per_s.
+
+``--compare REF`` measures the code of a git revision side by side with the current
+code: each measurement runs in a fresh process (this file, with the revision's
+``sb3_corridor`` first on ``sys.path``), the two alternate ``rounds`` times, and the
+ratio new / old is taken on the summed times. This file only uses API that exists in
+older revisions (``MAPPO``, ``EnvConfig``, ``make_vec_env``, ``load_hyperparams``), so
+the harness is the same on both sides.
 """
 
 from __future__ import annotations
 
+import json
+import os
+import subprocess
+import sys
+import tempfile
 import time
+from pathlib import Path
 from typing import Any
 
 import numpy as np
 from stable_baselines3.common.vec_env import VecEnvWrapper
 
-from sb3_corridor.algos import MAPPO
-from sb3_corridor.envs.config import EnvConfig
-from sb3_corridor.envs.vec import make_vec_env
-from sb3_corridor.training.hyperparams import load_hyperparams, split_params
-
 PAPER_EPISODES = 10_000
 SLOTS = 9
+_MARK = "BENCHMARK-TRAIN-JSON "
 
 
 class _TimedVecEnv(VecEnvWrapper):
-    """Accumulates the time spent in ``step`` and counts finished episodes."""
+    """Accumulates the time the simulations take (``step_async`` + ``step_wait``) and
+    counts env steps and finished episodes."""
 
     def __init__(self, venv, slots: int) -> None:
         super().__init__(venv)
-        self.env_s, self.steps, self.episodes, self.slots = 0.0, 0, 0, slots
+        self.slots = slots
+        self.clear()
+
+    def clear(self) -> None:
+        """Zero the counters (after the warm-up)."""
+        self.env_s, self.steps, self.episodes = 0.0, 0, 0
 
     def reset(self):
         return self.venv.reset()
+
+    def step_async(self, actions) -> None:
+        t = time.perf_counter()
+        self.venv.step_async(actions)
+        self.env_s += time.perf_counter() - t
 
     def step_wait(self):
         t = time.perf_counter()
@@ -50,8 +74,14 @@ class _TimedVecEnv(VecEnvWrapper):
         return out
 
 
-def run(iterations: int = 3) -> dict[str, Any]:
-    """Measure ``iterations`` MAPPO iterations; returns the figures."""
+def measure(iterations: int = 3, warmup: int = 1) -> dict[str, Any]:
+    """Time ``iterations`` MAPPO iterations after ``warmup`` untimed ones (this process)."""
+    import sb3_corridor
+    from sb3_corridor.algos import MAPPO
+    from sb3_corridor.envs.config import EnvConfig
+    from sb3_corridor.envs.vec import make_vec_env
+    from sb3_corridor.training.hyperparams import load_hyperparams, split_params
+
     run_cfg, algo_kwargs = split_params(load_hyperparams("mappo"))
     n_envs = int(run_cfg.get("n_envs", 2))
     config = EnvConfig.from_kwargs(
@@ -73,15 +103,20 @@ def run(iterations: int = 3) -> dict[str, Any]:
             update["s"] += time.perf_counter() - t
 
         model.train = timed_train
-        steps = iterations * model.n_steps * vec.num_envs
+        per_iteration = model.n_steps * vec.num_envs
+        if warmup:
+            model.learn(total_timesteps=warmup * per_iteration)
+        vec.clear()
+        update["s"] = 0.0
+        start_steps = model.num_timesteps
         t0 = time.perf_counter()
-        model.learn(total_timesteps=steps)
+        model.learn(total_timesteps=iterations * per_iteration, reset_num_timesteps=False)
         total = time.perf_counter() - t0
     finally:
         vec.close()
-    rate = model.num_timesteps / total
-    episodes = max(vec.episodes, 1)
-    ep_len = vec.steps * n_envs / episodes if vec.episodes else float("nan")
+    timesteps = model.num_timesteps - start_steps
+    rate = timesteps / total
+    ep_len = vec.steps * n_envs / vec.episodes if vec.episodes else float("nan")
     projected = PAPER_EPISODES * ep_len * SLOTS / rate / 3600.0
     return {
         "agent_steps_per_s": round(rate, 1),
@@ -89,13 +124,133 @@ def run(iterations: int = 3) -> dict[str, Any]:
         "forward_s": round(total - vec.env_s - update["s"], 2),
         "update_s": round(update["s"], 2),
         "total_s": round(total, 2),
-        "timesteps": int(model.num_timesteps),
+        "timesteps": int(timesteps),
         "episodes": vec.episodes,
         "mean_episode_env_steps": round(ep_len, 1),
         "projected_paper_curriculum_h": round(projected, 2),
+        "code": str(Path(sb3_corridor.__file__).resolve().parent),
+    }
+
+
+def _measure_in(code_root: Path, iterations: int) -> dict[str, Any]:
+    """:func:`measure` in a fresh process whose ``sb3_corridor`` is ``code_root``'s."""
+    env = dict(os.environ)
+    env["PYTHONPATH"] = os.pathsep.join([str(code_root), env.get("PYTHONPATH", "")]).rstrip(
+        os.pathsep
+    )
+    # run_path, not `python FILE`: that would put this folder first on sys.path
+    script = f"import runpy; runpy.run_path({str(Path(__file__))!r}, run_name='__main__')"
+    proc = subprocess.run(
+        [sys.executable, "-c", script, str(iterations)],
+        env=env,
+        cwd=code_root,  # `python -c` puts the working directory first on sys.path
+        capture_output=True,
+        text=True,
+        check=False,
+    )
+    lines = [ln for ln in proc.stdout.splitlines() if ln.startswith(_MARK)]
+    if proc.returncode or not lines:
+        tail = (proc.stderr or proc.stdout).strip().splitlines()[-1:] or ["no output"]
+        raise RuntimeError(f"benchmark train of {code_root} failed: {tail[0]}")
+    result = json.loads(lines[-1][len(_MARK) :])
+    expected = (code_root / "sb3_corridor").resolve()
+    if Path(result["code"]) != expected:
+        raise RuntimeError(f"measured {result['code']}, expected {expected}")
+    return result
+
+
+def _export(ref: str, repo: Path, into: Path) -> str:
+    """Write revision ``ref``'s ``sb3_corridor`` under ``into``; returns its short hash."""
+
+    def git(*args: str, **kw: Any) -> subprocess.CompletedProcess:
+        return subprocess.run(["git", "-C", str(repo), *args], check=False, **kw)
+
+    rev = git("rev-parse", "--short", "--verify", f"{ref}^{{commit}}", capture_output=True)
+    if rev.returncode:
+        raise ValueError(f"--compare: {ref!r} is not a revision of the git checkout at {repo}")
+    archive = git("archive", "--format=tar", ref, "sb3_corridor", capture_output=True)
+    if archive.returncode:
+        raise ValueError(f"--compare: revision {ref!r} has no sb3_corridor package")
+    subprocess.run(["tar", "-x", "-C", str(into)], input=archive.stdout, check=True)
+    return rev.stdout.decode().strip()
+
+
+def _summary(runs: list[dict[str, Any]]) -> dict[str, Any]:
+    """One row of summed times over ``runs`` (rates from the sums)."""
+    keys = ("env_s", "forward_s", "update_s", "total_s", "timesteps", "episodes")
+    out: dict[str, Any] = {k: round(sum(r[k] for r in runs), 2) for k in keys}
+    out["agent_steps_per_s"] = round(out["timesteps"] / out["total_s"], 1)
+    ep_len = sum(r["mean_episode_env_steps"] * r["episodes"] for r in runs) / max(
+        out["episodes"], 1
+    )
+    out["mean_episode_env_steps"] = round(ep_len, 1)
+    out["projected_paper_curriculum_h"] = round(
+        PAPER_EPISODES * ep_len * SLOTS / out["agent_steps_per_s"] / 3600.0, 2
+    )
+    out["rounds"] = [r["agent_steps_per_s"] for r in runs]
+    return out
+
+
+def run(iterations: int = 3, compare: str | None = None, rounds: int = 2) -> dict[str, Any]:
+    """Measure the current code; with ``compare`` also revision ``compare``, alternating."""
+    if compare is None:
+        return measure(iterations)
+    here = Path(__file__).resolve().parents[2]  # the tree holding this sb3_corridor
+    with tempfile.TemporaryDirectory(prefix="sb3c-bench-") as tmp:
+        rev = _export(compare, here, Path(tmp))
+        old, new = [], []
+        for _ in range(rounds):
+            old.append(_measure_in(Path(tmp), iterations))
+            new.append(_measure_in(here, iterations))
+    current, reference = _summary(new), _summary(old)
+    return {
+        "agent_steps_per_s": current["agent_steps_per_s"],
+        "current": current,
+        "reference": {"revision": rev, **reference},
+        "ratio": round(current["agent_steps_per_s"] / reference["agent_steps_per_s"], 2),
+        "iterations_per_round": iterations,
     }
 
 
 def format_rows(result: dict[str, Any]) -> str:
     """Plain-text summary of :func:`run`'s result."""
-    return "\n".join(f"{k:>30}: {v}" for k, v in result.items())
+    if "current" not in result:
+        return "\n".join(f"{k:>30}: {v}" for k, v in result.items())
+    cur, ref = result["current"], result["reference"]
+    keys = [k for k in cur if k != "rounds"]
+    out = [f"{'':>30}  {'ref ' + ref['revision']:>12}  {'current':>12}"]
+    out += [f"{k:>30}: {ref[k]!s:>12}  {cur[k]!s:>12}" for k in keys]
+    out.append(f"{'rounds (agent-steps/s)':>30}: {ref['rounds']!s:>12}  {cur['rounds']!s:>12}")
+    out.append(f"{'ratio current / ref':>30}: {result['ratio']}")
+    return "\n".join(out)
+
+
+def markdown(result: dict[str, Any], command: str) -> str:
+    """The README / docs speed table of a ``--compare`` result."""
+    cur, ref = result["current"], result["reference"]
+    rows = [
+        ("agent-steps/s", "agent_steps_per_s"),
+        ("env (simulations) [s]", "env_s"),
+        ("policy forward + SB3 loop [s]", "forward_s"),
+        ("update (10 epochs) [s]", "update_s"),
+        ("projected paper curriculum [h]", "projected_paper_curriculum_h"),
+    ]
+    out = [
+        f"| `benchmark train` | before ({ref['revision']}) | after | after / before |",
+        "|---|---|---|---|",
+    ]
+    for label, key in rows:
+        ratio = cur[key] / ref[key] if ref[key] else float("nan")
+        out.append(f"| {label} | {ref[key]} | {cur[key]} | {ratio:.2f} |")
+    n_rounds, its = len(cur["rounds"]), result["iterations_per_round"]
+    per_iteration = cur["timesteps"] // max(n_rounds * its, 1)
+    out += [
+        "",
+        f"({its} iterations of {per_iteration} agent-steps per round, {n_rounds} alternating "
+        f"rounds per side, times summed; `{command}`)",
+    ]
+    return "\n".join(out)
+
+
+if __name__ == "__main__":  # the worker of --compare: one measurement, as JSON
+    print(_MARK + json.dumps(measure(int(sys.argv[1]))), flush=True)
