@@ -36,11 +36,11 @@ def _guarded(original):
 
 def pytest_configure(config):
     """Install the guard: SUMO, subprocesses and worker processes need ``slow``."""
-    from sb3_corridor.sim import backend, simulation
-
     # matplotlib builds its font cache on first use by running `fc-list`; on a fresh
     # machine that would trip the guard inside the first plotting test, so build it here
     import matplotlib.font_manager  # noqa: F401
+
+    from sb3_corridor.sim import backend, simulation
 
     for module in (backend, simulation):
         module.start_sumo = _guarded(module.start_sumo)

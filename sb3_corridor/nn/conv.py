@@ -43,7 +43,6 @@ from torch_geometric.nn import GATConv
 from torch_geometric.utils import scatter
 
 BACKENDS = ("dense", "sparse")
-SMALL_SOFTMAX = 1 << 14  # logits elements below which torch.softmax is the faster path
 
 
 class GraphAttentionLayer(nn.Module):
@@ -117,36 +116,30 @@ class GraphAttentionLayer(nn.Module):
         if self.attention:
             conv = self.conv
             hc, c = self.heads, self.out_dim // self.heads
-            # heads-first layout (B, H, M, .) so the aggregation is one batched matmul
-            wh = (h @ conv.lin.weight.T).view(b, m, hc, c).transpose(1, 2)  # (B, H, M, C)
-            # both node terms in one matmul: [a_dst, a_src]^T W h  -> (B, H, M, 2)
-            att = torch.stack([conv.att_dst, conv.att_src], dim=-1).view(1, hc, c, 2)
-            s = wh @ att
-            logits = s[..., :, None, 0] + s[..., None, :, 1]  # (B, H, i, j)
+            w = conv.lin.weight  # (H * C, in)
+            wh = F.linear(h, w)  # (B, M, H * C)
+            # the node terms a_dst^T W h_i, a_src^T W h_j of every head straight from h:
+            # a^T (W h) = (a^T W) h, one small matmul instead of one on W h per head
+            w_h = w.view(hc, c, -1)
+            att = torch.cat([conv.att_dst.view(hc, c, 1), conv.att_src.view(hc, c, 1)])
+            s = F.linear(h, (att * torch.cat([w_h, w_h])).sum(1))  # (B, M, 2H)
+            s = s.transpose(1, 2)  # (B, 2H, M): [dst heads, src heads]
+            logits = s[:, :hc, :, None] + s[:, hc:, None, :]  # (B, H, i, j)
             if self.edge_dim is not None and edge_attr is not None:
                 # a_edge^T W_e e_ij = e_ij . v_h with v_h = W_e,h^T a_edge,h  (H, edge_dim)
                 w_e = conv.lin_edge.weight.view(hc, c, -1)
                 v = (w_e * conv.att_edge.view(hc, c, 1)).sum(1)
-                logits = logits + (edge_attr @ v.T).permute(0, 3, 1, 2)
+                logits = logits + F.linear(edge_attr, v).permute(0, 3, 1, 2)
             logits = F.leaky_relu(logits, self.negative_slope)
-            # Masked softmax over j written out: torch.softmax over a last dim of ~15 is
-            # ~10x slower on CPU than these element-wise ops, and exp() of -inf or of large
-            # negatives takes a slow path, so masked entries are set to the row max
-            # (exp(0) = 1) and zeroed afterwards. Rows without neighbours get alpha = 0.
-            # Small inputs (one env step at inference) are bound by per-op overhead instead,
-            # where torch.softmax's 3 ops beat these 8.
+            # masked softmax over j: a finite fill, zeroed afterwards (-inf gives NaN rows
+            # for nodes without neighbours, whose second derivatives are NaN even behind
+            # nan_to_num: TRPO's Hessian-vector products; -1e9 gives them a uniform row,
+            # then 0). torch.softmax beats a hand-written masked exp / sum here at every
+            # size the policies use (forward + backward, ``benchmark layers``).
             mask4 = adj[:, None]
-            if logits.numel() <= SMALL_SOFTMAX:
-                # a finite fill, zeroed afterwards: -inf gives NaN rows (no neighbours)
-                # whose second derivatives are NaN even behind nan_to_num (TRPO's
-                # Hessian-vector products); -1e9 gives them a uniform row instead
-                alpha = torch.softmax(logits.masked_fill(~mask4, -1e9), dim=-1) * mask4
-            else:
-                row_max = logits.masked_fill(~mask4, float("-inf")).amax(dim=-1, keepdim=True)
-                row_max = row_max.clamp_min(-1e30).detach()  # any constant works; no gradient
-                e = torch.exp(torch.where(mask4, logits, row_max) - row_max) * mask4
-                alpha = e / e.sum(dim=-1, keepdim=True).clamp_min(1e-30)
-            out = (alpha @ wh).transpose(1, 2).reshape(b, m, self.out_dim)
+            alpha = torch.softmax(logits.masked_fill(~mask4, -1e9), dim=-1) * mask4
+            heads_first = wh.view(b, m, hc, c).transpose(1, 2)  # (B, H, M, C)
+            out = (alpha @ heads_first).transpose(1, 2).reshape(b, m, self.out_dim)
             if return_attention:
                 alpha = alpha.permute(0, 2, 3, 1)  # (B, i, j, H) for inspection
         else:

@@ -103,6 +103,18 @@ def _ego(obs: torch.Tensor, layout: ObservationLayout, nodes: int) -> torch.Tens
     return obs[:, layout.ego_index][:, 0].round().long().clamp(0, nodes - 1)
 
 
+def take_rows(x: torch.Tensor, index: torch.Tensor) -> torch.Tensor:
+    """``x[index]`` along dim 0 through ``index_select``: the same values, and a backward
+    (``index_add_``) about 10x faster on CPU than advanced indexing's (``index_put_``
+    with accumulation) at the update's sizes (``benchmark train``)."""
+    return x.index_select(0, index)
+
+
+def take_nodes(h: torch.Tensor, graph: torch.Tensor, node: torch.Tensor) -> torch.Tensor:
+    """``h[graph, node]`` of node embeddings (U, M, D) -> (B, D), via :func:`take_rows`."""
+    return take_rows(h.reshape(-1, h.shape[-1]), graph * h.shape[1] + node)
+
+
 def _encode(encoder: GraphEncoder, g: DenseGraph) -> torch.Tensor:
     return encoder.forward_dense(g.x, g.union, g.edge_attr, g.mask)
 
@@ -144,8 +156,8 @@ class GraphPlanner(Planner):
     def embed(self, obs, layout, graphs):
         g, inverse, _ = graphs
         h = _encode(self.encoder, g)  # (U, M', D)
-        emb = h[inverse, _ego(obs, layout, h.shape[1])]
-        return emb, masked_mean(h, g.mask)[inverse]
+        emb = take_nodes(h, inverse, _ego(obs, layout, h.shape[1]))
+        return emb, take_rows(masked_mean(h, g.mask), inverse)
 
 
 class MLPPlanner(Planner):
@@ -225,7 +237,7 @@ class GraphController(Controller):
         edge = g.edge_attr[rows[:, :, None], order[:, :, None], order[:, None, :]]
         h = self.encoder.forward_dense(x, adj, edge, kept)
         ego_pos = (order == ego[:, None]).to(torch.int8).argmax(1)
-        return h[idx, ego_pos]
+        return take_nodes(h, idx, ego_pos)
 
 
 class MLPController(Controller):
@@ -296,20 +308,30 @@ class Critic(nn.Module):
 
     def state_features(
         self, obs: torch.Tensor, layout: ObservationLayout, graphs: GlobalGraphs | None
-    ) -> list[torch.Tensor]:
-        """The encoder's features per row (pooled state [+ ego node])."""
+    ) -> tuple[torch.Tensor, torch.Tensor, list[torch.Tensor]]:
+        """The encoder's features: ``(pooled (U, P) per distinct state, each row's state
+        index (B,), per-row features [the ego node's embedding])``."""
         raise NotImplementedError
 
     def forward(
         self, obs: torch.Tensor, layout: ObservationLayout, graphs: GlobalGraphs | None
     ) -> torch.Tensor:
-        feats = self.state_features(obs, layout, graphs)
+        pooled, inverse, own = self.state_features(obs, layout, graphs)
         if self.agent_aware:
-            feats.append(obs[:, layout.local])
+            own.append(obs[:, layout.local])
             if self.n_lanes:
                 held = plan_onehot(held_plan(obs, layout), self.n_lanes).to(obs.dtype)
-                feats += [held, obs[:, layout.decision]]
-        return self.head(torch.cat(feats, dim=1))
+                own += [held, obs[:, layout.decision]]
+        # The head's input is [pooled ‖ own]; its first layer is split the same way, so the
+        # pooled part (most of the input) is multiplied once per distinct state instead of
+        # once per row: W [p ‖ o] + b = (W_p p)[inverse] + W_o o + b, the same function
+        first, rest = self.head[0], self.head[1:]
+        n = pooled.shape[1]
+        if not own:
+            return rest(take_rows(nn.functional.linear(pooled, first.weight, first.bias), inverse))
+        x = take_rows(nn.functional.linear(pooled, first.weight[:, :n]), inverse)
+        x = x + nn.functional.linear(torch.cat(own, dim=1), first.weight[:, n:], first.bias)
+        return rest(x)
 
 
 class GraphCritic(Critic):
@@ -322,10 +344,9 @@ class GraphCritic(Critic):
     def state_features(self, obs, layout, graphs):
         g, inverse, _ = graphs
         h = _encode(self.encoder, g)
-        feats = [torch.cat([masked_mean(h, g.mask), masked_max(h, g.mask)], dim=-1)[inverse]]
-        if self.agent_aware:
-            feats.append(h[inverse, _ego(obs, layout, h.shape[1])])
-        return feats
+        pooled = torch.cat([masked_mean(h, g.mask), masked_max(h, g.mask)], dim=-1)
+        own = [take_nodes(h, inverse, _ego(obs, layout, h.shape[1]))] if self.agent_aware else []
+        return pooled, inverse, own
 
 
 class MLPCritic(Critic):
@@ -342,7 +363,7 @@ class MLPCritic(Critic):
             state, inverse = unique_rows(state)
         else:
             inverse = torch.arange(obs.shape[0], device=obs.device)
-        return [self.encoder(state.reshape(-1, m * (NODE_FEATURES + 1)))[inverse]]
+        return self.encoder(state.reshape(-1, m * (NODE_FEATURES + 1))), inverse, []
 
 
 # ---------------------------------------------------------------------- building

@@ -59,6 +59,7 @@ from sb3_corridor.policies.components import (
     build_components,
     global_graphs,
     plan_onehot,
+    take_rows,
 )
 from sb3_corridor.policies.distributions import (
     IMPOSSIBLE,
@@ -243,7 +244,10 @@ class CorridorPolicy(ActorCriticPolicy):
             {"params": [p for p in self.parameters() if id(p) in critic],
              "lr_scale": self.critic_lr_scale},
         ]  # fmt: skip
-        self.optimizer = self.optimizer_class(groups, lr=lr, **self.optimizer_kwargs)
+        kwargs = dict(self.optimizer_kwargs)
+        if self.optimizer_class is torch.optim.Adam and not {"fused", "foreach"} & set(kwargs):
+            kwargs["fused"] = True  # one kernel per step: ~3.5x faster than the loop on CPU
+        self.optimizer = self.optimizer_class(groups, lr=lr, **kwargs)
         for group in self.optimizer.param_groups:
             group["lr"] = lr * group["lr_scale"]
         # SB3's own schedule (PPO.train / TRPO after PPO.load) sets one lr on every group
@@ -337,12 +341,32 @@ class CorridorPolicy(ActorCriticPolicy):
         def controller(plan: torch.Tensor, rows: torch.Tensor | None = None) -> torch.Tensor:
             """Control mean of each row's ``plan`` (rows of the batch: ``rows``, else all)."""
             onehot = plan_onehot(plan, self.n_lanes)
-            return self.controller.mean(z if rows is None else z[rows], onehot)
+            return self.controller.mean(z if rows is None else take_rows(z, rows), onehot)
 
         return dist, controller
 
     # ------------------------------------------------------------------ SB3 API
     def forward(self, obs: torch.Tensor, deterministic: bool = False):
+        """Actions, values and log-probabilities of a rollout batch.
+
+        Only the active rows are evaluated: an inactive slot's observation is all zeros,
+        the env ignores its action and every algorithm masks it out of its losses, so it
+        gets the zero action, value 0 (as :meth:`predict_values` gives it) and
+        log-probability 0 without running the planner, controller or critic.
+        """
+        active = obs[:, self.layout.active][:, 0] > 0.5
+        if bool(active.all()):
+            return self._forward_rows(obs, deterministic)
+        actions = obs.new_zeros((obs.shape[0], *self.action_space.shape))
+        values, log_prob = obs.new_zeros((obs.shape[0], 1)), obs.new_zeros(obs.shape[0])
+        if bool(active.any()):
+            rows = active.nonzero()[:, 0]
+            actions[rows], values[rows], log_prob[rows] = self._forward_rows(
+                obs[rows], deterministic
+            )
+        return actions, values, log_prob
+
+    def _forward_rows(self, obs: torch.Tensor, deterministic: bool):
         graphs = self._global_graphs(obs)
         actions, log_prob = self._act(obs, deterministic, graphs)
         return actions, self._values(obs, graphs), log_prob

@@ -103,31 +103,26 @@ def test_bad_head_count():
         GraphAttentionLayer(8, 10, heads=4)
 
 
-def test_large_and_small_batch_softmax_paths_agree():
-    """Big batches use the hand-written masked softmax, small ones torch.softmax."""
-    from sb3_corridor.nn.conv import SMALL_SOFTMAX
-
+def test_a_graph_alone_and_in_a_large_batch_give_the_same_output():
+    """Each graph's output depends on that graph only (padding and batch size do not
+    leak into it), from one graph at inference to the update's hundreds."""
     torch.manual_seed(2)
-    sizes = [7, 1, 12, 3, 9] * 60  # 300 graphs x 4 heads x 12 x 12 > SMALL_SOFTMAX
+    sizes = [7, 1, 12, 3, 9] * 60  # 300 graphs padded to 12 nodes
     g = _random_graphs(sizes)
     layer = GraphAttentionLayer(8, 16, heads=4, edge_dim=4)
-    assert len(sizes) * 4 * 12 * 12 > SMALL_SOFTMAX
     big = layer.forward_dense(g.x, g.union, g.edge_attr, g.mask)
-    for b in (0, 1, 150, 299):  # one graph at a time: the small path
+    for b in (0, 1, 150, 299):  # one graph at a time
         one = layer.forward_dense(
             g.x[b : b + 1], g.union[b : b + 1], g.edge_attr[b : b + 1], g.mask[b : b + 1]
         )
         assert (one[0] - big[b]).abs().max() <= 1e-5
 
 
-@pytest.mark.parametrize("graphs", [2, 300])  # the small (torch.softmax) and large paths
+@pytest.mark.parametrize("graphs", [2, 300])  # an inference-sized and an update-sized batch
 def test_second_derivatives_are_finite_with_padding_and_isolated_nodes(graphs):
     """TRPO's Hessian-vector products differentiate the encoder twice; rows without
     neighbours (padding, isolated nodes) must not turn them into NaN."""
-    from sb3_corridor.nn.conv import SMALL_SOFTMAX
-
     g = _random_graphs(([5, 9] * 150)[:graphs])
-    assert (graphs * 4 * 12 * 12 > SMALL_SOFTMAX) == (graphs > 2)
     enc = GraphEncoder(8, (16, 16), heads=4)
     params = list(enc.parameters())
     out = enc.forward_dense(g.x, g.union, g.edge_attr, g.mask)

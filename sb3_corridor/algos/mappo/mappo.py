@@ -63,6 +63,8 @@ class MAPPO(ActorCriticUpdates, PPO):
     :param group_size: agent slots per env copy; minibatches keep them together
         (``GroupedRolloutBuffer``) so the planner and critic run once per env step.
         ``None``: read from the env (``CorridorVecEnv.slots_per_env``), else 1
+    :param rollout_threads: torch threads while collecting rollouts (``None``: leave
+        torch's setting); the update runs on torch's setting
     :param kwargs: everything ``PPO`` takes
     """
 
@@ -92,6 +94,7 @@ class MAPPO(ActorCriticUpdates, PPO):
         huber_delta: float = 10.0,
         active_index: int = 0,
         group_size: int | None = None,
+        rollout_threads: int | None = 1,
         policy_kwargs: dict[str, Any] | None = None,
         **kwargs: Any,
     ) -> None:
@@ -111,6 +114,9 @@ class MAPPO(ActorCriticUpdates, PPO):
         self._init_updates(separate_grad_clip, value_loss, huber_delta)
         self.critic_learning_rate = critic_learning_rate
         self.active_index = active_index
+        if rollout_threads is not None and rollout_threads < 1:
+            raise ValueError(f"rollout_threads must be >= 1 or None, got {rollout_threads!r}")
+        self.rollout_threads = rollout_threads
         super().__init__(
             policy,
             env,
@@ -128,6 +134,19 @@ class MAPPO(ActorCriticUpdates, PPO):
             policy_kwargs=policy_kwargs,
             **kwargs,
         )
+
+    def collect_rollouts(self, *args: Any, **kwargs: Any) -> bool:
+        """SB3's, on at most ``rollout_threads`` torch threads: the rollout's policy calls
+        (one env step's slots at a time) are too small to gain from more, and lose to the
+        threads' hand-offs (``benchmark train``); the update keeps every thread."""
+        threads = th.get_num_threads()
+        if self.rollout_threads is None or self.rollout_threads >= threads:
+            return super().collect_rollouts(*args, **kwargs)
+        th.set_num_threads(self.rollout_threads)
+        try:
+            return super().collect_rollouts(*args, **kwargs)
+        finally:
+            th.set_num_threads(threads)
 
     def _update_learning_rate(self, optimizers) -> None:
         """Like SB3's, but each param group keeps its ``lr_scale`` (critic vs actor)."""
@@ -154,14 +173,11 @@ class MAPPO(ActorCriticUpdates, PPO):
                 active = data.observations[:, self.active_index] > 0.5
                 if not active.any():
                     continue
+                # inactive slots are masked out of every term: the policy does not see them
                 values, log_prob, entropy = self.policy.evaluate_actions(
-                    data.observations, data.actions
+                    data.observations[active], data.actions[active]
                 )
-                values, log_prob, entropy = (
-                    values.flatten()[active],
-                    log_prob[active],
-                    (entropy[active] if entropy is not None else None),
-                )
+                values = values.flatten()
                 adv = data.advantages[active]
                 if self.normalize_advantage and len(adv) > 1:
                     adv = (adv - adv.mean()) / (adv.std() + 1e-8)
