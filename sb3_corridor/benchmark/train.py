@@ -178,8 +178,9 @@ def _export(ref: str, repo: Path, into: Path) -> str:
 def _summary(runs: list[dict[str, Any]]) -> dict[str, Any]:
     """One row of summed times over ``runs`` (rates from the sums)."""
     keys = ("env_s", "forward_s", "update_s", "total_s", "timesteps", "episodes")
-    out: dict[str, Any] = {k: round(sum(r[k] for r in runs), 2) for k in keys}
-    out["agent_steps_per_s"] = round(out["timesteps"] / out["total_s"], 1)
+    sums = {k: sum(r[k] for r in runs) for k in keys}
+    out: dict[str, Any] = {k: round(v, 2) for k, v in sums.items()}
+    out["agent_steps_per_s"] = round(sums["timesteps"] / sums["total_s"], 1)
     ep_len = sum(r["mean_episode_env_steps"] * r["episodes"] for r in runs) / max(
         out["episodes"], 1
     )

@@ -39,8 +39,12 @@ def test_distribution_matches_the_sampling_distribution(batch):
         _, logp_eval, ent = pol.evaluate_actions(obs, actions)
         dist = pol.get_distribution(obs)
         torch.testing.assert_close(dist.log_prob(actions), logp_eval)
-        torch.testing.assert_close(dist.log_prob(actions), logp)
         torch.testing.assert_close(dist.entropy(), ent)
+        # the rollout forward evaluates active slots only (empty ones: log-prob 0)
+        active = obs[:, 0] > 0.5
+        assert active.any() and (~active).any()
+        torch.testing.assert_close(dist.log_prob(actions)[active], logp[active])
+        assert not logp[~active].any()
 
 
 def test_kl_is_exact(batch):

@@ -115,3 +115,65 @@ def test_threads_benchmark_bad_arguments(args, needle, capsys):
     with pytest.raises(SystemExit):
         main(["threads", *args])
     assert needle in capsys.readouterr().err
+
+
+def _fake_measurement(rate: float) -> dict:
+    steps = 9216
+    total = steps / rate
+    return {"agent_steps_per_s": rate, "env_s": 0.2 * total, "forward_s": 0.3 * total,
+            "update_s": 0.5 * total, "total_s": total, "timesteps": steps, "episodes": 10,
+            "mean_episode_env_steps": 70.0, "projected_paper_curriculum_h": 1.0,
+            "code": "x"}  # fmt: skip
+
+
+def test_compare_alternates_the_two_codes_and_divides_the_summed_rates(monkeypatch, tmp_path):
+    from sb3_corridor.benchmark import train
+
+    calls = []
+
+    def fake_measure(root, iterations):
+        side = "ref" if str(root) != str(train.Path(train.__file__).resolve().parents[2]) else "new"
+        calls.append(side)
+        return _fake_measurement({"ref": 500.0, "new": 1000.0}[side])
+
+    monkeypatch.setattr(train, "_export", lambda ref, repo, into: "abc1234")
+    monkeypatch.setattr(train, "_measure_in", fake_measure)
+    table = tmp_path / "speed.md"
+    assert main(["train", "--compare", "HEAD~1", "--rounds", "3", "--iterations", "2",
+                 "--json", str(tmp_path / "r.json"), "--markdown", str(table)]) == 0  # fmt: skip
+    assert calls == ["ref", "new"] * 3
+    result = json.loads((tmp_path / "r.json").read_text())
+    assert result["ratio"] == 2.0 and result["agent_steps_per_s"] == 1000.0
+    assert result["reference"]["revision"] == "abc1234"
+    assert result["current"]["rounds"] == [1000.0] * 3
+    assert result["current"]["timesteps"] == 3 * 9216
+    text = table.read_text()
+    assert "| agent-steps/s | 500.0 | 1000.0 | 2.00 |" in text
+    assert "before (abc1234)" in text and "--compare HEAD~1" in text
+
+
+@pytest.mark.parametrize(
+    ("args", "needle"),
+    [
+        (["train", "--markdown", "x.md"], "--markdown needs --compare"),
+        (["env", "--compare", "HEAD"], "apply to the train target only"),
+        (["train", "--rounds", "0"], "--rounds must be >= 1"),
+    ],
+)
+def test_train_benchmark_bad_arguments(args, needle, capsys):
+    with pytest.raises(SystemExit):
+        main(args)
+    assert needle in capsys.readouterr().err
+
+
+@pytest.mark.slow
+def test_compare_exports_a_revision_s_package_and_refuses_an_unknown_one(tmp_path):
+    from sb3_corridor.benchmark import train
+
+    repo = train.Path(train.__file__).resolve().parents[2]
+    if not (repo / ".git").exists():
+        pytest.skip("not a git checkout")
+    rev = train._export("HEAD", repo, tmp_path)
+    assert len(rev) >= 7 and (tmp_path / "sb3_corridor" / "algos" / "__init__.py").exists()
+    with pytest.raises(ValueError, match="not a revision"):
+        train._export("no-such-revision-xyz", repo, tmp_path)

@@ -176,6 +176,9 @@ def test_planner_and_critic_run_once_per_distinct_graph(hier_obs):
     policy = _policy(space_obs, space_act)
     rows, inverse = unique_rows(obs_t[:, policy.layout.shared])
     assert torch.equal(rows[inverse], obs_t[:, policy.layout.shared])
+    # the forward skips empty slots (all-zero rows): their graph is never encoded
+    active = obs_t[:, policy.layout.active][:, 0] > 0.5
+    rows = unique_rows(obs_t[active][:, policy.layout.shared])[0]
     seen = []
     orig = policy.planner.encoder.forward_dense
 
