@@ -8,11 +8,15 @@ Minibatches hold whole groups (``batch_size`` is rounded to a multiple of ``grou
 
 With ``active_index`` set, rows of inactive agent slots are dropped from the minibatches
 altogether (for algorithms whose loss has no mask of its own, e.g. sb3-contrib's TRPO).
+
+With ``value_fn`` set, the buffer's values are replaced by ``value_fn(observations)``
+before returns and advantages are computed: the values of a whole rollout in one batched
+call instead of one critic call per env step (MAPPO sets it while it collects).
 """
 
 from __future__ import annotations
 
-from collections.abc import Generator
+from collections.abc import Callable, Generator
 from typing import Any
 
 import numpy as np
@@ -36,6 +40,12 @@ class GroupedRolloutBuffer(RolloutBuffer):
             raise ValueError(f"n_envs={self.n_envs} is not a multiple of group_size={group_size}")
         self.group_size = group_size
         self.active_index = active_index
+        self.value_fn: Callable[[np.ndarray], np.ndarray] | None = None
+
+    def compute_returns_and_advantage(self, last_values, dones: np.ndarray) -> None:
+        if self.value_fn is not None:
+            self.values = self.value_fn(self.observations).reshape(self.values.shape)
+        super().compute_returns_and_advantage(last_values, dones)
 
     def get(self, batch_size: int | None = None) -> Generator[RolloutBufferSamples, None, None]:
         assert self.full, ""

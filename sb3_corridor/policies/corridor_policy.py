@@ -126,6 +126,9 @@ class CorridorPolicy(ActorCriticPolicy):
     """
 
     default_variant = "hier-gat"
+    #: ``forward`` returns value 0 for every row, skipping the critic; set by MAPPO while it
+    #: collects a rollout, whose values it computes afterwards with :meth:`batched_values`
+    defer_values: bool = False
 
     def __init__(
         self,
@@ -369,7 +372,20 @@ class CorridorPolicy(ActorCriticPolicy):
     def _forward_rows(self, obs: torch.Tensor, deterministic: bool):
         graphs = self._global_graphs(obs)
         actions, log_prob = self._act(obs, deterministic, graphs)
+        if self.defer_values:  # the rollout's values come later, in one batch
+            return actions, obs.new_zeros((obs.shape[0], 1)), log_prob
         return actions, self._values(obs, graphs), log_prob
+
+    def batched_values(self, obs: torch.Tensor, chunk: int = 8192) -> torch.Tensor:
+        """V (B, 1) of many rows at once, e.g. a whole rollout, active rows only (an
+        inactive slot's value is 0), in chunks of ``chunk`` rows; no gradient."""
+        out = obs.new_zeros((obs.shape[0], 1))
+        rows = (obs[:, self.layout.active][:, 0] > 0.5).nonzero()[:, 0]
+        with torch.no_grad():
+            for start in range(0, rows.shape[0], chunk):
+                part = rows[start : start + chunk]
+                out[part] = self._values(obs[part])
+        return out
 
     def _act(self, obs: torch.Tensor, deterministic: bool, graphs=None, log_prob: bool = True):
         dist, controller = self._actor(obs, graphs)

@@ -175,3 +175,32 @@ def test_rollouts_run_on_rollout_threads_and_the_update_on_torch_s(rollout_threa
         torch.set_num_threads(before)
     with pytest.raises(ValueError, match="rollout_threads"):
         MAPPO("hier-gat", _env(), rollout_threads=0)
+
+
+def test_the_rollout_s_values_come_in_one_batch_and_equal_the_per_step_values():
+    model = MAPPO("hier-gat", _env(), n_steps=T, batch_size=2 * SLOTS, n_epochs=1, seed=0)
+    calls = []
+    critic = model.policy.critic.forward
+
+    def spy(obs, *args):
+        calls.append(obs.shape[0])
+        return critic(obs, *args)
+
+    model.policy.critic.forward = spy
+    _, callback = model._setup_learn(T * SLOTS, callback=None)
+    callback.on_training_start(locals(), globals())
+    model.collect_rollouts(model.env, callback, model.rollout_buffer, n_rollout_steps=T)
+    buf = model.rollout_buffer
+    active = buf.observations[..., 0] > 0.5
+    # SB3's call for the last observation (bootstrap), then one over the rollout's active rows
+    assert calls == [SLOTS, int(active.sum())]
+    assert not model.policy.defer_values and buf.value_fn is None
+    with torch.no_grad():
+        per_step = np.stack(
+            [
+                model.policy.predict_values(torch.as_tensor(o)).numpy()[:, 0]
+                for o in buf.observations
+            ]
+        )
+    np.testing.assert_allclose(buf.values, per_step, atol=1e-5)
+    assert (buf.values[~active] == 0).all() and (buf.values[active] != 0).any()

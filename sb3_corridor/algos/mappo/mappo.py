@@ -135,18 +135,45 @@ class MAPPO(ActorCriticUpdates, PPO):
             **kwargs,
         )
 
-    def collect_rollouts(self, *args: Any, **kwargs: Any) -> bool:
-        """SB3's, on at most ``rollout_threads`` torch threads: the rollout's policy calls
-        (one env step's slots at a time) are too small to gain from more, and lose to the
-        threads' hand-offs (``benchmark train``); the update keeps every thread."""
+    def collect_rollouts(self, env, callback, rollout_buffer, n_rollout_steps: int) -> bool:
+        """SB3's, with two changes that leave the rollout as it was:
+
+        * on at most ``rollout_threads`` torch threads: the rollout's policy calls (one env
+          step's slots at a time) are too small to gain from more, and lose to the
+          threads' hand-offs (``benchmark train``); the update keeps every thread;
+        * the critic does not run at every env step: the buffer's values are computed
+          in one batched call once the rollout is complete (``GroupedRolloutBuffer
+          .value_fn``), before GAE; the policy does not change during a rollout, so they
+          are the values a per-step call would give.
+        """
         threads = th.get_num_threads()
-        if self.rollout_threads is None or self.rollout_threads >= threads:
-            return super().collect_rollouts(*args, **kwargs)
-        th.set_num_threads(self.rollout_threads)
+        limit = self.rollout_threads is not None and self.rollout_threads < threads
+        defer = isinstance(rollout_buffer, GroupedRolloutBuffer)
+        self._torch_threads = threads
+        if limit:
+            th.set_num_threads(self.rollout_threads)
+        if defer:
+            self.policy.defer_values = True
+            rollout_buffer.value_fn = self._rollout_values
         try:
-            return super().collect_rollouts(*args, **kwargs)
+            return super().collect_rollouts(env, callback, rollout_buffer, n_rollout_steps)
+        finally:
+            if limit:
+                th.set_num_threads(threads)
+            if defer:
+                self.policy.defer_values = False
+                rollout_buffer.value_fn = None
+
+    def _rollout_values(self, observations: np.ndarray) -> np.ndarray:
+        """The values of a rollout's observations (steps, envs, size), one batched call."""
+        obs = th.as_tensor(observations.reshape(-1, observations.shape[-1]), device=self.device)
+        threads = th.get_num_threads()
+        th.set_num_threads(self._torch_threads)  # one large batch: every thread helps
+        try:
+            values = self.policy.batched_values(obs)
         finally:
             th.set_num_threads(threads)
+        return values.cpu().numpy().reshape(observations.shape[:-1])
 
     def _update_learning_rate(self, optimizers) -> None:
         """Like SB3's, but each param group keeps its ``lr_scale`` (critic vs actor)."""
