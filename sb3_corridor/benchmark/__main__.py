@@ -48,7 +48,7 @@ def main(argv: list[str] | None = None) -> int:
         "current code, each in a fresh process; prints both and the ratio",
     )  # fmt: skip
     parser.add_argument(
-        "--rounds", type=int, default=2,
+        "--rounds", type=int, default=None,
         help="train --compare: alternating measurements per side (default 2)",
     )  # fmt: skip
     parser.add_argument(
@@ -76,12 +76,14 @@ def main(argv: list[str] | None = None) -> int:
         parser.error(f"--calls must be >= 1, got {args.calls}")
     if args.iterations < 1:
         parser.error(f"--iterations must be >= 1, got {args.iterations}")
-    if args.rounds < 1:
+    if args.rounds is not None and args.rounds < 1:
         parser.error(f"--rounds must be >= 1, got {args.rounds}")
     if args.target != "train" and (args.compare or args.markdown):
         parser.error("--compare and --markdown apply to the train target only")
     if args.markdown and not args.compare:
         parser.error("--markdown needs --compare REF (the table is before / after)")
+    if args.rounds is not None and not args.compare:
+        parser.error("--rounds needs --compare REF")
     if args.n_timesteps < 1:
         parser.error(f"--n-timesteps must be >= 1, got {args.n_timesteps}")
     if any(t < 0 for t in args.threads):
@@ -101,10 +103,14 @@ def main(argv: list[str] | None = None) -> int:
     elif args.target == "train":
         from sb3_corridor.benchmark import train as bench
 
-        try:
-            result = bench.run(iterations=args.iterations, compare=args.compare, rounds=args.rounds)
-        except (ValueError, RuntimeError) as exc:
-            parser.exit(2, f"error: {exc}\n")
+        if args.compare:
+            try:
+                rounds = 2 if args.rounds is None else args.rounds
+                result = bench.run(args.iterations, compare=args.compare, rounds=rounds)
+            except (ValueError, RuntimeError) as exc:  # git, or a side's measurement failed
+                parser.exit(2, f"error: {exc}\n")
+        else:
+            result = bench.run(iterations=args.iterations)
         if args.markdown:
             command = "python -m sb3_corridor.benchmark " + " ".join(argv or sys.argv[1:])
             with open(args.markdown, "w") as fh:

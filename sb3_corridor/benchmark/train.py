@@ -19,10 +19,12 @@ and their wall time is split into
 
 ``--compare REF`` measures the code of a git revision side by side with the current
 code: each measurement runs in a fresh process (this file, with the revision's
-``sb3_corridor`` first on ``sys.path``), the two alternate ``rounds`` times, and the
-ratio new / old is taken on the summed times. This file only uses API that exists in
-older revisions (``MAPPO``, ``EnvConfig``, ``make_vec_env``, ``load_hyperparams``), so
-the harness is the same on both sides.
+``sb3_corridor`` first on ``sys.path``), the two alternate ``rounds`` times (ABBA...),
+and the ratio new / old is taken on the summed times. This file only uses API that exists
+in older revisions (``MAPPO``, ``EnvConfig``, ``make_vec_env``, ``load_hyperparams``), so
+the harness is the same on both sides; each side reads its own ``hyperparams/mappo.yml``,
+and a comparison whose two sides train different workloads (policy, n_envs, n_steps,
+batch_size, n_epochs) is refused.
 """
 
 from __future__ import annotations
@@ -41,6 +43,7 @@ from stable_baselines3.common.vec_env import VecEnvWrapper
 
 PAPER_EPISODES = 10_000
 SLOTS = 9
+WORKLOAD = ("n_steps", "batch_size", "n_epochs")  # recorded: both sides of --compare must match
 _MARK = "BENCHMARK-TRAIN-JSON "
 
 
@@ -129,6 +132,11 @@ def measure(iterations: int = 3, warmup: int = 1) -> dict[str, Any]:
         "mean_episode_env_steps": round(ep_len, 1),
         "projected_paper_curriculum_h": round(projected, 2),
         "code": str(Path(sb3_corridor.__file__).resolve().parent),
+        "workload": {
+            "policy": str(run_cfg["policy"]),
+            "n_envs": n_envs,
+            **{k: algo_kwargs.get(k) for k in WORKLOAD},
+        },
     }
 
 
@@ -165,13 +173,22 @@ def _export(ref: str, repo: Path, into: Path) -> str:
     def git(*args: str, **kw: Any) -> subprocess.CompletedProcess:
         return subprocess.run(["git", "-C", str(repo), *args], check=False, **kw)
 
-    rev = git("rev-parse", "--short", "--verify", f"{ref}^{{commit}}", capture_output=True)
-    if rev.returncode:
-        raise ValueError(f"--compare: {ref!r} is not a revision of the git checkout at {repo}")
-    archive = git("archive", "--format=tar", ref, "sb3_corridor", capture_output=True)
-    if archive.returncode:
-        raise ValueError(f"--compare: revision {ref!r} has no sb3_corridor package")
-    subprocess.run(["tar", "-x", "-C", str(into)], input=archive.stdout, check=True)
+    try:
+        tracked = git("ls-files", "sb3_corridor/__init__.py", capture_output=True)
+        if tracked.returncode or not tracked.stdout.strip():
+            raise ValueError(
+                f"--compare needs sb3_corridor imported from a git checkout (an editable "
+                f"install); this one is imported from {repo / 'sb3_corridor'}"
+            )
+        rev = git("rev-parse", "--short", "--verify", f"{ref}^{{commit}}", capture_output=True)
+        if rev.returncode:
+            raise ValueError(f"--compare: {ref!r} is not a revision of the git checkout at {repo}")
+        archive = git("archive", "--format=tar", ref, "sb3_corridor", capture_output=True)
+        if archive.returncode:
+            raise ValueError(f"--compare: revision {ref!r} has no sb3_corridor package")
+        subprocess.run(["tar", "-x", "-C", str(into)], input=archive.stdout, check=True)
+    except (OSError, subprocess.CalledProcessError) as exc:
+        raise ValueError(f"--compare: could not export {ref!r} with git and tar: {exc}") from None
     return rev.stdout.decode().strip()
 
 
@@ -181,8 +198,11 @@ def _summary(runs: list[dict[str, Any]]) -> dict[str, Any]:
     sums = {k: sum(r[k] for r in runs) for k in keys}
     out: dict[str, Any] = {k: round(v, 2) for k, v in sums.items()}
     out["agent_steps_per_s"] = round(sums["timesteps"] / sums["total_s"], 1)
-    ep_len = sum(r["mean_episode_env_steps"] * r["episodes"] for r in runs) / max(
-        out["episodes"], 1
+    ended = [r for r in runs if r["episodes"]]  # a round without an ended episode: no length
+    ep_len = (
+        sum(r["mean_episode_env_steps"] * r["episodes"] for r in ended) / out["episodes"]
+        if ended
+        else float("nan")
     )
     out["mean_episode_env_steps"] = round(ep_len, 1)
     out["projected_paper_curriculum_h"] = round(
@@ -200,9 +220,16 @@ def run(iterations: int = 3, compare: str | None = None, rounds: int = 2) -> dic
     with tempfile.TemporaryDirectory(prefix="sb3c-bench-") as tmp:
         rev = _export(compare, here, Path(tmp))
         old, new = [], []
-        for _ in range(rounds):
-            old.append(_measure_in(Path(tmp), iterations))
-            new.append(_measure_in(here, iterations))
+        for k in range(rounds):  # ABBA...: a drift of the machine's speed cancels out
+            sides = [(old, Path(tmp)), (new, here)]
+            for runs, root in sides if k % 2 == 0 else sides[::-1]:
+                runs.append(_measure_in(root, iterations))
+    workloads = {json.dumps(r["workload"], sort_keys=True) for r in old + new if "workload" in r}
+    if len(workloads) > 1:
+        raise RuntimeError(
+            f"--compare: the two revisions train different workloads ({' vs '.join(workloads)}); "
+            "their speeds are not comparable"
+        )
     current, reference = _summary(new), _summary(old)
     return {
         "agent_steps_per_s": current["agent_steps_per_s"],
@@ -233,7 +260,7 @@ def markdown(result: dict[str, Any], command: str) -> str:
         ("agent-steps/s", "agent_steps_per_s"),
         ("env (simulations) [s]", "env_s"),
         ("policy forward + SB3 loop [s]", "forward_s"),
-        ("update (10 epochs) [s]", "update_s"),
+        ("update (PPO epochs) [s]", "update_s"),
         ("projected paper curriculum [h]", "projected_paper_curriculum_h"),
     ]
     out = [

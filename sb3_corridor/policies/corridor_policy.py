@@ -96,6 +96,13 @@ def _keep_lr_scales(optimizer: torch.optim.Optimizer, *_: Any) -> None:
         group["lr"] = base * group.get("lr_scale", 1.0)
 
 
+def _keep_fused(optimizer: torch.optim.Optimizer, state_dict: dict[str, Any]) -> dict[str, Any]:
+    """Optimizer load pre-hook: a saved state of the loop Adam loads as the fused one."""
+    for group in state_dict["param_groups"]:
+        group["fused"], group["foreach"] = True, None
+    return state_dict
+
+
 class CorridorPolicy(ActorCriticPolicy):
     """SB3 actor-critic policy for ``CorridorParallelEnv`` observations.
 
@@ -248,9 +255,12 @@ class CorridorPolicy(ActorCriticPolicy):
              "lr_scale": self.critic_lr_scale},
         ]  # fmt: skip
         kwargs = dict(self.optimizer_kwargs)
-        if self.optimizer_class is torch.optim.Adam and not {"fused", "foreach"} & set(kwargs):
+        fused = self.optimizer_class is torch.optim.Adam and not {"fused", "foreach"} & set(kwargs)
+        if fused:
             kwargs["fused"] = True  # one kernel per step: ~3.5x faster than the loop on CPU
         self.optimizer = self.optimizer_class(groups, lr=lr, **kwargs)
+        if fused:  # torch restores a saved group's settings: keep it fused (older saves)
+            self.optimizer.register_load_state_dict_pre_hook(_keep_fused)
         for group in self.optimizer.param_groups:
             group["lr"] = lr * group["lr_scale"]
         # SB3's own schedule (PPO.train / TRPO after PPO.load) sets one lr on every group
@@ -352,10 +362,12 @@ class CorridorPolicy(ActorCriticPolicy):
     def forward(self, obs: torch.Tensor, deterministic: bool = False):
         """Actions, values and log-probabilities of a rollout batch.
 
-        Only the active rows are evaluated: an inactive slot's observation is all zeros,
-        the env ignores its action and every algorithm masks it out of its losses, so it
-        gets the zero action, value 0 (as :meth:`predict_values` gives it) and
-        log-probability 0 without running the planner, controller or critic.
+        Only the active rows are evaluated: an inactive slot's observation is all zeros
+        and the env ignores its action, so it gets the zero action, value 0 (as
+        :meth:`predict_values` gives it) and log-probability 0 without running the
+        planner, controller or critic. MAPPO masks such rows out of its losses and TRPO's
+        buffer drops them; SB3's plain ``PPO.train`` knows no active slots (continue
+        training a model with ``MAPPO.load``, see ``algos.mappo``).
         """
         active = obs[:, self.layout.active][:, 0] > 0.5
         if bool(active.all()):
@@ -377,14 +389,15 @@ class CorridorPolicy(ActorCriticPolicy):
         return actions, self._values(obs, graphs), log_prob
 
     def batched_values(self, obs: torch.Tensor, chunk: int = 8192) -> torch.Tensor:
-        """V (B, 1) of many rows at once, e.g. a whole rollout, active rows only (an
-        inactive slot's value is 0), in chunks of ``chunk`` rows; no gradient."""
+        """V (B, 1) of many rows at once, e.g. a whole rollout (``obs`` on any device, each
+        chunk of ``chunk`` rows moved to the policy's), active rows only (an inactive
+        slot's value is 0); no gradient. Returned on ``obs``'s device."""
         out = obs.new_zeros((obs.shape[0], 1))
         rows = (obs[:, self.layout.active][:, 0] > 0.5).nonzero()[:, 0]
         with torch.no_grad():
             for start in range(0, rows.shape[0], chunk):
                 part = rows[start : start + chunk]
-                out[part] = self._values(obs[part])
+                out[part] = self._values(obs[part].to(self.device)).to(out.device)
         return out
 
     def _act(self, obs: torch.Tensor, deterministic: bool, graphs=None, log_prob: bool = True):

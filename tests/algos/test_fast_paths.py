@@ -1,10 +1,11 @@
 """The speed paths keep behaviour (no SUMO): empty slots cost and change nothing, the
-rollout forward of a mixed batch equals the forward of its active rows, the critic's
-split first layer is the concatenated one, rollouts run on ``rollout_threads``.
+rollout forward of a mixed batch answers as the full batch did for its active rows, the
+critic's split first layer is the concatenated one, the rollout's batched values are the
+per-step ones and enter GAE, rollouts run on ``rollout_threads``.
 
-What the policy answered before these paths existed is pinned by the saved-model
-fixtures (``tests/policies/test_saved_models.py``: actions, values, log-probs and
-entropies of models saved before, to 1e-5)."""
+What ``predict`` and ``evaluate_actions`` answered before these paths existed is pinned by
+the saved-model fixtures (``tests/policies/test_saved_models.py``: deterministic actions,
+values, log-probs and entropies of models saved before, to 1e-5)."""
 
 from __future__ import annotations
 
@@ -104,19 +105,21 @@ def test_the_rollout_forward_of_a_mixed_batch_is_the_forward_of_its_active_rows(
 
     policy.critic.encoder.forward_dense = spy
     with torch.no_grad():
+        full = policy._forward_rows(obs, True)  # every row, as the forward did before
+        n_full = len(seen)
         for deterministic in (True, False):
-            torch.manual_seed(0)
             actions, values, log_prob = policy(obs, deterministic=deterministic)
-            torch.manual_seed(0)
-            a_act, v_act, lp_act = policy._forward_rows(obs[active], deterministic)
-            assert torch.equal(actions[active], a_act) and torch.equal(values[active], v_act)
-            assert torch.equal(log_prob[active], lp_act)
             assert not actions[~active].any() and not values[~active].any()
             assert not log_prob[~active].any()
-            # the sampled actions are valid actions of the policy
-            assert torch.isfinite(policy.evaluate_actions(obs[active], a_act)[1]).all()
-    # one graph per step: the all-zero graph of the empty slots was never encoded
-    assert seen[0] == 6
+            v_eval, lp_eval, _ = policy.evaluate_actions(obs[active], actions[active])
+            torch.testing.assert_close(log_prob[active], lp_eval, atol=1e-5, rtol=1e-5)
+            torch.testing.assert_close(values[active], v_eval, atol=1e-5, rtol=1e-5)
+            if deterministic:
+                for new, old in zip((actions, values, log_prob), full, strict=True):
+                    torch.testing.assert_close(new[active], old[active], atol=1e-5, rtol=1e-5)
+    # one graph per step: the all-zero graph of the empty slots was encoded by the full
+    # batch only
+    assert seen[0] == 7 and seen[n_full] == 6
     assert torch.equal(policy.predict_values(obs)[~active], torch.zeros(int((~active).sum()), 1))
 
 
@@ -167,9 +170,17 @@ def test_rollouts_run_on_rollout_threads_and_the_update_on_torch_s(rollout_threa
             threads["update"].add(torch.get_num_threads())
             return evaluate(*a, **k)
 
+        batched = model.policy.batched_values
+
+        def in_values(*a, **k):
+            threads["values"] = {torch.get_num_threads()}
+            return batched(*a, **k)
+
         model.policy.forward, model.policy.evaluate_actions = in_rollout, in_update
+        model.policy.batched_values = in_values
         model.learn(total_timesteps=T * SLOTS)
         assert threads["rollout"] == {rollout_threads or 2} and threads["update"] == {2}
+        assert threads["values"] == {2}  # the rollout's batched values: every thread
         assert torch.get_num_threads() == 2
     finally:
         torch.set_num_threads(before)
@@ -204,3 +215,5 @@ def test_the_rollout_s_values_come_in_one_batch_and_equal_the_per_step_values():
         )
     np.testing.assert_allclose(buf.values, per_step, atol=1e-5)
     assert (buf.values[~active] == 0).all() and (buf.values[active] != 0).any()
+    # and GAE ran on them: returns = advantages + values
+    np.testing.assert_allclose(buf.returns - buf.advantages, buf.values, atol=1e-5)

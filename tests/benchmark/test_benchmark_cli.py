@@ -141,7 +141,7 @@ def test_compare_alternates_the_two_codes_and_divides_the_summed_rates(monkeypat
     table = tmp_path / "speed.md"
     assert main(["train", "--compare", "HEAD~1", "--rounds", "3", "--iterations", "2",
                  "--json", str(tmp_path / "r.json"), "--markdown", str(table)]) == 0  # fmt: skip
-    assert calls == ["ref", "new"] * 3
+    assert calls == ["ref", "new", "new", "ref", "ref", "new"]  # ABBA: drift cancels
     result = json.loads((tmp_path / "r.json").read_text())
     assert result["ratio"] == 2.0 and result["agent_steps_per_s"] == 1000.0
     assert result["reference"]["revision"] == "abc1234"
@@ -152,12 +152,28 @@ def test_compare_alternates_the_two_codes_and_divides_the_summed_rates(monkeypat
     assert "before (abc1234)" in text and "--compare HEAD~1" in text
 
 
+def test_compare_refuses_two_revisions_with_different_workloads(monkeypatch, capsys):
+    from sb3_corridor.benchmark import train
+
+    sizes = iter([128, 256])
+
+    def fake_measure(root, iterations):
+        return {**_fake_measurement(500.0), "workload": {"n_steps": next(sizes, 256)}}
+
+    monkeypatch.setattr(train, "_export", lambda ref, repo, into: "abc1234")
+    monkeypatch.setattr(train, "_measure_in", fake_measure)
+    with pytest.raises(SystemExit):
+        main(["train", "--compare", "HEAD~1", "--rounds", "1"])
+    assert "different workloads" in capsys.readouterr().err
+
+
 @pytest.mark.parametrize(
     ("args", "needle"),
     [
         (["train", "--markdown", "x.md"], "--markdown needs --compare"),
         (["env", "--compare", "HEAD"], "apply to the train target only"),
-        (["train", "--rounds", "0"], "--rounds must be >= 1"),
+        (["train", "--compare", "HEAD", "--rounds", "0"], "--rounds must be >= 1"),
+        (["train", "--rounds", "3"], "--rounds needs --compare"),
     ],
 )
 def test_train_benchmark_bad_arguments(args, needle, capsys):

@@ -31,6 +31,8 @@ def test_a_saved_model_keeps_its_optimizer_state_and_trains_on(name):
     model = MAPPO.load(HERE / f"{name}.zip", env=env(KINDS[name][1]), device="cpu")
     state = model.policy.optimizer.state_dict()["state"]
     assert state and all(s["step"] > 0 for s in state.values())  # Adam moments were saved
+    # saved by the loop Adam, loaded as the fused one (the policy's default)
+    assert all(g["fused"] is True for g in model.policy.optimizer.param_groups)
     before = [p.detach().clone() for p in model.policy.parameters()]
     model.learn(T * SLOTS)
     after = list(model.policy.parameters())

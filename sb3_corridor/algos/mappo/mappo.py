@@ -1,12 +1,12 @@
 """MAPPO: SB3's PPO with the MAPPO recipe (Yu et al. 2022) for parameter-shared agents.
 
 One vector entry per agent slot (``envs.vec``), a shared team reward and a centralized
-critic inside the policy (``CorridorPolicy``). On top of PPO this class adds, and only
-overrides ``_update_learning_rate`` and ``train``:
+critic inside the policy (``CorridorPolicy``). On top of PPO this class adds (overriding
+``_update_learning_rate``, ``train`` and, for speed only, ``collect_rollouts``):
 
 * **active masks**: slots whose observation ``active`` flag (column ``active_index``) is 0
   hold no CV; they never enter advantage normalisation, the losses or the statistics
-  (their GAE terms are computed but masked out);
+  (their GAE terms are computed but masked out), and the policy does not evaluate them;
 * **value normalisation**: the critic predicts normalised values; the running mean / var
   of the returns (``policy.value_norm``) is updated each iteration from the active
   returns, and the value loss is taken in normalised units;
@@ -37,6 +37,7 @@ slot's return at its exit (``policies.corridor_policy``).
 
 from __future__ import annotations
 
+import functools
 from typing import Any, ClassVar
 
 import numpy as np
@@ -149,12 +150,11 @@ class MAPPO(ActorCriticUpdates, PPO):
         threads = th.get_num_threads()
         limit = self.rollout_threads is not None and self.rollout_threads < threads
         defer = isinstance(rollout_buffer, GroupedRolloutBuffer)
-        self._torch_threads = threads
         if limit:
             th.set_num_threads(self.rollout_threads)
         if defer:
             self.policy.defer_values = True
-            rollout_buffer.value_fn = self._rollout_values
+            rollout_buffer.value_fn = functools.partial(self._rollout_values, threads=threads)
         try:
             return super().collect_rollouts(env, callback, rollout_buffer, n_rollout_steps)
         finally:
@@ -164,16 +164,17 @@ class MAPPO(ActorCriticUpdates, PPO):
                 self.policy.defer_values = False
                 rollout_buffer.value_fn = None
 
-    def _rollout_values(self, observations: np.ndarray) -> np.ndarray:
-        """The values of a rollout's observations (steps, envs, size), one batched call."""
-        obs = th.as_tensor(observations.reshape(-1, observations.shape[-1]), device=self.device)
-        threads = th.get_num_threads()
-        th.set_num_threads(self._torch_threads)  # one large batch: every thread helps
+    def _rollout_values(self, observations: np.ndarray, threads: int) -> np.ndarray:
+        """The values of a rollout's observations (steps, envs, size), one batched call on
+        ``threads`` torch threads (a large batch: every thread helps)."""
+        obs = th.as_tensor(observations.reshape(-1, observations.shape[-1]))
+        current = th.get_num_threads()
+        th.set_num_threads(threads)
         try:
             values = self.policy.batched_values(obs)
         finally:
-            th.set_num_threads(threads)
-        return values.cpu().numpy().reshape(observations.shape[:-1])
+            th.set_num_threads(current)
+        return values.numpy().reshape(observations.shape[:-1])
 
     def _update_learning_rate(self, optimizers) -> None:
         """Like SB3's, but each param group keeps its ``lr_scale`` (critic vs actor)."""
