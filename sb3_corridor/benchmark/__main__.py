@@ -52,8 +52,10 @@ def main(argv: list[str] | None = None) -> int:
         help="train --compare: alternating measurements per side (default 2)",
     )  # fmt: skip
     parser.add_argument(
-        "--markdown", type=output_file, metavar="FILE",
-        help="train --compare: also write the before / after speed table (Markdown)",
+        "--markdown", type=output_file, metavar="FILE", nargs="+",
+        help="train --compare: also write the before / after speed table (Markdown) to "
+        "each FILE; a FILE holding the markers <!-- benchmark-train --> ... "
+        "<!-- /benchmark-train --> (README.md) gets only that block replaced",
     )  # fmt: skip
     parser.add_argument(
         "--algos", nargs="+", default=["mappo", "qmix"], choices=ALGORITHM_NAMES,
@@ -113,8 +115,9 @@ def main(argv: list[str] | None = None) -> int:
             result = bench.run(iterations=args.iterations)
         if args.markdown:
             command = "python -m sb3_corridor.benchmark " + " ".join(argv or sys.argv[1:])
-            with open(args.markdown, "w") as fh:
-                fh.write(bench.markdown(result, command) + "\n")
+            table = bench.markdown(result, command)
+            for path in args.markdown:
+                bench.write_table(path, table)
     else:
         from sb3_corridor.benchmark import threads as bench
 

@@ -14,8 +14,10 @@ and their wall time is split into
 * ``update_s``: ``MAPPO.train`` (the PPO epochs).
 
 ``agent_steps_per_s`` counts SB3 timesteps (one per agent slot per env step).
+``paper_preset_h`` = the paper preset's 7.2e6 agent-steps / agent_steps_per_s;
 ``projected_paper_curriculum_h`` = 10,000 episodes x the measured mean episode length
-(env steps) x 9 slots / agent_steps_per_s.
+(env steps) x 9 slots / agent_steps_per_s (the episode length depends on the policy, and
+on the random draws: two revisions that sample differently differ in it).
 
 ``--compare REF`` measures the code of a git revision side by side with the current
 code: each measurement runs in a fresh process (this file, with the revision's
@@ -42,6 +44,7 @@ import numpy as np
 from stable_baselines3.common.vec_env import VecEnvWrapper
 
 PAPER_EPISODES = 10_000
+PAPER_PRESET_STEPS = 7.2e6  # hyperparams/mappo.yml, --preset paper: n_timesteps
 SLOTS = 9
 WORKLOAD = ("n_steps", "batch_size", "n_epochs")  # recorded: both sides of --compare must match
 _MARK = "BENCHMARK-TRAIN-JSON "
@@ -131,6 +134,7 @@ def measure(iterations: int = 3, warmup: int = 1) -> dict[str, Any]:
         "episodes": vec.episodes,
         "mean_episode_env_steps": round(ep_len, 1),
         "projected_paper_curriculum_h": round(projected, 2),
+        "paper_preset_h": round(PAPER_PRESET_STEPS / rate / 3600.0, 2),
         "code": str(Path(sb3_corridor.__file__).resolve().parent),
         "workload": {
             "policy": str(run_cfg["policy"]),
@@ -208,6 +212,7 @@ def _summary(runs: list[dict[str, Any]]) -> dict[str, Any]:
     out["projected_paper_curriculum_h"] = round(
         PAPER_EPISODES * ep_len * SLOTS / out["agent_steps_per_s"] / 3600.0, 2
     )
+    out["paper_preset_h"] = round(PAPER_PRESET_STEPS / out["agent_steps_per_s"] / 3600.0, 2)
     out["rounds"] = [r["agent_steps_per_s"] for r in runs]
     return out
 
@@ -261,8 +266,10 @@ def markdown(result: dict[str, Any], command: str) -> str:
         ("env (simulations) [s]", "env_s"),
         ("policy forward + SB3 loop [s]", "forward_s"),
         ("update (PPO epochs) [s]", "update_s"),
-        ("projected paper curriculum [h]", "projected_paper_curriculum_h"),
-    ]
+        ("paper preset, 7.2e6 agent-steps [h]", "paper_preset_h"),
+        ("projected paper curriculum (measured episode length) [h]",
+         "projected_paper_curriculum_h"),
+    ]  # fmt: skip
     out = [
         f"| `benchmark train` | before ({ref['revision']}) | after | after / before |",
         "|---|---|---|---|",
@@ -278,6 +285,22 @@ def markdown(result: dict[str, Any], command: str) -> str:
         f"rounds per side, times summed; `{command}`)",
     ]
     return "\n".join(out)
+
+
+TABLE_START, TABLE_END = "<!-- benchmark-train -->", "<!-- /benchmark-train -->"
+
+
+def write_table(path: str, table: str) -> None:
+    """Write ``table`` to ``path``, or, when ``path`` holds the marker pair
+    ``TABLE_START`` ... ``TABLE_END``, replace what lies between them."""
+    file = Path(path)
+    text = file.read_text() if file.exists() else ""
+    start, end = text.find(TABLE_START), text.find(TABLE_END)
+    if start < 0 or end < start:
+        file.write_text(table + "\n")
+        return
+    head, tail = text[: start + len(TABLE_START)], text[end:]
+    file.write_text(f"{head}\n{table}\n{tail}")
 
 
 if __name__ == "__main__":  # the worker of --compare: one measurement, as JSON

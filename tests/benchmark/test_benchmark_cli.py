@@ -138,9 +138,11 @@ def test_compare_alternates_the_two_codes_and_divides_the_summed_rates(monkeypat
 
     monkeypatch.setattr(train, "_export", lambda ref, repo, into: "abc1234")
     monkeypatch.setattr(train, "_measure_in", fake_measure)
-    table = tmp_path / "speed.md"
+    table, readme = tmp_path / "speed.md", tmp_path / "README.md"
+    readme.write_text("# x\n<!-- benchmark-train -->\nold\n<!-- /benchmark-train -->\nend\n")
     assert main(["train", "--compare", "HEAD~1", "--rounds", "3", "--iterations", "2",
-                 "--json", str(tmp_path / "r.json"), "--markdown", str(table)]) == 0  # fmt: skip
+                 "--json", str(tmp_path / "r.json"),
+                 "--markdown", str(table), str(readme)]) == 0  # fmt: skip
     assert calls == ["ref", "new", "new", "ref", "ref", "new"]  # ABBA: drift cancels
     result = json.loads((tmp_path / "r.json").read_text())
     assert result["ratio"] == 2.0 and result["agent_steps_per_s"] == 1000.0
@@ -150,6 +152,10 @@ def test_compare_alternates_the_two_codes_and_divides_the_summed_rates(monkeypat
     text = table.read_text()
     assert "| agent-steps/s | 500.0 | 1000.0 | 2.00 |" in text
     assert "before (abc1234)" in text and "--compare HEAD~1" in text
+    # the marked block of a README is replaced, the rest kept
+    kept = readme.read_text()
+    assert kept.startswith("# x\n<!-- benchmark-train -->\n| `benchmark train`")
+    assert "old" not in kept and kept.endswith("<!-- /benchmark-train -->\nend\n")
 
 
 def test_compare_refuses_two_revisions_with_different_workloads(monkeypatch, capsys):
