@@ -8,8 +8,11 @@ so the graph policies run on them as on real ones.
 
 from __future__ import annotations
 
+import copy
+
 import gymnasium
 import numpy as np
+import torch
 from stable_baselines3.common.vec_env import VecEnv
 
 from sb3_corridor.envs.actions import action_type
@@ -127,3 +130,15 @@ def hand_gae(
         nxt_adv = delta + gamma * lam * keep * nxt_adv
         adv[t], nxt_val = nxt_adv, values[t]
     return adv
+
+
+def train_from(model, state: dict, opt_state: dict, buffer, seed: int = 123) -> dict:
+    """One ``model.train()`` from the given policy / optimizer state on a copy of
+    ``buffer``, under fixed seeds; returns the policy's state dict after it."""
+    model.policy.load_state_dict(state)
+    model.policy.optimizer.load_state_dict(opt_state)
+    model.rollout_buffer = copy.deepcopy(buffer)
+    np.random.seed(seed)
+    torch.manual_seed(seed)
+    model.train()
+    return {k: v.clone() for k, v in model.policy.state_dict().items()}

@@ -18,7 +18,7 @@ import torch
 from sb3_corridor.algos import MAPPO
 from sb3_corridor.policies import HierGATPolicy
 from sb3_corridor.policies.components import held_plan, masked_max, masked_mean, plan_onehot
-from tests.algos.scripted import ScriptedVecEnv
+from tests.algos.scripted import ScriptedVecEnv, train_from
 
 T = 12
 SLOTS = 4
@@ -41,16 +41,6 @@ def _collected(seed: int = 0) -> MAPPO:
     return model
 
 
-def _train_from(model, state, opt_state, buffer, seed=7):
-    model.policy.load_state_dict(state)
-    model.policy.optimizer.load_state_dict(opt_state)
-    model.rollout_buffer = copy.deepcopy(buffer)
-    np.random.seed(seed)
-    torch.manual_seed(seed)
-    model.train()
-    return {k: v.clone() for k, v in model.policy.state_dict().items()}
-
-
 def test_empty_slots_leave_the_update_bit_identical_and_are_never_evaluated():
     model = _collected()
     buf = model.rollout_buffer
@@ -66,7 +56,7 @@ def test_empty_slots_leave_the_update_bit_identical_and_are_never_evaluated():
         return evaluate(obs, actions)
 
     model.policy.evaluate_actions = spy
-    clean = _train_from(model, state, opt, buf)
+    clean = train_from(model, state, opt, buf)
     assert seen and all(bool((rows > 0.5).all()) for rows in seen)  # only active rows
     rng = np.random.default_rng(1)
     garbage = copy.deepcopy(buf)
@@ -79,7 +69,7 @@ def test_empty_slots_leave_the_update_bit_identical_and_are_never_evaluated():
     garbage.advantages[inactive] = -1e6
     garbage.log_probs[inactive] = 50.0
     garbage.values[inactive] = -1e6
-    dirty = _train_from(model, state, opt, garbage)
+    dirty = train_from(model, state, opt, garbage)
     for key in clean:
         assert torch.equal(clean[key], dirty[key]), key
     assert any(not torch.equal(clean[k], state[k]) for k in state if "value_norm" not in k)

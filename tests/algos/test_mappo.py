@@ -11,6 +11,7 @@ from stable_baselines3 import PPO
 
 from sb3_corridor.algos import MAPPO
 from sb3_corridor.envs.vec import make_vec_env
+from tests.algos.scripted import train_from
 
 
 @pytest.fixture(scope="module")
@@ -28,16 +29,6 @@ def _collected(vec, seed=0):
     return model
 
 
-def _train_from(model, state, opt_state, buffer, seed=123):
-    model.policy.load_state_dict(state)
-    model.policy.optimizer.load_state_dict(opt_state)
-    model.rollout_buffer = copy.deepcopy(buffer)
-    np.random.seed(seed)
-    torch.manual_seed(seed)
-    model.train()
-    return {k: v.clone() for k, v in model.policy.state_dict().items()}
-
-
 @pytest.mark.slow
 def test_inactive_slots_never_enter_the_update(vec):
     model = _collected(vec)
@@ -46,15 +37,15 @@ def test_inactive_slots_never_enter_the_update(vec):
     assert inactive.any() and (~inactive).any()
     state = copy.deepcopy(model.policy.state_dict())
     opt = copy.deepcopy(model.policy.optimizer.state_dict())
-    clean = _train_from(model, state, opt, buf)
+    clean = train_from(model, state, opt, buf)
     garbage = copy.deepcopy(buf)
     garbage.returns[inactive] = 1e6
     garbage.advantages[inactive] = -1e6
     garbage.log_probs[inactive] = 50.0
     garbage.values[inactive] = -1e6
-    dirty = _train_from(model, state, opt, garbage)
+    dirty = train_from(model, state, opt, garbage)
     for key in clean:
-        assert torch.allclose(clean[key], dirty[key], atol=1e-6), key
+        assert torch.equal(clean[key], dirty[key]), key  # bit-identical
     # and the update did something
     assert any(not torch.equal(clean[k], state[k]) for k in state if "value_norm" not in k)
 
