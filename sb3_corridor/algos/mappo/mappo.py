@@ -37,7 +37,9 @@ slot's return at its exit (``policies.corridor_policy``).
 
 from __future__ import annotations
 
+import contextlib
 import functools
+from collections.abc import Iterator
 from typing import Any, ClassVar
 
 import numpy as np
@@ -49,6 +51,19 @@ from sb3_corridor.algos.buffers import GroupedRolloutBuffer
 from sb3_corridor.algos.updates import ActorCriticUpdates
 from sb3_corridor.envs.vec import slots_per_env
 from sb3_corridor.policies import POLICY_ALIASES, CorridorPolicy
+
+
+@contextlib.contextmanager
+def _torch_threads(n: int) -> Iterator[None]:
+    """Run the block on ``n`` torch threads, then restore the count it had."""
+    before = th.get_num_threads()
+    if n != before:
+        th.set_num_threads(n)
+    try:
+        yield
+    finally:
+        if th.get_num_threads() != before:
+            th.set_num_threads(before)
 
 
 class MAPPO(ActorCriticUpdates, PPO):
@@ -148,18 +163,14 @@ class MAPPO(ActorCriticUpdates, PPO):
           are the values a per-step call would give.
         """
         threads = th.get_num_threads()
-        limit = self.rollout_threads is not None and self.rollout_threads < threads
         defer = isinstance(rollout_buffer, GroupedRolloutBuffer)
-        if limit:
-            th.set_num_threads(self.rollout_threads)
         if defer:
             self.policy.defer_values = True
             rollout_buffer.value_fn = functools.partial(self._rollout_values, threads=threads)
         try:
-            return super().collect_rollouts(env, callback, rollout_buffer, n_rollout_steps)
+            with _torch_threads(min(self.rollout_threads or threads, threads)):
+                return super().collect_rollouts(env, callback, rollout_buffer, n_rollout_steps)
         finally:
-            if limit:
-                th.set_num_threads(threads)
             if defer:
                 self.policy.defer_values = False
                 rollout_buffer.value_fn = None
@@ -168,12 +179,8 @@ class MAPPO(ActorCriticUpdates, PPO):
         """The values of a rollout's observations (steps, envs, size), one batched call on
         ``threads`` torch threads (a large batch: every thread helps)."""
         obs = th.as_tensor(observations.reshape(-1, observations.shape[-1]))
-        current = th.get_num_threads()
-        th.set_num_threads(threads)
-        try:
+        with _torch_threads(threads):
             values = self.policy.batched_values(obs)
-        finally:
-            th.set_num_threads(current)
         return values.numpy().reshape(observations.shape[:-1])
 
     def _update_learning_rate(self, optimizers) -> None:
