@@ -17,12 +17,13 @@ import sys
 from pathlib import Path
 from typing import Any
 
-from sb3_corridor.baselines import BASELINES
+from sb3_corridor.baselines import BASELINES, is_baseline
+from sb3_corridor.baselines.registry import split_options
 from sb3_corridor.cli_args import add_allow_pickle, output_file, seed
 from sb3_corridor.envs.config import EnvConfig
 from sb3_corridor.envs.options import load_preset, parse_env_kwargs
 from sb3_corridor.envs.scenarios import SCENARIOS
-from sb3_corridor.evaluation.stats import delay_removed
+from sb3_corridor.evaluation.stats import delay_removed, paired_difference
 from sb3_corridor.sim.backend import BACKENDS
 from sb3_corridor.sim.config import ConfigError
 
@@ -157,6 +158,40 @@ def format_table(results: list[dict[str, Any]]) -> str:
     return "\n".join(lines)
 
 
+# not compared against: the floor, and no control (the delay-removed share is that)
+UNPAIRED = ("empty", "nocontrol")
+
+
+def format_paired(results: list[dict[str, Any]]) -> str:
+    """Each learned policy against each baseline on the same episodes (``""`` when there
+    is no such pair): the paired T_EMV difference, mean [95 % CI], and in how many
+    episodes the learned policy was faster / slower."""
+    models = [r for r in results if not is_baseline(r["policy"])]
+    refs = [
+        r
+        for r in results
+        if is_baseline(r["policy"]) and split_options(r["policy"])[0] not in UNPAIRED
+    ]
+    if not models or not refs:
+        return ""
+    labels = policy_labels([r["policy"] for r in results])
+    lines = [
+        "| policy | " + " | ".join(f"vs {labels[r['policy']]}" for r in refs) + " |",
+        "|" + "---|" * (len(refs) + 1),
+    ]
+    for m in models:
+        cells = []
+        for r in refs:
+            d = paired_difference(m["per_episode"], r["per_episode"])
+            if d["ci95"] is None:
+                cells.append("n/a")
+                continue
+            lo, hi = d["ci95"]
+            cells.append(f"{d['mean']:+.2f} [{lo:+.2f}, {hi:+.2f}] ({d['lower']} / {d['higher']})")
+        lines.append(f"| {labels[m['policy']]} | " + " | ".join(cells) + " |")
+    return "\n".join(lines)
+
+
 def policy_labels(policies: list[str]) -> dict[str, str]:
     """Short table labels: a baseline's name, a model's ``<algo>/<run>/<file>``.
 
@@ -219,6 +254,13 @@ def main(argv: list[str] | None = None) -> int:
         "\nmean ± std [95% CI]; delay removed = (T_nocontrol - T) / (T_nocontrol - T_empty); "
         "unfinished = episodes truncated before the EMV left the segment"
     )
+    paired = format_paired(results)
+    if paired:
+        print(
+            "\nPaired on the same episodes: T_EMV(policy) - T_EMV(baseline) [s], mean "
+            "[95% CI] (episodes faster / slower than the baseline)\n"
+        )
+        print(paired)
     if args.json:
         payload = results[0] if len(results) == 1 else results
         with open(args.json, "w") as fh:

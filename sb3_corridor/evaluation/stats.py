@@ -46,3 +46,27 @@ def delay_removed(
     if None in (t, t_nocontrol, t_floor) or t_nocontrol - t_floor <= 1e-9:
         return None
     return (t_nocontrol - t) / (t_nocontrol - t_floor)
+
+
+def paired_difference(
+    a: list[dict[str, Any]], b: list[dict[str, Any]], key: str = "t_emv"
+) -> dict[str, Any]:
+    """``key`` of policy a minus that of policy b, episode by episode on the seeds both ran.
+
+    ``a`` and ``b`` are the runner's ``per_episode`` lists. Pairing removes the spread the
+    two policies share (an episode with many slow vehicles is slow for both), so two
+    policies whose separate 95 % CIs overlap may still differ. Returns :func:`summarize`'s
+    statistics of the differences plus ``lower`` / ``higher``: the episodes where a's value
+    is below / above b's. Episodes where either value is missing (EMV unfinished) are left
+    out.
+    """
+    by_seed = {e["seed"]: e.get(key) for e in b}
+    diffs = []
+    for e in a:
+        x, y = e.get(key), by_seed.get(e["seed"])
+        if x is not None and y is not None and math.isfinite(x) and math.isfinite(y):
+            diffs.append(x - y)
+    out = summarize(diffs)
+    out["lower"] = sum(d < -1e-9 for d in diffs)
+    out["higher"] = sum(d > 1e-9 for d in diffs)
+    return out

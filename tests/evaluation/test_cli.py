@@ -8,7 +8,8 @@ import sys
 
 import pytest
 
-from sb3_corridor.evaluation.stats import episode_seeds, summarize
+from sb3_corridor.evaluation.cli import format_paired
+from sb3_corridor.evaluation.stats import episode_seeds, paired_difference, summarize
 
 
 def _run(*args: str) -> subprocess.CompletedProcess:
@@ -193,3 +194,36 @@ def test_model_labels_stay_unique():
     assert labels[paths[1]] == "b/maac/quick_1/final_model.zip"
     assert labels["logs/mappo/quick_2/best_model.zip"] == "mappo/quick_2/best_model.zip"
     assert labels["heuristic"] == "heuristic"
+
+
+def _episodes(values):
+    return [{"seed": i, "t_emv": v} for i, v in enumerate(values)]
+
+
+def test_paired_difference_pairs_by_seed_and_skips_unfinished():
+    a = _episodes([10.0, 12.0, None, 14.0])
+    b = list(reversed(_episodes([11.0, 11.0, 13.0, 15.0])))  # order must not matter
+    d = paired_difference(a, b)
+    assert d["n"] == 3 and d["mean"] == pytest.approx(-1 / 3)
+    assert (d["lower"], d["higher"]) == (2, 1)
+    assert paired_difference(a, _episodes([])) == {
+        "mean": None, "std": None, "ci95": None, "n": 0, "lower": 0, "higher": 0,
+    }  # fmt: skip
+
+
+def test_paired_table_compares_models_with_baselines_only():
+    def result(policy, values):
+        return {"policy": policy, "per_episode": _episodes(values)}
+
+    same = [20.0, 30.0, 25.0, 18.0]
+    results = [
+        result("empty", [16.7] * 4),
+        result("nocontrol", [40.0] * 4),
+        result("throttle", same),
+        result("logs/mappo/paper_1/best_model.zip", [v - 1.0 for v in same]),
+    ]
+    table = format_paired(results)
+    assert "vs throttle" in table and "vs empty" not in table and "vs nocontrol" not in table
+    # a constant 1 s gain has no spread: the CI is the point, every episode faster
+    assert "mappo/paper_1/best_model.zip | -1.00 [-1.00, -1.00] (4 / 0) |" in table
+    assert format_paired(results[:3]) == ""  # no learned policy: nothing to pair
