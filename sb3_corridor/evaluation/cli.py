@@ -165,7 +165,8 @@ UNPAIRED = ("empty", "nocontrol")
 def format_paired(results: list[dict[str, Any]]) -> str:
     """Each learned policy against each baseline on the same episodes (``""`` when there
     is no such pair): the paired T_EMV difference, mean [95 % CI], and in how many
-    episodes the learned policy was faster / slower."""
+    episodes the learned policy was faster / slower; the number of pairs when episodes
+    that either left unfinished had to be dropped."""
     models = [r for r in results if not is_baseline(r["policy"])]
     refs = [
         r
@@ -187,7 +188,10 @@ def format_paired(results: list[dict[str, Any]]) -> str:
                 cells.append("n/a")
                 continue
             lo, hi = d["ci95"]
-            cells.append(f"{d['mean']:+.2f} [{lo:+.2f}, {hi:+.2f}] ({d['lower']} / {d['higher']})")
+            # fewer pairs than episodes: one side left the EMV unfinished there, say so
+            n = "" if d["n"] == len(m["per_episode"]) else f", {d['n']} pairs"
+            counts = f"({d['lower']} / {d['higher']}{n})"
+            cells.append(f"{d['mean']:+.2f} [{lo:+.2f}, {hi:+.2f}] {counts}")
         lines.append(f"| {labels[m['policy']]} | " + " | ".join(cells) + " |")
     return "\n".join(lines)
 

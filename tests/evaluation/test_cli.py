@@ -227,3 +227,5 @@ def test_paired_table_compares_models_with_baselines_only():
     # a constant 1 s gain has no spread: the CI is the point, every episode faster
     assert "mappo/paper_1/best_model.zip | -1.00 [-1.00, -1.00] (4 / 0) |" in table
     assert format_paired(results[:3]) == ""  # no learned policy: nothing to pair
+    results[2]["per_episode"][0]["t_emv"] = None  # throttle left the EMV unfinished once
+    assert "-1.00 [-1.00, -1.00] (3 / 0, 3 pairs) |" in format_paired(results)
