@@ -14,6 +14,10 @@ name           what it is
                outrunning the EMV; a benchmark where it does well is broken)
 ``heuristic``  rule-based CVs (:mod:`sb3_corridor.baselines.heuristic`): lane-based
                corridor, or a rescue lane with lateral moves under the sublane model
+``informed``   the rule rescue lane that knows the scenario's variant: with an incident
+               its corridor avoids the closed lane (``envs.maneuvers.corridor_boundary``);
+               elsewhere it is ``heuristic``. The headroom of a variant is informed minus
+               heuristic
 ``yield-always`` every CV holds the ``maneuver`` mode's "normal yield" towards the rule's
                corridor (between the leftmost lane and the rest) from the first step,
                whether an EMV comes or not: the corridor's constant sentinel (sublane
@@ -39,6 +43,7 @@ import numpy as np
 from sb3_corridor.baselines.heuristic import CorridorHeuristic, needs_lateral
 from sb3_corridor.envs.actions import STRATEGIES
 from sb3_corridor.envs.config import EnvConfig
+from sb3_corridor.envs.maneuvers import RescueLanePolicy
 from sb3_corridor.envs.observation import ObservationLayout
 from sb3_corridor.sim.config import ConfigError, ScenarioConfig
 
@@ -126,6 +131,12 @@ BASELINES: dict[str, Baseline] = {
             "rule-based CVs: lane-based corridor, or a rescue lane with sublanes",
             _heuristic_overrides,
             CorridorHeuristic().act,
+        ),
+        Baseline(
+            "informed",
+            "the rule rescue lane that knows the variant (corridor off a closed lane)",
+            _heuristic_overrides,
+            CorridorHeuristic(rescue_lane=RescueLanePolicy(informed=True)).act,
         ),
         Baseline(
             "yield-always",

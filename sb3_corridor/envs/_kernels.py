@@ -132,7 +132,8 @@ def step_statistics(
     lateral: bool,
 ) -> tuple[int, int, float, float, float]:
     """(vehicles in the corridor zone, CVs present, sum of their speeds, sum of |accel|,
-    sum over present background vehicles of max(0, 1 - v / v_free)).
+    sum over present background vehicles of max(0, 1 - v / v_free)). Rows with
+    ``v_free`` 0 (an incident's stopped vehicles) are neither traffic nor blockers.
 
     The zone runs from the EMV's front to ``corridor_length`` ahead, cut at the segment
     end; a vehicle is in it when its front is ahead of the EMV's front, its rear before
@@ -146,7 +147,7 @@ def step_statistics(
     n_block = 0
     lag = 0.0
     for j in range(1, x.shape[0]):
-        if not present[j]:
+        if not present[j] or free_speed[j] <= 0.0:  # 0: an incident's stopped vehicle
             continue
         overlap = abs(y[j] - y[0]) < 0.5 * (width[j] + width[0])
         in_path = overlap if lateral else lane[j] == lane[0]

@@ -47,7 +47,12 @@ from sb3_corridor.envs.reward import (
 )
 from sb3_corridor.envs.v2x import V2XChannel
 from sb3_corridor.sim.config import ScenarioConfig
-from sb3_corridor.sim.scenario import EpisodeSpec, sample_drivers, sample_episode
+from sb3_corridor.sim.scenario import (
+    EpisodeSpec,
+    sample_drivers,
+    sample_episode,
+    sample_incident,
+)
 from sb3_corridor.sim.simulation import CorridorSimulation, Snapshot
 
 
@@ -136,11 +141,15 @@ class CorridorParallelEnv(ParallelEnv):
         """Sample a new episode (``seed`` reseeds the episode generator) and insert it."""
         if seed is not None or self._rng is None:
             self._rng = np.random.default_rng(seed)
-        spec = sample_episode(self._episode_scenario(), self._rng)
+        sampling = self._episode_scenario()
+        spec = sample_episode(sampling, self._rng)
         sumo_seed = int(self._rng.integers(0, 2**31 - 1))
         # draws added after the paper's (drivers, V2X) come from generators of their own,
         # seeded by the episode, so the paper scenario's episodes stay what they were
         self._spec = sample_drivers(spec, np.random.default_rng([sumo_seed, 1]))
+        self._spec = sample_incident(
+            self._spec, sampling, np.random.default_rng([sumo_seed, 3])
+        )
         if self._sim is None:
             self._sim = CorridorSimulation(
                 self.config.scenario, backend=self.config.backend, cv_mode=self.config.cv_mode
@@ -339,6 +348,11 @@ class CorridorParallelEnv(ParallelEnv):
             self._v2x.update(snap, rows)
             scale = (cfg.road_length, cfg.lane_width, cfg.speed_limit, ACCEL_LIMIT, cfg.lanes)
             self._v2x.apply(obs, self.layout, snap, rows, scale)
+        if self.layout.incident and len(rows):
+            cfg = self.config.scenario
+            spec = self._spec
+            where = (spec.incident_lane / cfg.lanes, spec.incident_front[0] / cfg.road_length)
+            obs[:, self.layout.incident_info] = np.outer(obs[:, 0], where)
         if self.action_type.committed and len(rows):
             self._ask_yield_decisions(obs[: len(rows)])
         self._last_obs = obs

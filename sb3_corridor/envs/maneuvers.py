@@ -19,7 +19,9 @@ that "yield" means the same maneuver everywhere. Everything reads only each CV's
 speed controller (``cruise_gain``), never change lane.
 
 **Rescue lane** (:class:`RescueLanePolicy`, sublane model): the rule heuristic's lateral
-moves (``baselines.heuristic``), also the base the residual action modes add to.
+moves (``baselines.heuristic``), also the base the residual action modes add to; its
+``informed`` variant moves the corridor off a lane an incident closes
+(:func:`corridor_boundary`).
 
 SUMO's safety checks stay on underneath (``sim.simulation``), so an optimistic gap rule
 cannot cause a collision by itself.
@@ -165,6 +167,9 @@ class RescueLanePolicy:
     boxed_tolerance: float = 0.3
     hold_speed: float = 1.0
     slow_accel: float = -2.0
+    # the informed rule: with an incident (the observation's ``incident`` field) the
+    # corridor moves to the open lanes (``corridor_boundary``)
+    informed: bool = False
 
     def act(
         self, obs: np.ndarray, layout: ObservationLayout, scenario: ScenarioConfig
@@ -173,8 +178,12 @@ class RescueLanePolicy:
         view = LocalView.decode(obs, layout, scenario)
         not_passed = view.emv_known & (view.emv_behind > -self.resume_margin)
         react = view.active & not_passed & (view.emv_behind <= self.reaction_distance)
-        leftmost = (view.lane >= scenario.lanes - 1) & (scenario.lanes > 1)
-        lateral = np.where(react, np.where(leftmost, 1.0, -1.0), 0.0)
+        boundary = np.full(len(obs), scenario.lanes - 1)
+        if self.informed and layout.incident:
+            blocked = np.rint(obs[:, layout.incident_info][:, 0] * scenario.lanes).astype(int)
+            boundary = np.array([corridor_boundary(scenario.lanes, b) for b in blocked])
+        left = (view.lane >= boundary) & (scenario.lanes > 1)
+        lateral = np.where(react, np.where(left, 1.0, -1.0), 0.0)
         room = (scenario.lane_width - scenario.vehicle_width) / 2
         off_target = np.abs(view.lat - lateral * room) > self.boxed_tolerance
         boxed = react & (view.emv_behind > 0) & off_target
@@ -183,3 +192,22 @@ class RescueLanePolicy:
         out = np.stack([accel, np.zeros(len(obs)), lateral], axis=1).astype(np.float32)
         out[~view.active] = 0.0
         return out
+
+
+def corridor_boundary(lanes: int, blocked_lane: int | None = None) -> int:
+    """The lane boundary the rescue lane opens on: the CVs of lanes ``>=`` it move left,
+    the others right; boundary ``b`` lies between lanes ``b - 1`` and ``b``.
+
+    The rule's (German) corridor is between the leftmost lane and the rest (``lanes - 1``).
+    With a lane ``blocked_lane`` closed by an incident the informed rule takes the
+    boundary nearest to it whose two lanes both stay open, and the rule's own when no
+    boundary has two open lanes (the middle lane of three, either lane of two): a rescue
+    lane beside a stopped vehicle at its lane centre is 2.55 m wide (3.5 m lane - 0.85 m
+    half-room + 1.7 m room of the neighbour at its edge), narrower than the EMV with its
+    lateral gaps (2.16 + 2 x 0.3 m), so only the open lanes can carry it.
+    """
+    german = max(lanes - 1, 0)
+    if blocked_lane is None or blocked_lane not in (german - 1, german):
+        return german
+    open_ = [b for b in range(1, lanes) if blocked_lane not in (b - 1, b)]
+    return min(open_, key=lambda b: (abs(b - german), -b)) if open_ else german

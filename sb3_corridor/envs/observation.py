@@ -33,6 +33,10 @@ field          size       meaning
                           time of the last message received) / ``V2X_AGE_SCALE``, capped at
                           1.0 = no message received yet (then the EMV row is masked out and
                           the local EMV fields are 0).
+``incident``   2          only in a scenario with an incident (``incident_vehicles > 0``):
+                          what every CV knows of it over V2X (a hazard warning):
+                          [lane/lanes, front x/L] of the stopped vehicles; 0 in inactive
+                          slots.
 =============  =========  ==================================================================
 
 The global ``state()`` is ``nodes ‖ raw ‖ mask``, identical for every agent, and always
@@ -59,6 +63,7 @@ from sb3_corridor.sim.config import ScenarioConfig
 from sb3_corridor.sim.simulation import Snapshot
 
 RAW_X, RAW_Y, RAW_V, RAW_LANE, RAW_LENGTH = range(RAW_FEATURES)
+INCIDENT_FEATURES = 2  # [lane / lanes, front x / L] of an incident's stopped vehicles
 V2X_AGE_SCALE = 10.0  # [s] ages at or above this read as 1.0 (no usable message)
 _HEADER = LOCAL_OFFSET + LOCAL_FEATURES
 _PER_VEHICLE = NODE_FEATURES + RAW_FEATURES + 1
@@ -68,19 +73,21 @@ _PER_VEHICLE = NODE_FEATURES + RAW_FEATURES + 1
 class ObservationLayout:
     """Slices of the flat observation for ``max_vehicles`` padded vehicle rows.
 
-    :param v2x: the observation ends with the ``v2x_age`` field
+    :param v2x: the observation has the ``v2x_age`` field
+    :param incident: the observation ends with the ``incident`` field
     """
 
     max_vehicles: int
     v2x: bool = False
+    incident: bool = False
 
     @classmethod
     def from_size(cls, size: int) -> ObservationLayout:
         """The layout whose observation has ``size`` entries (``ValueError`` if none)."""
         m, rest = divmod(size - _HEADER, _PER_VEHICLE)
-        if rest not in (0, 1) or m < 1:
+        if rest > 1 + INCIDENT_FEATURES or m < 1:
             raise ValueError(f"observation of size {size} is not a corridor observation")
-        return cls(m, v2x=rest == 1)
+        return cls(m, v2x=rest % 2 == 1, incident=rest > 1)
 
     @cached_property
     def active(self) -> slice:
@@ -131,9 +138,15 @@ class ObservationLayout:
         """The ``v2x_age`` field (empty slice without ``v2x``)."""
         return slice(self.mask.stop, self.mask.stop + int(self.v2x))
 
+    @cached_property
+    def incident_info(self) -> slice:
+        """The ``incident`` field (empty slice without an incident)."""
+        start = self.v2x_age.stop
+        return slice(start, start + INCIDENT_FEATURES * int(self.incident))
+
     @property
     def size(self) -> int:
-        return self.v2x_age.stop
+        return self.incident_info.stop
 
     @property
     def state_size(self) -> int:
@@ -173,7 +186,9 @@ class ObservationEncoder:
         neighbour_range: float = 50.0,
     ) -> None:
         self.scenario = scenario
-        self.layout = ObservationLayout(max_vehicles, v2x=scenario.v2x)
+        self.layout = ObservationLayout(
+            max_vehicles, v2x=scenario.v2x, incident=scenario.incident_vehicles > 0
+        )
         self.accel_scale = accel_scale
         self.neighbour_range = neighbour_range
 

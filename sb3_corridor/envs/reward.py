@@ -186,7 +186,7 @@ def corridor_blockers(
     and that count also feeds the episode metrics, which stay as they are)."""
     x_e = snap.x[0]
     end = min(x_e + corridor_length, scenario.road_length)
-    others = snap.present.copy()
+    others = snap.present & (snap.free_speed > 0)  # an incident's stopped vehicles: no
     others[0] = False
     half = 0.5 * (snap.width + snap.width[0]) + margin
     inside = others & (snap.x > x_e) & (snap.x - snap.length < end)

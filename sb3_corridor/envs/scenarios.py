@@ -24,6 +24,13 @@ does the same.
     200 m x 2 lanes; ``density`` scales the count with ``lanes`` and ``road_length``) and
     bottleneck speed (the congested branch of the fundamental diagram; measured speeds and
     densities in ``docs/scenarios.md``).
+``congested-incident``
+    ``congested`` (medium) on three lanes with an incident: two stopped vehicles at the
+    centre of one lane, drawn per episode, their front 120-170 m into the segment. Traffic
+    merges past them (human drivers change lanes on their own; CVs keep theirs, as on
+    ``congested``), every CV knows the incident's lane and position over V2X. The rule's
+    corridor (between the leftmost lane and the rest) runs into the incident when the
+    leftmost lane is the closed one; the ``informed`` baseline moves it to the open lanes.
 """
 
 from __future__ import annotations
@@ -85,10 +92,16 @@ def paper_vehicles(level: str) -> str:
     return f"{lo}-{hi}"
 
 
+# congested-incident: two stopped vehicles close one of three lanes 120-170 m into the
+# segment (lane drawn per episode); every CV knows where over V2X (``incident`` field)
+INCIDENT: dict[str, Any] = {"lanes": 3, "incident_vehicles": 2, "incident_lane": None,
+                            "incident_position": [120.0, 170.0]}  # fmt: skip
+
 SCENARIOS: dict[str, dict[str, Any]] = {
     "paper": {},
     "congested": {**_CONGESTED, **DENSITY_LEVELS["medium"]},
     **{f"congested-{k}": {**_CONGESTED, **v} for k, v in DENSITY_LEVELS.items()},
+    "congested-incident": {**_CONGESTED, **DENSITY_LEVELS["medium"], **INCIDENT},
 }
 DEFAULT_SCENARIO = "paper"
 

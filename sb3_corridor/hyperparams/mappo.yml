@@ -72,20 +72,6 @@ congested:
   eval:
     env_kwargs: {density: 65-93, cv_rate: 0.0-1.0}
 
-congested-quick:
-  n_timesteps: 4.0e5
-  n_envs: 2
-  n_steps: 64
-  batch_size: 1536
-  n_epochs: 5
-  curriculum:
-    - {start: 0.0, density: 65-72.5, cv_rate: 0.67-1.0}
-    - {start: 0.4, density: 78-85, cv_rate: 0.33-1.0}
-  eval:
-    freq: 100000
-    episodes: 10
-  save_freq: 50000
-
 congested-paper:
   n_timesteps: 7.2e6
   eval:
@@ -97,7 +83,7 @@ congested-paper:
 # with the EMV driver's lateral margin and no cap below a jam's blockers. The planner starts
 # uniform (random plans at step 0); the refinements start with std 0.3 so that their
 # noise cannot undo a yield.
-congested-maneuver:
+congested-maneuver: &maneuver
   policy: hier-gat
   policy_kwargs:
     action_mode: maneuver
@@ -121,3 +107,14 @@ congested-maneuver:
     episodes: 10
     env_kwargs: {density: 78-85, cv_rate: 0.33-1.0}
   save_freq: 50000
+
+# --scenario congested --preset quick: the maneuver design at a budget that fits the
+# 30-minute time-to-quality target on 2 cores (issue 27); the curriculum keeps the medium
+# density (the third stage of the maneuver preset is where its runs wobbled), eval every
+# 50k agent-steps so that the time to 90 % of the rule is resolved to ~1 min.
+congested-quick:
+  <<: *maneuver
+  n_timesteps: 8.0e5
+  curriculum:
+    - {start: 0.0, density: 78-85, cv_rate: 0.67-1.0}
+    - {start: 0.3, density: 78-85, cv_rate: 0.33-1.0}

@@ -73,6 +73,9 @@ def parse_range(value: Any, name: str, cast: type = float) -> tuple[Any, Any]:
 
 
 TRAFFIC_MODES = ("desired", "jam")
+MAX_INCIDENT_VEHICLES = 4
+INCIDENT_VEHICLE_LENGTH = 4.5  # [m] each stopped vehicle of an incident
+INCIDENT_GAP = 1.0  # [m] between two stopped vehicles
 EMV_LATERAL_MODES = ("lane", "gap")
 
 
@@ -162,6 +165,11 @@ class ScenarioConfig:
     v2x_range: float = 300.0  # [m] broadcast range
     v2x_latency: float = 0.1  # [s] message delay (rounded up to whole steps)
     v2x_loss: float = 0.0  # per-message, per-receiver drop probability
+    # --- an incident: stopped vehicles that block one lane (congested-incident) ---
+    incident_vehicles: int = 0  # stopped vehicles, nose to tail; 0: no incident
+    incident_lane: int | None = None  # None: a uniformly random lane per episode
+    # [m] front of the first stopped vehicle from the segment start, uniform per episode
+    incident_position: tuple[float, float] = (120.0, 170.0)
     # --- extra SUMO command-line options, appended verbatim ---
     sumo_args: tuple[str, ...] = field(default_factory=tuple)
 
@@ -179,6 +187,8 @@ class ScenarioConfig:
         set_(self, "speed_range", parse_range(self.speed_range, "speed_range", float))
         set_(self, "length_range", parse_range(self.length_range, "length_range", float))
         set_(self, "sumo_args", tuple(self.sumo_args))
+        set_(self, "incident_position", parse_range(self.incident_position,
+                                                    "incident_position", float))
         positive = "a finite number > 0"
         for name in (
             "road_length",
@@ -353,6 +363,7 @@ class ScenarioConfig:
                 f"None or an int in [0, {self.lanes - 1}]",
                 self.emv_lane,
             )
+        self._check_incident()
         vlo, vhi = self.vehicles
         cap = self.capacity
         _check(vlo >= 0, "vehicles", f"in [0, {cap}]", self.vehicles)
@@ -363,6 +374,22 @@ class ScenarioConfig:
             f"(longest vehicle {lhi:g} m + min_gap {self.min_gap:g} m each)",
             self.vehicles,
         )
+
+    def _check_incident(self) -> None:
+        """The incident fields: a few vehicles, a lane of this road, inside the segment."""
+        n = self.incident_vehicles
+        _check(isinstance(n, int) and not isinstance(n, bool) and 0 <= n <= MAX_INCIDENT_VEHICLES,
+               "incident_vehicles", f"an int in [0, {MAX_INCIDENT_VEHICLES}]", n)  # fmt: skip
+        if self.incident_lane is not None:
+            _check(0 <= self.incident_lane < self.lanes, "incident_lane",
+                   f"None or an int in [0, {self.lanes - 1}]", self.incident_lane)  # fmt: skip
+        lo, hi = self.incident_position
+        first = INCIDENT_VEHICLE_LENGTH * n + INCIDENT_GAP * max(n - 1, 0)
+        _check(lo >= first and hi <= self.road_length, "incident_position",
+               f"a range within [{first:g}, road_length={self.road_length:g}] m (the stopped "
+               "vehicles on the segment)", self.incident_position)  # fmt: skip
+        if n:
+            _check(self.lanes > 1, "incident_vehicles", "0 on a one-lane road", n)
 
     @property
     def capacity(self) -> int:

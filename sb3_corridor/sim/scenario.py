@@ -22,7 +22,7 @@ from dataclasses import dataclass, field, replace
 
 import numpy as np
 
-from sb3_corridor.sim.config import ScenarioConfig
+from sb3_corridor.sim.config import INCIDENT_GAP, INCIDENT_VEHICLE_LENGTH, ScenarioConfig
 
 
 @dataclass(frozen=True)
@@ -47,6 +47,10 @@ class EpisodeSpec:
     # one U(0, 1) draw per background vehicle: the driver complies with the siren when
     # it is below ``hv_compliance`` (so compliance is coupled across its values)
     compliance_draw: np.ndarray = field(default_factory=lambda: np.ones(0))
+    # an incident (``incident_vehicles > 0``): the stopped vehicles' lane (-1: none) and
+    # their front positions from the segment start, first (downstream) one first
+    incident_lane: int = -1
+    incident_front: np.ndarray = field(default_factory=lambda: np.zeros(0))
 
     @property
     def n_vehicles(self) -> int:
@@ -199,3 +203,26 @@ def sample_drivers(spec: EpisodeSpec, rng: np.random.Generator) -> EpisodeSpec:
     the paper scenario's episodes are the same draws as before compliance existed.
     """
     return replace(spec, compliance_draw=rng.uniform(size=spec.n_vehicles))
+
+
+def sample_incident(spec: EpisodeSpec, cfg: ScenarioConfig, rng: np.random.Generator) -> EpisodeSpec:
+    """``spec`` with ``cfg``'s incident drawn (lane, position) from a generator of its own.
+
+    The ``incident_vehicles`` stopped vehicles stand nose to tail at the centre of the
+    drawn lane, the first one's front at the drawn position. Background vehicles of that
+    lane whose body (with ``min_gap``) overlaps theirs are left out of the episode: the
+    incident has just happened where they would have been. Without an incident ``spec``
+    is returned unchanged (no draw).
+    """
+    n = cfg.incident_vehicles
+    if n == 0:
+        return spec
+    lane = int(rng.integers(cfg.lanes)) if cfg.incident_lane is None else cfg.incident_lane
+    first = float(rng.uniform(*cfg.incident_position))
+    fronts = first - (INCIDENT_VEHICLE_LENGTH + INCIDENT_GAP) * np.arange(n)
+    tail, head = fronts[-1] - INCIDENT_VEHICLE_LENGTH - cfg.min_gap, first + cfg.min_gap
+    rear = spec.front - spec.length
+    keep = (spec.lane != lane) | (spec.front <= tail) | (rear >= head)
+    per_vehicle = ("front", "lane", "speed", "length", "is_cv", "compliance_draw")
+    changes = {k: getattr(spec, k)[keep] for k in per_vehicle if len(getattr(spec, k))}
+    return replace(spec, **changes, incident_lane=lane, incident_front=fronts)

@@ -6,7 +6,8 @@ every vehicle of an :class:`~sb3_corridor.sim.scenario.EpisodeSpec` before the e
 clock starts, applies CV commands and reads the state through subscriptions.
 
 Vehicle indexing used everywhere downstream: index 0 is the EMV, indices 1..N are the
-background vehicles in :class:`EpisodeSpec` order.
+background vehicles in :class:`EpisodeSpec` order, and an incident's stopped vehicles
+(``Snapshot.obstacle``) come last.
 
 Control of connected vehicles (``cv_mode="controlled"``):
 
@@ -48,7 +49,7 @@ from sb3_corridor.sim.backend import (
     traci_constants,
     traci_errors,
 )
-from sb3_corridor.sim.config import ScenarioConfig
+from sb3_corridor.sim.config import INCIDENT_VEHICLE_LENGTH, ScenarioConfig
 from sb3_corridor.sim.emv_driver import GapSeekingDriver
 from sb3_corridor.sim.network import UPSTREAM_EDGE, build_network, route_edges
 from sb3_corridor.sim.scenario import EpisodeSpec
@@ -88,6 +89,9 @@ class Snapshot:
     present: np.ndarray  # bool
     is_cv: np.ndarray  # bool
     is_emv: np.ndarray  # bool
+    # bool: an incident's stopped vehicle (the last rows; free_speed 0, never in the
+    # background delay); all False without an incident
+    obstacle: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=bool))
     collisions: list[tuple[str, str]] = field(default_factory=list)
 
 
@@ -282,6 +286,19 @@ class CorridorSimulation:
             )
             veh.setLength(fid, float(spec.filler_length[k]))
             veh.setSpeedFactor(fid, 1.0)
+        n_bg = len(ids)
+        if len(spec.incident_front):
+            vt.copy("hv", "blocker")
+            vt.setColor("blocker", (255, 140, 0, 255))
+            vt.setLength("blocker", INCIDENT_VEHICLE_LENGTH)
+        for k, front in enumerate(spec.incident_front.tolist()):
+            xid = f"x{k}"
+            veh.add(xid, "r_bg", typeID="blocker", depart="now",
+                    departLane=str(spec.incident_lane), departPos=f"{front:.3f}",
+                    departSpeed="0")  # fmt: skip
+            veh.setSpeed(xid, 0.0)  # stays stopped for the whole episode
+            veh.setLaneChangeMode(xid, 0)
+            ids.append(xid)
         self._ids = ids
         n = len(ids)
         api.simulation.step()
@@ -299,19 +316,27 @@ class CorridorSimulation:
                 # CV may use the whole speed limit, so lift its desired speed to the limit.
                 veh.setSpeedFactor(ids[row], 1.0)
         self._t0 = api.simulation.getTime()
-        length = np.concatenate([[cfg.emv_length], spec.length])
-        max_speed = np.concatenate(
-            [[cfg.emv_speed], np.where(spec.is_cv, cfg.cv_speed_cap, cfg.speed_limit)]
+        n_x = n - n_bg  # the incident's stopped vehicles
+        length = np.concatenate(
+            [[cfg.emv_length], spec.length, np.full(n_x, INCIDENT_VEHICLE_LENGTH)]
         )
+        max_speed = np.concatenate(
+            [[cfg.emv_speed], np.where(spec.is_cv, cfg.cv_speed_cap, cfg.speed_limit),
+             np.zeros(n_x)]
+        )  # fmt: skip
         is_emv = np.zeros(n, dtype=bool)
         is_emv[0] = True
+        obstacle = np.zeros(n, dtype=bool)
+        obstacle[n_bg:] = True
         width = np.full(n, cfg.vehicle_width)
         width[0] = cfg.emv_width
         free_speed = np.concatenate(
-            [[cfg.emv_speed], np.full(n - 1, cfg.speed_limit) if jam else spec.speed]
-        )
-        human = ~spec.is_cv if self.cv_mode == "controlled" else np.ones(n - 1, dtype=bool)
-        draws = spec.compliance_draw if len(spec.compliance_draw) else np.ones(n - 1)
+            [[cfg.emv_speed], np.full(n_bg - 1, cfg.speed_limit) if jam else spec.speed,
+             np.zeros(n_x)]
+        )  # fmt: skip
+        nb = n_bg - 1
+        human = ~spec.is_cv if self.cv_mode == "controlled" else np.ones(nb, dtype=bool)
+        draws = spec.compliance_draw if len(spec.compliance_draw) else np.ones(nb)
         complying = 1 + np.flatnonzero(human & (draws < cfg.hv_compliance))
         self._siren = SirenResponse(cfg, complying) if len(complying) else None
         self._emv_driver = GapSeekingDriver(cfg) if cfg.emv_lateral == "gap" else None
@@ -328,8 +353,9 @@ class CorridorSimulation:
             free_speed=free_speed,
             max_speed=max_speed,
             present=np.ones(n, dtype=bool),
-            is_cv=np.concatenate([[False], spec.is_cv]),
+            is_cv=np.concatenate([[False], spec.is_cv, np.zeros(n_x, dtype=bool)]),
             is_emv=is_emv,
+            obstacle=obstacle,
         )
         self._read_state()
 

@@ -190,11 +190,15 @@ def test_congested_blocks_replace_the_paper_presets():
 
     quick = load_hyperparams("mappo", "quick", scenario="congested")
     assert all("density" in stage for stage in quick["curriculum"])
-    assert quick["n_timesteps"] == load_hyperparams("mappo", "quick")["n_timesteps"]
+    # congested-quick is the maneuver design (issue 27) at a shorter budget
+    maneuver = load_hyperparams("mappo", "maneuver", scenario="congested")
+    assert quick["policy_kwargs"] == maneuver["policy_kwargs"]
+    assert quick["env_kwargs"]["action_mode"] == "maneuver"
+    assert float(quick["n_timesteps"]) < float(maneuver["n_timesteps"])
     scenario = EnvConfig.from_kwargs(scenario="congested", lanes=3).scenario
     stages = parse_stages(quick["curriculum"], scenario)
     # density is per km and lane: 200 m x 3 lanes = 0.6 lane-km
-    assert stages[0].vehicles == (round(65 * 0.6), round(72.5 * 0.6))
+    assert stages[0].vehicles == (round(78 * 0.6), round(85 * 0.6))
     with pytest.raises(ConfigError, match="'vehicles' or 'density'"):
         parse_stages([{"start": 0.0, "cv_rate": 0.5}])
     with pytest.raises(ConfigError, match="not a block"):
@@ -211,6 +215,6 @@ def test_a_congested_run_trains_and_names_its_folder(tmp_path):
     run = tmp_path / "mappo" / "congested-quick_1"
     config = yaml.safe_load((run / "config.yml").read_text())
     assert config["scenario"] == "congested" and config["env"]["traffic"] == "jam"
-    assert config["eval_env"]["cv_rate"] == [0.0, 1.0]
+    assert config["eval_env"]["cv_rate"] == [0.33, 1.0]
     assert (run / "best_model.zip").exists()
     assert "--scenario congested" in res.stdout
