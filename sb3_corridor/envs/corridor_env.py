@@ -49,9 +49,10 @@ from sb3_corridor.envs.v2x import V2XChannel
 from sb3_corridor.sim.config import ScenarioConfig
 from sb3_corridor.sim.scenario import (
     EpisodeSpec,
+    draw_incident,
+    place_incident,
     sample_drivers,
     sample_episode,
-    sample_incident,
 )
 from sb3_corridor.sim.simulation import CorridorSimulation, Snapshot
 
@@ -142,14 +143,13 @@ class CorridorParallelEnv(ParallelEnv):
         if seed is not None or self._rng is None:
             self._rng = np.random.default_rng(seed)
         sampling = self._episode_scenario()
+        incident = draw_incident(sampling, self._rng)  # no draw without an incident
         spec = sample_episode(sampling, self._rng)
         sumo_seed = int(self._rng.integers(0, 2**31 - 1))
         # draws added after the paper's (drivers, V2X) come from generators of their own,
         # seeded by the episode, so the paper scenario's episodes stay what they were
         self._spec = sample_drivers(spec, np.random.default_rng([sumo_seed, 1]))
-        self._spec = sample_incident(
-            self._spec, sampling, np.random.default_rng([sumo_seed, 3])
-        )
+        self._spec = place_incident(self._spec, sampling, incident)
         if self._sim is None:
             self._sim = CorridorSimulation(
                 self.config.scenario, backend=self.config.backend, cv_mode=self.config.cv_mode

@@ -107,10 +107,12 @@ def run_episode(env: CorridorParallelEnv, runner: _PolicyRunner, seed: int) -> d
     while env.agents:
         obs, *_ = env.step(runner.actions(env, obs))
     spec = env.episode_spec
+    facts = {"incident_lane": spec.incident_lane} if spec.incident_lane >= 0 else {}
     return {
         "seed": seed,
         "vehicles": spec.n_vehicles,
         "cvs": spec.n_cvs,
+        **facts,
         **env.last_episode_metrics,
     }
 

@@ -33,6 +33,8 @@ BENCHMARK_COMMAND = "python -m sb3_corridor.experiments benchmark"
 POLICIES = ("empty", "nocontrol", "siren", "bluelight", "throttle", "heuristic")
 RATES = (0.0, 0.33, 0.67, 1.0)
 LEVELS = ("congested-light", "congested", "congested-heavy")
+# the policies of experiments.headroom's columns (kept here: headroom imports this module)
+HEADROOM_POLICIES = ("empty", "nocontrol", "bluelight", "throttle", "heuristic", "informed")
 
 
 def _grid(
@@ -48,6 +50,10 @@ def _grid(
     for rate in RATES[1:]:
         env = {"scenario": "congested", "lanes": 3, "cv_rate": rate}
         cols.append(("congested, 3 lanes", f"{rate:.0%} CV", env, (*POLICIES, *models)))
+    for rate in RATES[1:]:  # the same cells as experiments headroom (one cache)
+        env = {"scenario": "congested-incident", "cv_rate": rate}
+        cols.append(("congested-incident (3 lanes, one closed; headroom: reports/headroom.md)",
+                     f"{rate:.0%} CV", env, (*HEADROOM_POLICIES, *models)))  # fmt: skip
     for comp in (0.0, 0.5, 1.0):
         env = {"scenario": "congested", "cv_rate": 0.67, "hv_compliance": comp}
         cols.append(("congested, 67 % CV: siren compliance", f"hv_compliance {comp:g}", env,
@@ -94,25 +100,69 @@ def render(results: list[dict[str, Any]], args: argparse.Namespace, prov: dict[s
         if col["section"] != section:
             section = col["section"]
             lines += [f"## {section}", ""]
-        header = (
-            "| policy | T_EMV [s] | removed | T_corridor [s] | collisions | bg delay / s "
-            "| unfinished |"
-        )
-        lines += [f"### {col['label']}", "", header, "|---|---|---|---|---|---|---|"]
+        lines += [f"### {col['label']}", "", *column_table(col)]
         by = {r["policy"]: r for r in col["rows"]}
         t_nc, t_fl = by["nocontrol"]["t_emv"]["mean"], by["empty"]["t_emv"]["mean"]
-        for r in col["rows"]:
-            share = delay_removed(r["t_emv"]["mean"], t_nc, t_fl)
-            rem = "n/a" if share is None else f"{100 * share:.0f} %"
-            eps = r["per_episode"]
-            rate = sum(e["background_delay"] / max(e["episode_time"], 1e-9) for e in eps)
-            rate /= len(eps)
-            lines.append(
-                f"| {r['policy']} | {_fmt(r['t_emv'])} | {rem} | {r['t_corridor']['mean']:.2f} "
-                f"| {100 * r['collision_rate']:.0f} % | {rate:.2f} | {r['unfinished']} |"
-            )
         lines += [*_learned_paper_rows(col, args, t_nc, t_fl), ""]
     return "\n".join(lines)
+
+
+def column_table(col: dict[str, Any]) -> list[str]:
+    """The Markdown table of one evaluated column: a row per policy, with the share of
+    the avoidable delay it removed against the column's ``nocontrol`` and ``empty``."""
+    lines = [
+        "| policy | T_EMV [s] | removed | T_corridor [s] | collisions | bg delay / s "
+        "| unfinished |",
+        "|---|---|---|---|---|---|---|",
+    ]
+    by = {r["policy"]: r for r in col["rows"]}
+    t_nc, t_fl = by["nocontrol"]["t_emv"]["mean"], by["empty"]["t_emv"]["mean"]
+    for r in col["rows"]:
+        share = delay_removed(r["t_emv"]["mean"], t_nc, t_fl)
+        rem = "n/a" if share is None else f"{100 * share:.0f} %"
+        eps = r["per_episode"]
+        rate = sum(e["background_delay"] / max(e["episode_time"], 1e-9) for e in eps)
+        rate /= len(eps)
+        lines.append(
+            f"| {r['policy']} | {_fmt(r['t_emv'])} | {rem} | {r['t_corridor']['mean']:.2f} "
+            f"| {100 * r['collision_rate']:.0f} % | {rate:.2f} | {r['unfinished']} |"
+        )
+    return lines
+
+
+def evaluate_columns(
+    grid: list[tuple[str, str, dict[str, Any], tuple[str, ...]]],
+    out: str | Path,
+    seeds: list[int],
+    jobs: int,
+    allow_pickle: bool = False,
+    cached_only: bool = False,
+) -> list[dict[str, Any]]:
+    """Evaluate the (section, label, env options, policies) columns of ``grid`` on
+    ``seeds``, each cell from the cache under ``out`` when it holds it (a killed run
+    resumes); ``cached_only`` skips the columns with a missing cell. One worker pool per
+    column."""
+    cache = CellCache(out)
+    results = []
+    bar = progress_bar(total=sum(len(c[3]) for c in grid), desc="cells", unit="cell", mininterval=5)
+    for section, label, env, policies in grid:
+        config = EnvConfig.from_kwargs(**env)
+        keys = {pol: cell_key(pol, config, seeds) for pol in policies}
+        found = {pol: cache.get(key) for pol, key in keys.items()}
+        missing = [pol for pol, hit in found.items() if hit is None]
+        if missing and cached_only:
+            continue
+        if missing:
+            fresh = evaluate_policies(missing, config, seeds, n_jobs=jobs, isolate=True,
+                                      progress=False, allow_pickle=allow_pickle)  # fmt: skip
+            for pol, result in zip(missing, fresh, strict=True):
+                cache.put(keys[pol], result)
+                found[pol] = result
+        bar.update(len(policies))
+        results.append({"section": section, "label": label, "env": env,
+                        "rows": [found[pol] for pol in policies]})  # fmt: skip
+    bar.close()
+    return results
 
 
 SUMMARY_SECTIONS = ("congested", "paper (9-12 vehicles)")
@@ -233,28 +283,9 @@ def main(argv: list[str] | None = None) -> int:
             check_policy(model, args.allow_pickle)
     except ValueError as err:
         p.error(str(err))
-    cache = CellCache(args.out)
     seeds = episode_seeds(args.seed, args.episodes)
-    grid = _grid(tuple(args.models))
-    results = []
-    bar = progress_bar(total=sum(len(c[3]) for c in grid), desc="cells", unit="cell", mininterval=5)
-    for section, label, env, policies in grid:
-        config = EnvConfig.from_kwargs(**env)
-        keys = {pol: cell_key(pol, config, seeds) for pol in policies}
-        found = {pol: cache.get(key) for pol, key in keys.items()}
-        missing = [pol for pol, hit in found.items() if hit is None]
-        if missing and args.cached_only:
-            continue
-        if missing:  # one worker pool per column, not per cell
-            fresh = evaluate_policies(missing, config, seeds, n_jobs=args.jobs, isolate=True,
-                                      progress=False, allow_pickle=args.allow_pickle)  # fmt: skip
-            for pol, result in zip(missing, fresh, strict=True):
-                cache.put(keys[pol], result)
-                found[pol] = result
-        rows = [found[pol] for pol in policies]
-        bar.update(len(policies))
-        results.append({"section": section, "label": label, "env": env, "rows": rows})
-    bar.close()
+    results = evaluate_columns(_grid(tuple(args.models)), args.out, seeds, args.jobs,
+                               args.allow_pickle, args.cached_only)  # fmt: skip
     out = Path(args.out)
     # taken before anything is written: the report's own files must not count as changes;
     # --cached-only renders the same cells, so the command shown is the one that makes them

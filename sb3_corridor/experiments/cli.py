@@ -178,6 +178,10 @@ def main(argv: list[str] | None = None) -> int:
         from sb3_corridor.experiments.benchmark import main as benchmark
 
         return benchmark(argv[1:])
+    if argv[:1] == ["headroom"]:
+        from sb3_corridor.experiments.headroom import main as headroom
+
+        return headroom(argv[1:])
     if argv[:1] == ["grid"]:
         from sb3_corridor.experiments.scheduler import main as grid
 

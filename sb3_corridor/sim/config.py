@@ -187,8 +187,11 @@ class ScenarioConfig:
         set_(self, "speed_range", parse_range(self.speed_range, "speed_range", float))
         set_(self, "length_range", parse_range(self.length_range, "length_range", float))
         set_(self, "sumo_args", tuple(self.sumo_args))
-        set_(self, "incident_position", parse_range(self.incident_position,
-                                                    "incident_position", float))
+        set_(
+            self,
+            "incident_position",
+            parse_range(self.incident_position, "incident_position", float),
+        )
         positive = "a finite number > 0"
         for name in (
             "road_length",

@@ -205,22 +205,34 @@ def sample_drivers(spec: EpisodeSpec, rng: np.random.Generator) -> EpisodeSpec:
     return replace(spec, compliance_draw=rng.uniform(size=spec.n_vehicles))
 
 
-def sample_incident(spec: EpisodeSpec, cfg: ScenarioConfig, rng: np.random.Generator) -> EpisodeSpec:
-    """``spec`` with ``cfg``'s incident drawn (lane, position) from a generator of its own.
+def draw_incident(cfg: ScenarioConfig, rng: np.random.Generator) -> tuple[int, np.ndarray] | None:
+    """The incident of one episode: its lane and the front positions of its stopped
+    vehicles (first, downstream one first); ``None`` and no draw without an incident.
 
-    The ``incident_vehicles`` stopped vehicles stand nose to tail at the centre of the
-    drawn lane, the first one's front at the drawn position. Background vehicles of that
-    lane whose body (with ``min_gap``) overlaps theirs are left out of the episode: the
-    incident has just happened where they would have been. Without an incident ``spec``
-    is returned unchanged (no draw).
+    The env draws it first from the episode's generator, so the same seed puts the
+    incident at the same place whatever the traffic (``empty``'s floor included).
     """
     n = cfg.incident_vehicles
     if n == 0:
-        return spec
+        return None
     lane = int(rng.integers(cfg.lanes)) if cfg.incident_lane is None else cfg.incident_lane
     first = float(rng.uniform(*cfg.incident_position))
-    fronts = first - (INCIDENT_VEHICLE_LENGTH + INCIDENT_GAP) * np.arange(n)
-    tail, head = fronts[-1] - INCIDENT_VEHICLE_LENGTH - cfg.min_gap, first + cfg.min_gap
+    return lane, first - (INCIDENT_VEHICLE_LENGTH + INCIDENT_GAP) * np.arange(n)
+
+
+def place_incident(
+    spec: EpisodeSpec, cfg: ScenarioConfig, incident: tuple[int, np.ndarray] | None
+) -> EpisodeSpec:
+    """``spec`` with ``incident`` (:func:`draw_incident`) in it, or unchanged for ``None``.
+
+    The stopped vehicles stand nose to tail at the centre of their lane. Background
+    vehicles of that lane whose body (with ``min_gap``) overlaps theirs are left out of the
+    episode: the incident has just happened where they would have been.
+    """
+    if incident is None:
+        return spec
+    lane, fronts = incident
+    tail, head = fronts[-1] - INCIDENT_VEHICLE_LENGTH - cfg.min_gap, fronts[0] + cfg.min_gap
     rear = spec.front - spec.length
     keep = (spec.lane != lane) | (spec.front <= tail) | (rear >= head)
     per_vehicle = ("front", "lane", "speed", "length", "is_cv", "compliance_draw")
