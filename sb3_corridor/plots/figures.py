@@ -16,6 +16,25 @@ from scipy import stats
 from sb3_corridor.envs.actions import STRATEGIES
 
 EMV, CV, HV = "tab:red", "tab:green", "tab:gray"
+INCIDENT = "tab:orange"  # an incident's stopped vehicles
+
+
+def _color(traj: dict[str, np.ndarray], j: int) -> str:
+    """The colour of vehicle row ``j``: EMV, CV, HV or an incident's stopped vehicle."""
+    if j == 0:
+        return EMV
+    obstacle = traj.get("obstacle")
+    if obstacle is not None and j < len(obstacle) and obstacle[j]:
+        return INCIDENT
+    return CV if traj["is_cv"][j] else HV
+
+
+def _legend(traj: dict[str, np.ndarray]) -> list:
+    """Legend handles of the vehicle kinds (the incident only when there is one)."""
+    kinds = [(EMV, "EMV"), (CV, "CV"), (HV, "HV")]
+    if traj.get("obstacle") is not None and np.asarray(traj["obstacle"]).any():
+        kinds.append((INCIDENT, "incident (stopped)"))
+    return [patches.Patch(color=c, label=n) for c, n in kinds]
 
 
 def _save(fig, path: str | Path) -> Path:
@@ -74,12 +93,12 @@ def time_space(traj: dict[str, np.ndarray], path: str | Path, title: str = "") -
             if not on.any():
                 continue
             xs = np.where(on, x[:, j], np.nan)
-            color = EMV if j == 0 else (CV if traj["is_cv"][j] else HV)
+            color = _color(traj, j)
             ax.plot(t, xs, color=color, lw=2.5 if j == 0 else 1.0)
         ax.set_ylim(0, float(traj["road_length"]))
         ax.set_ylabel(f"lane {k}\nx [m]")
     axes[-1, 0].set_xlabel("t [s]")
-    handles = [patches.Patch(color=c, label=n) for c, n in ((EMV, "EMV"), (CV, "CV"), (HV, "HV"))]
+    handles = _legend(traj)
     axes[0, 0].legend(handles=handles, loc="upper left", fontsize=8)
     axes[0, 0].set_title(title or "Time-space diagram")
     return _save(fig, path)
@@ -172,12 +191,12 @@ def road_snapshots(
         for j in [*range(1, n), 0]:
             if not traj["present"][i, j]:
                 continue
-            color = EMV if j == 0 else (CV if traj["is_cv"][j] else HV)
+            color = _color(traj, j)
             x0, y0 = traj["x"][i, j] - lengths[j], traj["y"][i, j] - widths[j] / 2
             ax.add_patch(patches.Rectangle((x0, y0), lengths[j], widths[j], color=color))
         ax.set_ylabel(f"t = {traj['t'][i]:.1f} s", rotation=0, ha="right", va="center")
     axes[-1, 0].set_xlabel("x [m] (segment; driving direction ->)")
-    handles = [patches.Patch(color=c, label=n) for c, n in ((EMV, "EMV"), (CV, "CV"), (HV, "HV"))]
+    handles = _legend(traj)
     axes[0, 0].legend(handles=handles, loc="upper left", fontsize=8, ncol=3,
                       bbox_to_anchor=(0.0, 1.6))  # fmt: skip
     axes[0, 0].set_title(title or "The road as the EMV passes")
@@ -193,7 +212,7 @@ def birds_eye_gif(traj: dict[str, np.ndarray], path: str | Path, every: int = 2)
     for k in range(1, lanes):
         ax.axhline(k * width, color="k", lw=0.5, ls="--")
     n = traj["x"].shape[1]
-    colors = [EMV if j == 0 else (CV if traj["is_cv"][j] else HV) for j in range(n)]
+    colors = [_color(traj, j) for j in range(n)]
     boxes = [ax.add_patch(patches.Rectangle((0, 0), 5.0, 1.8, color=c)) for c in colors]
     clock = ax.text(0.01, 0.9, "", transform=ax.transAxes)
     frames = range(0, len(traj["t"]), every)

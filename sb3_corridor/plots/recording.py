@@ -18,7 +18,7 @@ def record_episode(
     """Play ``policy`` (baseline name or model zip) on ``seed``; returns arrays over steps.
 
     Keys: ``t`` (T,), ``x``, ``y``, ``speed``, ``lane``, ``present`` (T, N + 1; row 0 the
-    EMV), ``is_cv``, ``length``, ``width`` (N + 1,), ``cv_rows`` (K,), ``strategy`` /
+    EMV), ``is_cv``, ``length``, ``width``, ``obstacle`` (N + 1,), ``cv_rows`` (K,), ``strategy`` /
     ``corridor`` (T, slots; -1 without a hierarchical policy), ``obs`` (T, slots, size)
     and the episode metrics under ``metric_<name>``.
     """
@@ -44,6 +44,7 @@ def record_episode(
         out["is_cv"] = np.array(env.simulation.snapshot.is_cv)
         out["length"] = np.array(env.simulation.snapshot.length)
         out["width"] = np.array(env.simulation.snapshot.width)
+        out["obstacle"] = np.array(env.simulation.snapshot.obstacle)
         out["cv_rows"] = np.array(env.simulation.cv_rows)
         for key, value in (env.last_episode_metrics or {}).items():
             if isinstance(value, (int, float, bool)) and value is not None:

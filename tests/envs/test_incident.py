@@ -1,0 +1,198 @@
+"""The ``congested-incident`` scenario: validation, the incident's draw and placement, the
+observation field, the informed rule's corridor (pure, no SUMO) and real-SUMO episodes
+(``slow``): deterministic, stopped vehicles that stay stopped, the same incident under
+every policy of a seed, and the informed rule faster where the rule's corridor is closed."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from sb3_corridor.baselines import get_baseline
+from sb3_corridor.envs._kernels import step_statistics
+from sb3_corridor.envs.config import EnvConfig
+from sb3_corridor.envs.maneuvers import RescueLanePolicy, corridor_boundary
+from sb3_corridor.envs.observation import ObservationEncoder, ObservationLayout
+from sb3_corridor.experiments.headroom import headroom
+from sb3_corridor.sim.config import INCIDENT_GAP, INCIDENT_VEHICLE_LENGTH, ConfigError
+from sb3_corridor.sim.scenario import draw_incident, place_incident, sample_episode
+from tests.conftest import make_snapshot, rollout
+
+
+def incident(**kw) -> EnvConfig:
+    return EnvConfig.from_kwargs(scenario="congested-incident", **kw)
+
+
+# ------------------------------------------------------------------ config
+def test_the_preset_is_congested_on_three_lanes_with_two_stopped_vehicles():
+    cfg = incident().scenario
+    assert cfg.lanes == 3 and cfg.traffic == "jam" and cfg.sublane
+    assert cfg.incident_vehicles == 2 and cfg.incident_lane is None
+    assert EnvConfig.from_kwargs(scenario="congested").scenario.incident_vehicles == 0
+
+
+@pytest.mark.parametrize(
+    "option, value, field",
+    [
+        ("incident_vehicles", 9, "incident_vehicles"),
+        ("incident_vehicles", -1, "incident_vehicles"),
+        ("incident_lane", 3, "incident_lane"),
+        ("incident_lane", "left", "incident_lane"),
+        ("incident_position", "300-320", "incident_position"),
+        ("incident_position", "2-50", "incident_position"),  # the vehicles would start behind
+        ("incident_position", "abc", "incident_position"),
+    ],
+)
+def test_bad_incident_options_name_the_field(option, value, field):
+    with pytest.raises(ConfigError, match=field):
+        incident(**{option: value})
+
+
+# ------------------------------------------------------------------ draw and placement
+def test_no_incident_draws_nothing():
+    cfg = EnvConfig.from_kwargs(scenario="congested").scenario
+    rng = np.random.default_rng(0)
+    assert draw_incident(cfg, rng) is None
+    assert rng.integers(1 << 30) == np.random.default_rng(0).integers(1 << 30)
+
+
+def test_the_incident_is_placed_nose_to_tail_and_overlapping_vehicles_leave():
+    cfg = incident(incident_lane=1, incident_position="150-150").scenario
+    lane, fronts = draw_incident(cfg, np.random.default_rng(0))
+    assert lane == 1
+    np.testing.assert_allclose(fronts, [150.0, 150.0 - INCIDENT_VEHICLE_LENGTH - INCIDENT_GAP])
+    spec = sample_episode(cfg, np.random.default_rng(3))
+    placed = place_incident(spec, cfg, (lane, fronts))
+    assert placed.incident_lane == 1 and placed.n_vehicles < spec.n_vehicles
+    same_lane = placed.lane == 1
+    rear = placed.front - placed.length
+    tail = fronts[-1] - INCIDENT_VEHICLE_LENGTH - cfg.min_gap
+    clear = (placed.front <= tail) | (rear >= fronts[0] + cfg.min_gap)
+    assert clear[same_lane].all()
+    # the other lanes keep every vehicle, with its CV flag
+    assert (placed.lane != 1).sum() == (spec.lane != 1).sum()
+    assert placed.is_cv.shape == placed.front.shape
+    assert place_incident(spec, cfg, None) is spec
+
+
+def test_the_incident_field_round_trips_through_the_layout():
+    for v2x in (False, True):
+        for inc in (False, True):
+            lay = ObservationLayout(20, v2x=v2x, incident=inc)
+            assert ObservationLayout.from_size(lay.size) == lay
+            assert lay.incident_info.stop - lay.incident_info.start == 2 * inc
+
+
+def test_stopped_vehicles_are_neither_traffic_delay_nor_corridor_blockers():
+    # EMV at 0 in lane 0; a stopped vehicle 20 m ahead in its path; a queued car at 2 m/s
+    snap = make_snapshot([0.0, 20.0, 40.0], [0, 0, 0], speed=[10.0, 0.0, 2.0])
+    args = lambda free: (snap.x, snap.length, snap.lane, snap.present, snap.speed,  # noqa: E731
+                         snap.accel, np.zeros(0, dtype=np.int64), 200.0, 50.0,
+                         np.asarray(free, dtype=float), snap.y, snap.width, True)  # fmt: skip
+    n_block, _, _, _, lag = step_statistics(*args([12.0, 13.89, 13.89]))
+    assert n_block == 2 and lag == pytest.approx(1.0 + (1 - 2.0 / 13.89))
+    n_block, _, _, _, lag = step_statistics(*args([12.0, 0.0, 13.89]))  # row 1 stopped
+    assert n_block == 1 and lag == pytest.approx(1 - 2.0 / 13.89)
+
+
+# ------------------------------------------------------------------ the informed rule
+@pytest.mark.parametrize(
+    "lanes, blocked, boundary",
+    [(3, None, 2), (3, 0, 2), (3, 1, 2), (3, 2, 1), (2, 0, 1), (2, 1, 1), (4, 3, 2), (4, 2, 1)],
+)
+def test_the_informed_corridor_avoids_a_closed_lane_where_it_can(lanes, blocked, boundary):
+    assert corridor_boundary(lanes, blocked) == boundary
+
+
+def _lateral(informed: bool, blocked_lane: int) -> np.ndarray:
+    """Lateral commands of one CV per lane of a 3-lane incident road, EMV 40 m behind."""
+    cfg = incident().scenario
+    enc = ObservationEncoder(cfg, 6)
+    snap = make_snapshot([0.0, 40.0, 40.0, 40.0], [0, 0, 1, 2])
+    obs, _ = enc.encode(snap, np.arange(1, 4), np.ones(3, dtype=bool), 3)
+    obs[:, enc.layout.v2x_age] = 0.05
+    obs[:, enc.layout.incident_info] = [blocked_lane / cfg.lanes, 0.75]
+    return RescueLanePolicy(informed=informed).act(obs, enc.layout, cfg)[:, 2]
+
+
+def test_the_informed_rule_moves_the_corridor_only_off_a_closed_leftmost_lane():
+    np.testing.assert_array_equal(_lateral(False, 2), [-1, -1, 1])  # the German rule
+    np.testing.assert_array_equal(_lateral(True, 2), [-1, 1, 1])  # between lanes 0 and 1
+    np.testing.assert_array_equal(_lateral(True, 0), [-1, -1, 1])
+    np.testing.assert_array_equal(_lateral(True, 1), [-1, -1, 1])
+
+
+def test_headroom_is_points_of_the_avoidable_delay_paired_per_lane():
+    def row(policy, times, lanes=(0, 2, 2)):
+        eps = [{"seed": s, "t_emv": t, "incident_lane": ln}
+               for s, (t, ln) in enumerate(zip(times, lanes, strict=True))]  # fmt: skip
+        return {"policy": policy, "t_emv": {"mean": float(np.mean(times))}, "per_episode": eps}
+
+    col = {
+        "rows": [
+            row("nocontrol", [40.0, 40.0, 40.0]),
+            row("empty", [20.0, 20.0, 20.0]),
+            row("heuristic", [30.0, 36.0, 34.0]),
+            row("informed", [30.0, 22.0, 24.0]),
+        ]
+    }
+    room = headroom(col)  # a point is 0.2 s here
+    assert room["all"]["over_rule"]["points"] == pytest.approx((0 + 14 + 10) / 3 / 0.2)
+    assert room["by_lane"][0]["over_rule"]["points"] == pytest.approx(0.0)
+    assert room["by_lane"][2]["over_rule"]["points"] == pytest.approx(12 / 0.2)
+    assert room["by_lane"][2]["to_floor"]["points"] == pytest.approx(3 / 0.2)
+    lo, hi = room["all"]["over_rule"]["ci95"]
+    assert lo < room["all"]["over_rule"]["points"] < hi
+
+
+def test_informed_is_a_registered_baseline():
+    base = get_baseline("informed")
+    assert base.env_config(incident()).action_mode == "lateral"
+
+
+# ------------------------------------------------------------------ real SUMO
+@pytest.mark.slow
+def test_an_incident_episode_is_deterministic_and_its_vehicles_stay_stopped(make_env):
+    cfg = incident(incident_lane=2, cv_rate=1.0)
+    rule = get_baseline("informed")
+    env = make_env(rule.env_config(cfg))
+    seen = []
+
+    def policy(env, obs):
+        snap = env.simulation.snapshot
+        seen.append((snap.x[snap.obstacle].copy(), snap.speed[snap.obstacle].copy()))
+        batch = np.stack([obs[a] for a in env.agents])
+        acts = rule.act(batch, env.layout, env.config.scenario)
+        return dict(zip(env.agents, acts, strict=True))
+
+    first = rollout(env, 11, policy)
+    spec = env.episode_spec
+    assert spec.incident_lane == 2 and len(spec.incident_front) == 2
+    x0 = seen[0][0]
+    for x, v in seen:
+        np.testing.assert_allclose(x, x0, atol=0.05)
+        np.testing.assert_allclose(v, 0.0, atol=1e-6)
+    assert rollout(env, 11, policy) == first
+
+
+@pytest.mark.slow
+def test_the_incident_is_the_same_under_every_policy_of_a_seed(make_env):
+    places = []
+    for name in ("nocontrol", "empty", "heuristic"):
+        env = make_env(get_baseline(name).env_config(incident()))
+        env.reset(seed=5)
+        places.append((env.episode_spec.incident_lane, env.episode_spec.incident_front.copy()))
+        env.close()
+    for lane, fronts in places[1:]:
+        assert lane == places[0][0]
+        np.testing.assert_allclose(fronts, places[0][1])
+
+
+@pytest.mark.slow
+def test_the_informed_rule_passes_where_the_rules_corridor_runs_into_the_incident():
+    from sb3_corridor.evaluation.runner import evaluate_policies
+
+    cfg = incident(incident_lane=2, cv_rate=1.0)
+    rule, informed = evaluate_policies(["heuristic", "informed"], cfg, [1, 2, 3], n_jobs=1,
+                                       progress=False)  # fmt: skip
+    assert informed["t_emv"]["mean"] < rule["t_emv"]["mean"] - 5.0
