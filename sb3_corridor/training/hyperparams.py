@@ -47,10 +47,20 @@ def _merge(base: dict[str, Any], over: dict[str, Any]) -> dict[str, Any]:
 
 
 def block_names(preset: str | None, scenario: str = "paper") -> list[str]:
-    """The blocks merged over ``default``, in order, for ``preset`` on ``scenario``."""
+    """The blocks merged over ``default``, in order, for ``preset`` on ``scenario``.
+
+    A variant of the ``congested`` family (``congested-incident``, ``congested-heavy``)
+    trains on the family's blocks (``congested``, ``congested-<preset>``); its own blocks
+    (``<scenario>``, ``<scenario>-<preset>``) follow where the file has them
+    (:func:`load_hyperparams` leaves out the ones it lacks).
+    """
     if scenario == "paper":
         return [preset] if preset else []
-    return [scenario, f"{scenario}-{preset}"] if preset else [scenario]
+    family = "congested" if scenario.startswith("congested-") else scenario
+    names = [family, f"{family}-{preset}"] if preset else [family]
+    if family != scenario:
+        names += [scenario, f"{scenario}-{preset}"] if preset else [scenario]
+    return names
 
 
 def load_hyperparams(
@@ -61,6 +71,9 @@ def load_hyperparams(
     path = Path(conf_file) if conf_file else HYPERPARAMS_DIR / f"{algo}.yml"
     blocks = _read(path)
     names = block_names(preset, scenario)
+    family = len(block_names(preset, "congested" if scenario != "paper" else "paper"))
+    # a variant's own blocks are optional; the family's are not
+    names = names[:family] + [n for n in names[family:] if n in blocks]
     shared = blocks.get("shared_with")
     if shared:
         base_path = path.with_name(f"{shared}.yml")

@@ -203,6 +203,11 @@ def test_congested_blocks_replace_the_paper_presets():
         parse_stages([{"start": 0.0, "cv_rate": 0.5}])
     with pytest.raises(ConfigError, match="not a block"):
         load_hyperparams("mappo", "tiny", scenario="congested")
+    # a variant of the family trains on the family's blocks (it has none of its own)
+    for variant in ("congested-incident", "congested-heavy"):
+        assert load_hyperparams("mappo", "maneuver", scenario=variant) == maneuver
+        with pytest.raises(ConfigError, match="not a block"):
+            load_hyperparams("mappo", "tiny", scenario=variant)
 
 
 @pytest.mark.slow
