@@ -76,7 +76,7 @@ def _cell(stat: dict[str, Any]) -> str:
     if stat["points"] is None:
         return "n/a"
     lo, hi = stat["ci95"] if stat["ci95"] else (stat["points"], stat["points"])
-    mid, lo, hi = (int(round(v)) for v in (stat["points"], lo, hi))  # an int: no "-0"
+    mid, lo, hi = (round(v) for v in (stat["points"], lo, hi))  # round() gives ints: no "-0"
     return f"{mid:+d} [{lo:+d}, {hi:+d}] (n={stat['n']})"
 
 
