@@ -16,8 +16,8 @@ name           what it is
                corridor, or a rescue lane with lateral moves under the sublane model
 ``informed``   the rule rescue lane that knows the scenario's variant: with an incident
                its corridor avoids the closed lane (``envs.maneuvers.corridor_boundary``);
-               elsewhere it is ``heuristic``. The headroom of a variant is informed minus
-               heuristic
+               with two EMVs a CV the first has passed waits for the second; elsewhere it
+               is ``heuristic``. The headroom of a variant is informed minus heuristic
 ``yield-always`` every CV holds the ``maneuver`` mode's "normal yield" towards the rule's
                corridor (between the leftmost lane and the rest) from the first step,
                whether an EMV comes or not: the corridor's constant sentinel (sublane
@@ -134,7 +134,7 @@ BASELINES: dict[str, Baseline] = {
         ),
         Baseline(
             "informed",
-            "the rule rescue lane that knows the variant (corridor off a closed lane)",
+            "the rule rescue lane that knows the variant (a closed lane, a second EMV)",
             _heuristic_overrides,
             CorridorHeuristic(rescue_lane=RescueLanePolicy(informed=True)).act,
         ),

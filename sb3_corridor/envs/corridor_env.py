@@ -22,6 +22,7 @@ from __future__ import annotations
 import functools
 import json
 import os
+from dataclasses import replace
 from typing import Any, ClassVar
 
 import gymnasium
@@ -38,7 +39,7 @@ from sb3_corridor.envs.actions import (
 from sb3_corridor.envs.config import EnvConfig
 from sb3_corridor.envs.maneuvers import LocalView, Maneuvers, RescueLanePolicy, in_yield_range
 from sb3_corridor.envs.metrics import EpisodeMetrics
-from sb3_corridor.envs.observation import ObservationEncoder
+from sb3_corridor.envs.observation import FOLLOWER_FEATURES, ObservationEncoder
 from sb3_corridor.envs.reward import (
     path_potential,
     reward_terms,
@@ -50,6 +51,7 @@ from sb3_corridor.sim.config import ScenarioConfig
 from sb3_corridor.sim.scenario import (
     EpisodeSpec,
     draw_incident,
+    draw_second_emv,
     place_incident,
     sample_drivers,
     sample_episode,
@@ -94,6 +96,7 @@ class CorridorParallelEnv(ParallelEnv):
         self._action_space = self.action_type.space(self.config.scenario.lanes)
         self.no_action = self.action_type.missing(self.config.scenario.lanes)
         self._v2x: V2XChannel | None = None
+        self._v2x_next: V2XChannel | None = None  # the second EMV's, until it leads
         self._maneuvers = Maneuvers(normal_speed=self.config.reward_constants.normal_speed)
         self._rule = RescueLanePolicy()  # the residual action modes add to its commands
         self._last_obs = np.zeros((n, self._encoder.layout.size), dtype=np.float32)
@@ -143,13 +146,16 @@ class CorridorParallelEnv(ParallelEnv):
         if seed is not None or self._rng is None:
             self._rng = np.random.default_rng(seed)
         sampling = self._episode_scenario()
-        incident = draw_incident(sampling, self._rng)  # no draw without an incident
+        emv2 = draw_second_emv(sampling, self._rng)  # these two: no draw without them
+        incident = draw_incident(sampling, self._rng)
         spec = sample_episode(sampling, self._rng)
         sumo_seed = int(self._rng.integers(0, 2**31 - 1))
         # draws added after the paper's (drivers, V2X) come from generators of their own,
         # seeded by the episode, so the paper scenario's episodes stay what they were
         self._spec = sample_drivers(spec, np.random.default_rng([sumo_seed, 1]))
         self._spec = place_incident(self._spec, sampling, incident)
+        if emv2 is not None:
+            self._spec = replace(self._spec, emv2_lane=emv2[0], emv2_behind=emv2[1])
         if self._sim is None:
             self._sim = CorridorSimulation(
                 self.config.scenario, backend=self.config.backend, cv_mode=self.config.cv_mode
@@ -159,13 +165,19 @@ class CorridorParallelEnv(ParallelEnv):
             self.config.scenario.road_length,
             self.config.scenario.emv_speed,
             self.config.reward_constants.normal_speed,
+            n_emvs=self.config.scenario.emv_count,
         )
-        self._metrics.start(snap)
+        self._metrics.start(snap, self._sim.emv_rows)
+        self._v2x_next = None
         if self.config.scenario.v2x:
             n_cvs = len(self._sim.cv_rows)
             self._v2x = V2XChannel(
                 self.config.scenario, n_cvs, np.random.default_rng([sumo_seed, 2])
             )
+            if self.config.scenario.second_emv:  # the second EMV's broadcasts
+                self._v2x_next = V2XChannel(
+                    self.config.scenario, n_cvs, np.random.default_rng([sumo_seed, 4])
+                )
         self.last_episode_metrics = None
         self.agents = list(self.possible_agents)
         self._t = 0
@@ -197,8 +209,13 @@ class CorridorParallelEnv(ParallelEnv):
         stats = step_statistics(snap, cfg.scenario, rows, cfg.reward_constants.corridor_length)
         terms = reward_terms(snap, cfg.scenario, cfg.reward_constants, stats)
         reward = team_reward(terms, cfg.reward_weights) - cfg.time_penalty
-        self._metrics.update(snap, stats, has_cvs=k > 0)
-        terminated = bool(snap.x[0] >= cfg.scenario.road_length or not snap.present[0])
+        emv_rows = sim.emv_rows
+        self._metrics.update(snap, stats, has_cvs=k > 0, rows=emv_rows)
+        if sim.swapped_now and self._v2x is not None:
+            # the EMV at row 0 is now the second one: what each CV had received of it
+            self._v2x, self._v2x_next = self._v2x_next, None
+        road = cfg.scenario.road_length
+        terminated = all(snap.x[r] >= road or not snap.present[r] for r in emv_rows)
         truncated = (not terminated) and snap.time >= cfg.scenario.time_limit - 1e-9
         active = self._active(snap)
         obs = self._observe(snap, active)
@@ -334,6 +351,27 @@ class CorridorParallelEnv(ParallelEnv):
         obs[:, lay.decision] = (matters & ~self._committed[:k])[:, None]
         obs[:, lay.strategy] = self._committed[:k, None]
 
+    def _observe_follower(self, obs: np.ndarray, snap: Snapshot, rows: np.ndarray) -> None:
+        """The ``follower`` field of the CV slots: the second EMV while the first leads,
+        as each CV received it over V2X (the truth without V2X); all 0 once it leads."""
+        cfg, sim, n = self.config.scenario, self._sim, len(rows)
+        on = obs[:n, 0] > 0.5
+        out = np.zeros((n, FOLLOWER_FEATURES), dtype=np.float32)
+        if len(sim.emv_rows) > 1 and sim.emv_rows[1] != 0:
+            e = sim.emv_rows[1]
+            if self._v2x_next is not None:
+                self._v2x_next.update(snap, rows, emv_row=e)
+                known = self._v2x_next.known & on
+                ex, _, ev, _, el = self._v2x_next.state.T
+            else:
+                known = on & snap.present[e]
+                ex, ev, el = snap.x[e], snap.speed[e], snap.lane[e]
+            out[:, 0] = known
+            out[:, 1] = np.where(known, (ex - snap.x[rows]) / cfg.road_length, 0.0)
+            out[:, 2] = np.where(known, (ev - snap.speed[rows]) / cfg.speed_limit, 0.0)
+            out[:, 3] = np.where(known, el - snap.lane[rows], 0.0)
+        obs[:n, self.layout.follower_info] = out
+
     def _observe(self, snap: Snapshot, active: np.ndarray | None = None) -> dict[str, np.ndarray]:
         if active is None:
             active = self._active(snap)
@@ -348,6 +386,8 @@ class CorridorParallelEnv(ParallelEnv):
             self._v2x.update(snap, rows)
             scale = (cfg.road_length, cfg.lane_width, cfg.speed_limit, ACCEL_LIMIT, cfg.lanes)
             self._v2x.apply(obs, self.layout, snap, rows, scale)
+        if self.layout.follower and len(rows):
+            self._observe_follower(obs, snap, rows)
         if self.layout.incident and len(rows):
             cfg = self.config.scenario
             spec = self._spec

@@ -168,7 +168,8 @@ class RescueLanePolicy:
     hold_speed: float = 1.0
     slow_accel: float = -2.0
     # the informed rule: with an incident (the observation's ``incident`` field) the
-    # corridor moves to the open lanes (``corridor_boundary``)
+    # corridor moves to the open lanes (``corridor_boundary``); with two EMVs a CV the
+    # first has passed reacts to the second (``follower``) instead of returning
     informed: bool = False
 
     def act(
@@ -177,7 +178,14 @@ class RescueLanePolicy:
         """Actions (n, 3) = [accel, lane, lateral] for a batch of observations (n, size)."""
         view = LocalView.decode(obs, layout, scenario)
         not_passed = view.emv_known & (view.emv_behind > -self.resume_margin)
-        react = view.active & not_passed & (view.emv_behind <= self.reaction_distance)
+        behind = view.emv_behind  # [m] the next EMV that has not passed the CV
+        if self.informed and layout.follower:  # the second EMV, once the first has passed
+            follower = obs[:, layout.follower_info]
+            f_behind = -follower[:, 1] * scenario.road_length
+            f_next = (follower[:, 0] > 0.5) & (f_behind > -self.resume_margin) & ~not_passed
+            behind = np.where(f_next, f_behind, behind)
+            not_passed = not_passed | f_next
+        react = view.active & not_passed & (behind <= self.reaction_distance)
         boundary = np.full(len(obs), scenario.lanes - 1)
         if self.informed and layout.incident:
             blocked = np.rint(obs[:, layout.incident_info][:, 0] * scenario.lanes).astype(int)
@@ -186,8 +194,8 @@ class RescueLanePolicy:
         lateral = np.where(react, np.where(left, 1.0, -1.0), 0.0)
         room = (scenario.lane_width - scenario.vehicle_width) / 2
         off_target = np.abs(view.lat - lateral * room) > self.boxed_tolerance
-        boxed = react & (view.emv_behind > 0) & off_target
-        slow = boxed & (view.emv_behind <= self.slow_distance) & (view.speed > self.hold_speed)
+        boxed = react & (behind > 0) & off_target
+        slow = boxed & (behind <= self.slow_distance) & (view.speed > self.hold_speed)
         accel = np.where(slow, self.slow_accel, scenario.cv_accel)
         out = np.stack([accel, np.zeros(len(obs)), lateral], axis=1).astype(np.float32)
         out[~view.active] = 0.0

@@ -37,6 +37,10 @@ field          size       meaning
                           what every CV knows of it over V2X (a hazard warning):
                           [lane/lanes, front x/L] of the stopped vehicles; 0 in inactive
                           slots.
+``follower``   4          only with two EMVs (``emv_count`` 2): the second EMV while the
+                          first leads, as received over V2X: [known, dx/L, dv/v_lim,
+                          dlane] relative to the ego (the local EMV fields' form); all 0
+                          before its first message and once it leads (it is then row 0).
 =============  =========  ==================================================================
 
 The global ``state()`` is ``nodes ‖ raw ‖ mask``, identical for every agent, and always
@@ -64,6 +68,7 @@ from sb3_corridor.sim.simulation import Snapshot
 
 RAW_X, RAW_Y, RAW_V, RAW_LANE, RAW_LENGTH = range(RAW_FEATURES)
 INCIDENT_FEATURES = 2  # [lane / lanes, front x / L] of an incident's stopped vehicles
+FOLLOWER_FEATURES = 4  # [known, dx / L, dv / v_lim, dlane] of the second EMV
 V2X_AGE_SCALE = 10.0  # [s] ages at or above this read as 1.0 (no usable message)
 _HEADER = LOCAL_OFFSET + LOCAL_FEATURES
 _PER_VEHICLE = NODE_FEATURES + RAW_FEATURES + 1
@@ -74,20 +79,24 @@ class ObservationLayout:
     """Slices of the flat observation for ``max_vehicles`` padded vehicle rows.
 
     :param v2x: the observation has the ``v2x_age`` field
-    :param incident: the observation ends with the ``incident`` field
+    :param incident: the observation has the ``incident`` field
+    :param follower: the observation ends with the ``follower`` field
     """
 
     max_vehicles: int
     v2x: bool = False
     incident: bool = False
+    follower: bool = False
 
     @classmethod
     def from_size(cls, size: int) -> ObservationLayout:
-        """The layout whose observation has ``size`` entries (``ValueError`` if none)."""
+        """The layout whose observation has ``size`` entries (``ValueError`` if none).
+
+        The optional fields have 1, 2 and 4 entries, so their total names them."""
         m, rest = divmod(size - _HEADER, _PER_VEHICLE)
-        if rest > 1 + INCIDENT_FEATURES or m < 1:
+        if rest > 1 + INCIDENT_FEATURES + FOLLOWER_FEATURES or m < 1:
             raise ValueError(f"observation of size {size} is not a corridor observation")
-        return cls(m, v2x=rest % 2 == 1, incident=rest > 1)
+        return cls(m, v2x=bool(rest & 1), incident=bool(rest & 2), follower=bool(rest & 4))
 
     @cached_property
     def active(self) -> slice:
@@ -144,9 +153,15 @@ class ObservationLayout:
         start = self.v2x_age.stop
         return slice(start, start + INCIDENT_FEATURES * int(self.incident))
 
+    @cached_property
+    def follower_info(self) -> slice:
+        """The ``follower`` field (empty slice with one EMV)."""
+        start = self.incident_info.stop
+        return slice(start, start + FOLLOWER_FEATURES * int(self.follower))
+
     @property
     def size(self) -> int:
-        return self.incident_info.stop
+        return self.follower_info.stop
 
     @property
     def state_size(self) -> int:
@@ -187,7 +202,10 @@ class ObservationEncoder:
     ) -> None:
         self.scenario = scenario
         self.layout = ObservationLayout(
-            max_vehicles, v2x=scenario.v2x, incident=scenario.incident_vehicles > 0
+            max_vehicles,
+            v2x=scenario.v2x,
+            incident=scenario.incident_vehicles > 0,
+            follower=scenario.second_emv,
         )
         self.accel_scale = accel_scale
         self.neighbour_range = neighbour_range

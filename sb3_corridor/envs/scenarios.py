@@ -31,6 +31,13 @@ does the same.
     ``congested``), every CV knows the incident's lane and position over V2X. The rule's
     corridor (between the leftmost lane and the rest) runs into the incident when the
     leftmost lane is the closed one; the ``informed`` baseline moves it to the open lanes.
+``congested-2emv``
+    ``congested`` (medium) with a second EMV (say a fire engine after an ambulance) 5-25 s
+    behind the first, each in a lane drawn per episode. The rule's CVs return to their
+    lane centre once the first EMV has passed them, closing the corridor in front of the
+    second (SUMO's own rescue lane does the same, sumo #9494); the ``informed`` baseline
+    reacts to the second EMV's V2X messages (the ``follower`` observation field) instead.
+    ``t_emv`` is the pair's mean; each EMV's and the maximum are in the metrics.
 """
 
 from __future__ import annotations
@@ -97,11 +104,17 @@ def paper_vehicles(level: str) -> str:
 INCIDENT: dict[str, Any] = {"lanes": 3, "incident_vehicles": 2, "incident_lane": None,
                             "incident_position": [120.0, 170.0]}  # fmt: skip
 
+# congested-2emv: a second EMV 5-25 s behind the first (both in lanes drawn per episode);
+# the upstream edge holds its start (12 m/s x 25 s behind the first one's -50 m)
+SECOND_EMV: dict[str, Any] = {"emv_count": 2, "emv_headway": [5.0, 25.0],
+                              "upstream_length": 400.0}  # fmt: skip
+
 SCENARIOS: dict[str, dict[str, Any]] = {
     "paper": {},
     "congested": {**_CONGESTED, **DENSITY_LEVELS["medium"]},
     **{f"congested-{k}": {**_CONGESTED, **v} for k, v in DENSITY_LEVELS.items()},
     "congested-incident": {**_CONGESTED, **DENSITY_LEVELS["medium"], **INCIDENT},
+    "congested-2emv": {**_CONGESTED, **DENSITY_LEVELS["medium"], **SECOND_EMV},
 }
 DEFAULT_SCENARIO = "paper"
 

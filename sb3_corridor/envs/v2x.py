@@ -46,10 +46,12 @@ class V2XChannel:
         self.state = np.zeros((n_cvs, _FIELDS))  # the EMV as last received
         self.sent_at = np.full(n_cvs, -np.inf)
 
-    def update(self, snap: Snapshot, rows: np.ndarray) -> None:
-        """Broadcast the EMV's state of ``snap`` and deliver what arrives now."""
-        emv = np.array([snap.x[0], snap.y[0], snap.speed[0], snap.accel[0], snap.lane[0]])
-        dist = np.hypot(snap.x[rows] - snap.x[0], snap.y[rows] - snap.y[0])
+    def update(self, snap: Snapshot, rows: np.ndarray, emv_row: int = 0) -> None:
+        """Broadcast the state of the EMV in ``emv_row`` of ``snap`` and deliver what
+        arrives now."""
+        e = emv_row
+        emv = np.array([snap.x[e], snap.y[e], snap.speed[e], snap.accel[e], snap.lane[e]])
+        dist = np.hypot(snap.x[rows] - snap.x[e], snap.y[rows] - snap.y[e])
         in_range = snap.present[rows] & (dist <= self.config.v2x_range)
         self._sent.append((snap.time, emv, in_range))
         drop = self.rng.uniform(size=len(rows)) < self.config.v2x_loss  # drawn every step

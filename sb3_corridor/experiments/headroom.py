@@ -1,6 +1,7 @@
 """``python -m sb3_corridor.experiments headroom``: where a fixed rule is wrong, and by how much.
 
-For each scenario variant the rule does not model (``congested-incident`` so far) it runs
+For each scenario variant the rule does not model (``congested-incident``,
+``congested-2emv``) it runs
 the non-learning policies and the **informed rule** (``informed``: the rule that knows the
 variant) at 33 / 67 / 100 % CV on the same seeds, and states the **headroom** of every
 cell: the informed rule minus the plain rule (``heuristic``), and the informed rule's
@@ -22,13 +23,14 @@ from pathlib import Path
 from typing import Any
 
 from sb3_corridor.cli_args import output_folder, seed, size_threads
-from sb3_corridor.evaluation.stats import episode_seeds, paired_difference
+from sb3_corridor.evaluation.stats import episode_seeds, paired_difference, summarize
 from sb3_corridor.experiments.benchmark import HEADROOM_POLICIES as POLICIES
 from sb3_corridor.experiments.benchmark import column_table, evaluate_columns
 from sb3_corridor.experiments.report import provenance, write_index
 
 HEADROOM_COMMAND = "python -m sb3_corridor.experiments headroom"
-SCENARIOS = ("congested-incident",)
+SCENARIOS = ("congested-incident", "congested-2emv")
+METRIC_NAMES = {"t_emv_2": "the second EMV (T_EMV_2)", "t_emv_max": "the pair's slower EMV"}
 RATES = (0.33, 0.67, 1.0)
 SMALL = 10.0  # [points] a scenario whose headroom is below this in every cell is "small"
 
@@ -54,22 +56,31 @@ def _points(diff: dict[str, Any], scale: float) -> dict[str, Any]:
 
 def headroom(col: dict[str, Any]) -> dict[str, Any]:
     """The headroom of one column: ``informed`` minus ``heuristic`` and ``empty`` minus
-    ``informed``, in points (> 0: the first saves time), overall and per incident lane."""
+    ``informed``, in points (> 0: the first saves time), overall (``t_emv``), per incident
+    lane (``by_lane``) and, with two EMVs, on the second EMV's time and the pair's maximum
+    (``by_metric``), each on its own scale (its ``nocontrol`` minus ``empty`` mean)."""
     by = {r["policy"]: r for r in col["rows"]}
-    scale = (by["nocontrol"]["t_emv"]["mean"] - by["empty"]["t_emv"]["mean"]) / 100.0
-    scale = max(scale, 1e-9)
-    eps = {p: by[p]["per_episode"] for p in ("heuristic", "informed", "empty")}
+    eps = {p: by[p]["per_episode"] for p in ("heuristic", "informed", "empty", "nocontrol")}
 
-    def both(subset=None) -> dict[str, Any]:
+    def both(subset=None, key: str = "t_emv") -> dict[str, Any]:
         pick = {p: [e for e in v if subset is None or e.get("incident_lane") == subset]
                 for p, v in eps.items()}  # fmt: skip
-        return {
-            "over_rule": _points(paired_difference(pick["informed"], pick["heuristic"]), scale),
-            "to_floor": _points(paired_difference(pick["empty"], pick["informed"]), scale),
-        }
+        mean = {p: summarize(e.get(key) for e in eps[p])["mean"] for p in ("nocontrol", "empty")}
+        scale = max((mean["nocontrol"] - mean["empty"]) / 100.0, 1e-9)
+        rule = paired_difference(pick["informed"], pick["heuristic"], key)
+        floor = paired_difference(pick["empty"], pick["informed"], key)
+        return {"over_rule": _points(rule, scale), "to_floor": _points(floor, scale)}
 
     lanes = sorted({e["incident_lane"] for e in eps["informed"] if "incident_lane" in e})
-    return {"all": both(), "by_lane": {lane: both(lane) for lane in lanes}}
+    metrics = [k for k in ("t_emv_2", "t_emv_max") if eps["informed"] and k in eps["informed"][0]]
+    return {"all": both(), "by_lane": {lane: both(lane) for lane in lanes},
+            "by_metric": {k: both(key=k) for k in metrics}}  # fmt: skip
+
+
+def _largest(room: dict[str, Any]) -> float:
+    """The largest headroom over the rule among a column's rows (all, lanes, metrics)."""
+    rows = [room["all"], *room["by_lane"].values(), *room["by_metric"].values()]
+    return max((r["over_rule"]["points"] or 0.0) for r in rows)
 
 
 def _cell(stat: dict[str, Any]) -> str:
@@ -92,27 +103,28 @@ def render(results: list[dict[str, Any]], prov: dict[str, Any], episodes: int, s
         "*Headroom over the rule* = informed rule minus plain rule (`heuristic`), *to the "
         "floor* = `empty` minus informed rule: points of the avoidable delay "
         "(T_nocontrol - T_empty = 100), paired 95 % CI over the same episodes; > 0 means the "
-        "first of the two is faster. Per incident lane: lane 0 is the rightmost.",
+        "first of the two is faster. Per incident lane: lane 0 is the rightmost. With two "
+        "EMVs T_EMV is the pair's mean; the second EMV's and the slower one's rows are on "
+        "their own scales.",
         "",
     ]
     section = None
     for col in results:
         if col["section"] != section:
             section = col["section"]
-            room = [headroom(c)["all"]["over_rule"]["points"] or 0.0
-                    for c in results if c["section"] == section]  # fmt: skip
+            best = max(_largest(headroom(c)) for c in results if c["section"] == section)
             lines += [f"## {section}", ""]
-            if max(room) < SMALL:
-                lines += [f"Headroom over the rule is under {SMALL:.0f} points in every cell.",
-                          ""]  # fmt: skip
+            if best < SMALL:
+                lines += [f"Headroom over the rule is under {SMALL:.0f} points in every cell "
+                          f"and row (largest {best:+.0f}).", ""]  # fmt: skip
         room = headroom(col)
         lines += [f"### {col['label']}", "", *column_table(col), ""]
         lines += ["| episodes | headroom over the rule [points] | informed to the floor [points] |",
                   "|---|---|---|"]  # fmt: skip
-        for name, cell in [
-            ("all", room["all"]),
-            *((f"incident in lane {k}", v) for k, v in room["by_lane"].items()),
-        ]:
+        named = [("all (T_EMV)", room["all"]),
+                 *((f"incident in lane {k}", v) for k, v in room["by_lane"].items()),
+                 *((METRIC_NAMES[k], v) for k, v in room["by_metric"].items())]  # fmt: skip
+        for name, cell in named:
             lines.append(f"| {name} | {_cell(cell['over_rule'])} | {_cell(cell['to_floor'])} |")
         lines.append("")
     return "\n".join(lines)

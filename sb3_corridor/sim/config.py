@@ -165,6 +165,11 @@ class ScenarioConfig:
     v2x_range: float = 300.0  # [m] broadcast range
     v2x_latency: float = 0.1  # [s] message delay (rounded up to whole steps)
     v2x_loss: float = 0.0  # per-message, per-receiver drop probability
+    # --- a second EMV (congested-2emv): same type, behind the first at t=0 ---
+    emv_count: int = 1  # 1 or 2
+    # [s] headway of the second EMV behind the first, uniform per episode: it starts
+    # emv_speed x headway metres behind the first, in a lane drawn per episode
+    emv_headway: tuple[float, float] = (5.0, 25.0)
     # --- an incident: stopped vehicles that block one lane (congested-incident) ---
     incident_vehicles: int = 0  # stopped vehicles, nose to tail; 0: no incident
     incident_lane: int | None = None  # None: a uniformly random lane per episode
@@ -187,11 +192,8 @@ class ScenarioConfig:
         set_(self, "speed_range", parse_range(self.speed_range, "speed_range", float))
         set_(self, "length_range", parse_range(self.length_range, "length_range", float))
         set_(self, "sumo_args", tuple(self.sumo_args))
-        set_(
-            self,
-            "incident_position",
-            parse_range(self.incident_position, "incident_position", float),
-        )
+        for name in ("incident_position", "emv_headway"):
+            set_(self, name, parse_range(getattr(self, name), name, float))
         positive = "a finite number > 0"
         for name in (
             "road_length",
@@ -367,6 +369,7 @@ class ScenarioConfig:
                 self.emv_lane,
             )
         self._check_incident()
+        self._check_second_emv()
         vlo, vhi = self.vehicles
         cap = self.capacity
         _check(vlo >= 0, "vehicles", f"in [0, {cap}]", self.vehicles)
@@ -393,6 +396,25 @@ class ScenarioConfig:
                "vehicles on the segment)", self.incident_position)  # fmt: skip
         if n:
             _check(self.lanes > 1, "incident_vehicles", "0 on a one-lane road", n)
+
+    def _check_second_emv(self) -> None:
+        """One or two EMVs; the second one's start (its headway behind the first) on the
+        upstream edge."""
+        n = self.emv_count
+        _check(n in (1, 2) and not isinstance(n, bool), "emv_count", "1 or 2", n)
+        lo, hi = self.emv_headway
+        _check(lo >= 0, "emv_headway", "a range of seconds >= 0", self.emv_headway)
+        if n == 2:
+            room = self.upstream_length - self.emv_length + self.emv_depart_pos
+            _check(self.emv_speed * hi <= room, "emv_headway",
+                   f"at most {room / self.emv_speed:.1f} s (the second EMV starts "
+                   f"emv_speed x headway behind the first, on the {self.upstream_length:g} m "
+                   "upstream edge: raise upstream_length)", self.emv_headway)  # fmt: skip
+
+    @property
+    def second_emv(self) -> bool:
+        """Whether the scenario has a second EMV."""
+        return self.emv_count == 2
 
     @property
     def capacity(self) -> int:

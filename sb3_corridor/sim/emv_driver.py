@@ -49,16 +49,17 @@ class GapSeekingDriver:
         self.target = float("nan")
         self._limited = False
 
-    def free_distance(self, snap, centres: np.ndarray | None = None) -> np.ndarray:
-        """Free distance ahead [m] of every candidate lateral centre (or of ``centres``),
-        keeping ``min_gap_lat`` to the side of other vehicles."""
+    def free_distance(self, snap, centres: np.ndarray | None = None, row: int = 0) -> np.ndarray:
+        """Free distance ahead [m] of every candidate lateral centre (or of ``centres``)
+        of the EMV in snapshot ``row``, keeping ``min_gap_lat`` to the side of other
+        vehicles."""
         cfg = self.config
         centres = self.candidates if centres is None else centres
-        x_e = snap.x[0]
+        x_e = snap.x[row]
         rear = snap.x - snap.length
         others = snap.present.copy()
-        others[0] = False
-        ahead = others & (snap.x > x_e - snap.length[0]) & (rear < x_e + cfg.emv_lookahead)
+        others[row] = False
+        ahead = others & (snap.x > x_e - snap.length[row]) & (rear < x_e + cfg.emv_lookahead)
         if not ahead.any():
             return np.full(len(centres), cfg.emv_lookahead)
         dist = np.maximum(rear[ahead] - x_e, 0.0)
@@ -66,12 +67,13 @@ class GapSeekingDriver:
         overlap = np.abs(centres[:, None] - snap.y[ahead][None, :]) < half[None, :]
         return np.where(overlap, dist[None, :], cfg.emv_lookahead).min(axis=1)
 
-    def reachable(self, snap) -> np.ndarray:
-        """Candidates the EMV can move to without sweeping through a vehicle beside it."""
+    def reachable(self, snap, row: int = 0) -> np.ndarray:
+        """Candidates the EMV in ``row`` can move to without sweeping through a vehicle
+        beside it."""
         cfg = self.config
-        x_e, len_e, y = snap.x[0], snap.length[0], snap.y[0]
+        x_e, len_e, y = snap.x[row], snap.length[row], snap.y[row]
         others = snap.present.copy()
-        others[0] = False
+        others[row] = False
         # beside: alongside, just ahead, or a follower within 1 s + 2 m of the EMV's rear
         reach_back = x_e - len_e - 2.0 - snap.speed
         beside = others & (snap.x > reach_back) & (snap.x - snap.length < x_e + SIDE_AHEAD)
@@ -89,12 +91,14 @@ class GapSeekingDriver:
         blocked = np.where(inside, towards, sweeps)
         return ~blocked.any(axis=1)
 
-    def step(self, api, emv_id: str, snap) -> None:
-        """Steer the EMV towards the freest lateral position (before ``simulation.step``)."""
-        y = snap.y[0]
+    def step(self, api, emv_id: str, snap, row: int = 0) -> None:
+        """Steer the EMV ``emv_id`` (snapshot ``row``) towards the freest lateral position
+        (before ``simulation.step``)."""
+        y = snap.y[row]
         # the candidates and, last, the EMV's own lateral position (for the speed guard)
-        everywhere = self.free_distance(snap, np.append(self.candidates, y))
-        free, here = np.where(self.reachable(snap), everywhere[:-1], -1.0), everywhere[-1]
+        everywhere = self.free_distance(snap, np.append(self.candidates, y), row)
+        free = np.where(self.reachable(snap, row), everywhere[:-1], -1.0)
+        here = everywhere[-1]
         if free.max() >= 0:  # else boxed in beside other vehicles: hold the lateral position
             good = free >= free.max() - TIE_MARGIN
             choice = self.candidates[good][np.argmin(np.abs(self.candidates[good] - y))]

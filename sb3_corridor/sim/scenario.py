@@ -51,6 +51,10 @@ class EpisodeSpec:
     # their front positions from the segment start, first (downstream) one first
     incident_lane: int = -1
     incident_front: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    # a second EMV (``emv_count`` 2): its lane (-1: none) and how far behind the first
+    # one's front its front starts [m]
+    emv2_lane: int = -1
+    emv2_behind: float = 0.0
 
     @property
     def n_vehicles(self) -> int:
@@ -238,3 +242,13 @@ def place_incident(
     per_vehicle = ("front", "lane", "speed", "length", "is_cv", "compliance_draw")
     changes = {k: getattr(spec, k)[keep] for k in per_vehicle if len(getattr(spec, k))}
     return replace(spec, **changes, incident_lane=lane, incident_front=fronts)
+
+
+def draw_second_emv(cfg: ScenarioConfig, rng: np.random.Generator) -> tuple[int, float] | None:
+    """The second EMV of one episode: its lane (uniform) and its start behind the first
+    [m] (``emv_speed`` x a headway drawn from ``emv_headway``); ``None`` and no draw
+    without one. Drawn first, like the incident, so ``empty``'s floor has the same EMVs."""
+    if not cfg.second_emv:
+        return None
+    lane = int(rng.integers(cfg.lanes))
+    return lane, cfg.emv_speed * float(rng.uniform(*cfg.emv_headway))

@@ -6,8 +6,10 @@ every vehicle of an :class:`~sb3_corridor.sim.scenario.EpisodeSpec` before the e
 clock starts, applies CV commands and reads the state through subscriptions.
 
 Vehicle indexing used everywhere downstream: index 0 is the EMV, indices 1..N are the
-background vehicles in :class:`EpisodeSpec` order, and an incident's stopped vehicles
-(``Snapshot.obstacle``) come last.
+background vehicles in :class:`EpisodeSpec` order, then a second EMV (``emv_count`` 2),
+and an incident's stopped vehicles (``Snapshot.obstacle``) come last. With two EMVs row 0
+is the one that matters now: the second takes it when the first has left the segment
+(``CorridorSimulation.emv_rows``).
 
 Control of connected vehicles (``cv_mode="controlled"``):
 
@@ -56,6 +58,7 @@ from sb3_corridor.sim.scenario import EpisodeSpec
 from sb3_corridor.sim.siren import SirenResponse
 
 EMV_ID = "emv"
+EMV2_ID = "emv2"  # the second EMV (``emv_count`` 2)
 CV_MODES = ("controlled", "sumo")
 LANE_CHANGE_MODE_TRACI_ONLY = 512  # no autonomous changes; TraCI requests safety-checked
 LANE_COMMAND_THRESHOLD = 0.5
@@ -126,7 +129,10 @@ class CorridorSimulation:
             self._vars = (*self._vars, self._tc.VAR_LANEPOSITION_LAT)
         self._spec: EpisodeSpec | None = None
         self._siren: SirenResponse | None = None
-        self._emv_driver: GapSeekingDriver | None = None
+        self._emv_drivers: list[GapSeekingDriver] = []  # one per EMV, in emv_rows order
+        self._emv_rows: list[int] = [0]
+        self._swapped = False
+        self.swapped_now = False  # the first EMV left the segment this step (two EMVs)
         self._ids: list[str] = []
         self._cv_rows: np.ndarray = np.zeros(0, dtype=int)
         self._t0 = 0.0
@@ -181,7 +187,7 @@ class CorridorSimulation:
         if cfg.bluelight:
             args += [
                 "--device.bluelight.explicit",
-                EMV_ID,
+                EMV_ID if not cfg.second_emv else f"{EMV_ID},{EMV2_ID}",
                 "--device.bluelight.reactiondist",
                 str(cfg.bluelight_reactiondist),
             ]
@@ -286,7 +292,15 @@ class CorridorSimulation:
             )
             veh.setLength(fid, float(spec.filler_length[k]))
             veh.setSpeedFactor(fid, 1.0)
-        n_bg = len(ids)
+        n_bg = len(ids)  # the EMV and the background vehicles
+        if spec.emv2_lane >= 0:
+            veh.add(EMV2_ID, "r_emv", typeID="emv", depart="now",
+                    departLane=str(spec.emv2_lane),
+                    departPos=f"{emv_pos - spec.emv2_behind:.3f}",
+                    departSpeed=f"{cfg.emv_depart_speed:.3f}")  # fmt: skip
+            veh.setSpeedFactor(EMV2_ID, cfg.emv_speed / cfg.speed_limit)
+            ids.append(EMV2_ID)
+        n_emv2 = len(ids) - n_bg
         if len(spec.incident_front):
             vt.copy("hv", "blocker")
             vt.setColor("blocker", (255, 140, 0, 255))
@@ -316,30 +330,34 @@ class CorridorSimulation:
                 # CV may use the whole speed limit, so lift its desired speed to the limit.
                 veh.setSpeedFactor(ids[row], 1.0)
         self._t0 = api.simulation.getTime()
-        n_x = n - n_bg  # the incident's stopped vehicles
-        length = np.concatenate(
-            [[cfg.emv_length], spec.length, np.full(n_x, INCIDENT_VEHICLE_LENGTH)]
-        )
+        # rows: the EMV, the background vehicles, the second EMV, the incident's vehicles
+        n_x = n - n_bg - n_emv2
+        self._emv_rows = [0, n_bg][: 1 + n_emv2]
+        self._swapped = self.swapped_now = False
+        length = np.concatenate([[cfg.emv_length], spec.length, np.full(n_emv2, cfg.emv_length),
+                                 np.full(n_x, INCIDENT_VEHICLE_LENGTH)])  # fmt: skip
         max_speed = np.concatenate(
             [[cfg.emv_speed], np.where(spec.is_cv, cfg.cv_speed_cap, cfg.speed_limit),
-             np.zeros(n_x)]
+             np.full(n_emv2, cfg.emv_speed), np.zeros(n_x)]
         )  # fmt: skip
         is_emv = np.zeros(n, dtype=bool)
-        is_emv[0] = True
+        is_emv[self._emv_rows] = True
         obstacle = np.zeros(n, dtype=bool)
-        obstacle[n_bg:] = True
+        obstacle[n_bg + n_emv2 :] = True
         width = np.full(n, cfg.vehicle_width)
-        width[0] = cfg.emv_width
+        width[self._emv_rows] = cfg.emv_width
+        # free speed 0: not background traffic (the second EMV, the incident's vehicles)
         free_speed = np.concatenate(
             [[cfg.emv_speed], np.full(n_bg - 1, cfg.speed_limit) if jam else spec.speed,
-             np.zeros(n_x)]
+             np.zeros(n_emv2 + n_x)]
         )  # fmt: skip
         nb = n_bg - 1
         human = ~spec.is_cv if self.cv_mode == "controlled" else np.ones(nb, dtype=bool)
         draws = spec.compliance_draw if len(spec.compliance_draw) else np.ones(nb)
         complying = 1 + np.flatnonzero(human & (draws < cfg.hv_compliance))
         self._siren = SirenResponse(cfg, complying) if len(complying) else None
-        self._emv_driver = GapSeekingDriver(cfg) if cfg.emv_lateral == "gap" else None
+        gap = cfg.emv_lateral == "gap"
+        self._emv_drivers = [GapSeekingDriver(cfg) for _ in self._emv_rows] if gap else []
         self._snap = Snapshot(
             time=0.0,
             x=np.zeros(n),
@@ -353,7 +371,7 @@ class CorridorSimulation:
             free_speed=free_speed,
             max_speed=max_speed,
             present=np.ones(n, dtype=bool),
-            is_cv=np.concatenate([[False], spec.is_cv, np.zeros(n_x, dtype=bool)]),
+            is_cv=np.concatenate([[False], spec.is_cv, np.zeros(n_emv2 + n_x, dtype=bool)]),
             is_emv=is_emv,
             obstacle=obstacle,
         )
@@ -428,12 +446,15 @@ class CorridorSimulation:
         try:
             if self.cv_mode == "controlled" and accel is not None and len(self._cv_rows):
                 self._apply(snap, accel, lane_cmd, active, lat_cmd)
+            rows = tuple(self._emv_rows)
             if self._siren is not None:
-                self._siren.step(self.api, self._ids, snap)
-            if self._emv_driver is not None and snap.present[0]:
-                self._emv_driver.step(self.api, EMV_ID, snap)
+                self._siren.step(self.api, self._ids, snap, rows)
+            for driver, row in zip(self._emv_drivers, rows, strict=False):  # [] w/o "gap"
+                if snap.present[row]:
+                    driver.step(self.api, self._ids[row], snap, row)
             self.api.simulation.step()
             self._read_state()
+            self._lead_swap(snap)
         except self._errors as err:
             self._die()
             raise SumoError(
@@ -441,6 +462,30 @@ class CorridorSimulation:
                 "call reset() to start a fresh simulation"
             ) from err
         return snap
+
+    @property
+    def emv_rows(self) -> tuple[int, ...]:
+        """Snapshot row of each EMV, the first one first: ``(0,)`` with one EMV; with two
+        ``(0, r)`` until the first leaves the segment, ``(r, 0)`` after."""
+        return tuple(self._emv_rows)
+
+    def _lead_swap(self, snap: Snapshot) -> None:
+        """Row 0 is the EMV that matters now: once the first EMV has left the segment (or
+        the network), the second one takes row 0 and the first its row, in the snapshot
+        and in every per-row list, so that observations, rewards, V2X and the siren follow
+        the EMV still to come. ``swapped_now`` is True for the step it happens."""
+        self.swapped_now = False
+        if self._swapped or len(self._emv_rows) < 2:
+            return
+        r = self._emv_rows[1]
+        if not (snap.x[0] >= self.config.road_length or not snap.present[0]):
+            return
+        for arr in (snap.x, snap.y, snap.speed, snap.accel, snap.lane, snap.lat, snap.present):
+            arr[[0, r]] = arr[[r, 0]]
+        self._ids[0], self._ids[r] = self._ids[r], self._ids[0]
+        self._emv_drivers.reverse()
+        self._emv_rows = [r, 0]
+        self._swapped = self.swapped_now = True
 
     def _apply(
         self,

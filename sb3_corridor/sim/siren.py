@@ -9,7 +9,8 @@ is within ``siren_range`` behind its rear bumper (or alongside), and after
 the left, everyone else to the right (the rescue lane between the leftmost lane and the
 rest), by switching SUMO's lateral alignment (sublane model); a driver who changes lane
 meanwhile takes the new lane's side. When the EMV has passed it returns to the lane
-centre. Non-complying drivers do nothing special.
+centre (and, with a second EMV still to come, waits for its siren). Non-complying
+drivers do nothing special.
 """
 
 from __future__ import annotations
@@ -34,11 +35,18 @@ class SirenResponse:
         self.heard_at = np.full(len(self.rows), np.nan)
         self.stage = np.zeros(len(self.rows), dtype=np.int8)  # 0 wait, 1 at the edge, 2 done
         self.side = [""] * len(self.rows)  # the alignment set while at the edge
+        self.heard_emv = np.zeros(len(self.rows), dtype=int)  # which EMV (0: the first)
+        self.reacted = np.zeros(len(self.rows), dtype=bool)
 
-    def step(self, api, ids: list[str], snap) -> None:
-        """Issue this step's alignment changes (before ``simulation.step``)."""
+    def step(self, api, ids: list[str], snap, emv_rows: tuple[int, ...] = (0,)) -> None:
+        """Issue this step's alignment changes (before ``simulation.step``).
+
+        :param emv_rows: snapshot row of each EMV, in the order they came (the rows of two
+            EMVs swap when the first leaves the segment, ``sim.simulation``). A driver
+            hears the nearest EMV behind it; once that one has passed, it waits for the
+            next EMV that has not passed it yet, or is done.
+        """
         cfg, t = self.config, snap.time
-        x_emv, emv_rear = snap.x[0], snap.x[0] - snap.length[0]
         veh = api.vehicle
         for k, row in enumerate(self.rows.tolist()):
             stage = self.stage[k]
@@ -46,21 +54,29 @@ class SirenResponse:
                 continue
             front = snap.x[row]
             if stage == 1:
-                if emv_rear > front + PASSED_MARGIN:
+                e = emv_rows[self.heard_emv[k]]
+                if snap.x[e] - snap.length[e] > front + PASSED_MARGIN:
                     veh.setLateralAlignment(ids[row], "center")
-                    self.stage[k] = 2
+                    self.side[k] = ""
+                    behind = [snap.present[r] and snap.x[r] - snap.length[r] <= front
+                              for r in emv_rows]  # fmt: skip
+                    self.stage[k] = 0 if any(behind) else 2
+                    self.heard_at[k] = np.nan
                 else:  # a driver who changed lane keeps to the edge away from the corridor
                     self._align(veh, ids[row], k, int(snap.lane[row]))
                 continue
-            gap = (front - snap.length[row]) - x_emv  # EMV front to this rear bumper
             if np.isnan(self.heard_at[k]):
-                if front > x_emv and gap <= cfg.siren_range:
-                    self.heard_at[k] = t
-                else:
+                rear = front - snap.length[row]
+                near = [(rear - snap.x[r], i) for i, r in enumerate(emv_rows)
+                        if snap.present[r] and front > snap.x[r]
+                        and rear - snap.x[r] <= cfg.siren_range]  # fmt: skip
+                if not near:
                     continue
+                self.heard_at[k], self.heard_emv[k] = t, min(near)[1]
             if t - self.heard_at[k] >= cfg.siren_reaction_time - 1e-9:
                 self._align(veh, ids[row], k, int(snap.lane[row]))
                 self.stage[k] = 1
+                self.reacted[k] = True
 
     def _align(self, veh, vid: str, k: int, lane: int) -> None:
         """Align driver ``k`` to its lane's edge away from the corridor (if not already)."""
@@ -73,4 +89,4 @@ class SirenResponse:
     @property
     def n_reacted(self) -> int:
         """Drivers that have moved to the edge so far."""
-        return int((self.stage > 0).sum())
+        return int(self.reacted.sum())
