@@ -104,10 +104,13 @@ def paper_vehicles(level: str) -> str:
 INCIDENT: dict[str, Any] = {"lanes": 3, "incident_vehicles": 2, "incident_lane": None,
                             "incident_position": [120.0, 170.0]}  # fmt: skip
 
-# congested-2emv: a second EMV 5-25 s behind the first (both in lanes drawn per episode);
-# the upstream edge holds its start (12 m/s x 25 s behind the first one's -50 m)
+# congested-2emv: a second EMV 5-25 s behind the first (both in lanes drawn per episode).
+# The queue goes on 150 m upstream of the segment, ahead of the first EMV (at -165 m), so
+# that the segment is still congested when the second comes (a closed queue's tail
+# recedes at ~5 m/s); the upstream edge holds the second's start (12 m/s x 25 s behind)
 SECOND_EMV: dict[str, Any] = {"emv_count": 2, "emv_headway": [5.0, 25.0],
-                              "upstream_length": 400.0}  # fmt: skip
+                              "queue_upstream": 150.0, "emv_depart_pos": -165.0,
+                              "upstream_length": 500.0}  # fmt: skip
 
 SCENARIOS: dict[str, dict[str, Any]] = {
     "paper": {},

@@ -21,7 +21,8 @@ INCIDENT = "tab:orange"  # an incident's stopped vehicles
 
 def _color(traj: dict[str, np.ndarray], j: int) -> str:
     """The colour of vehicle row ``j``: EMV, CV, HV or an incident's stopped vehicle."""
-    if j == 0:
+    is_emv = traj.get("is_emv")
+    if j == 0 or (is_emv is not None and j < len(is_emv) and is_emv[j]):
         return EMV
     obstacle = traj.get("obstacle")
     if obstacle is not None and j < len(obstacle) and obstacle[j]:
@@ -94,7 +95,7 @@ def time_space(traj: dict[str, np.ndarray], path: str | Path, title: str = "") -
                 continue
             xs = np.where(on, x[:, j], np.nan)
             color = _color(traj, j)
-            ax.plot(t, xs, color=color, lw=2.5 if j == 0 else 1.0)
+            ax.plot(t, xs, color=color, lw=2.5 if color == EMV else 1.0)
         ax.set_ylim(0, float(traj["road_length"]))
         ax.set_ylabel(f"lane {k}\nx [m]")
     axes[-1, 0].set_xlabel("t [s]")

@@ -17,8 +17,9 @@ def record_episode(
 ) -> dict[str, np.ndarray]:
     """Play ``policy`` (baseline name or model zip) on ``seed``; returns arrays over steps.
 
-    Keys: ``t`` (T,), ``x``, ``y``, ``speed``, ``lane``, ``present`` (T, N + 1; row 0 the
-    EMV), ``is_cv``, ``length``, ``width``, ``obstacle`` (N + 1,), ``cv_rows`` (K,), ``strategy`` /
+    Keys: ``t`` (T,), ``x``, ``y``, ``speed``, ``lane``, ``present`` (T, N + 1; column 0
+    the first EMV throughout, also when a second one leads), ``is_cv``, ``length``,
+    ``width``, ``obstacle``, ``is_emv`` (N + 1,), ``cv_rows`` (K,), ``strategy`` /
     ``corridor`` (T, slots; -1 without a hierarchical policy), ``obs`` (T, slots, size)
     and the episode metrics under ``metric_<name>``.
     """
@@ -34,8 +35,12 @@ def record_episode(
             plans["obs"].append(np.stack([obs[a] for a in slots]))
             obs, _, _, _, infos = env.step(runner.actions(env, obs))
             snap = env.simulation.snapshot
+            # columns by vehicle: the first EMV stays column 0 when a second one leads
+            order = np.arange(len(snap.x))
+            first = env.simulation.emv_rows[0]
+            order[[0, first]] = order[[first, 0]]
             for key in ("x", "y", "speed", "lane", "present"):
-                frames[key].append(np.array(getattr(snap, key)))
+                frames[key].append(np.array(getattr(snap, key))[order])
             frames["t"].append(snap.time)
             for key in ("strategy", "corridor"):
                 plans[key].append(np.array([infos[a].get(key, -1) for a in slots]))
@@ -45,6 +50,7 @@ def record_episode(
         out["length"] = np.array(env.simulation.snapshot.length)
         out["width"] = np.array(env.simulation.snapshot.width)
         out["obstacle"] = np.array(env.simulation.snapshot.obstacle)
+        out["is_emv"] = np.array(env.simulation.snapshot.is_emv)
         out["cv_rows"] = np.array(env.simulation.cv_rows)
         for key, value in (env.last_episode_metrics or {}).items():
             if isinstance(value, (int, float, bool)) and value is not None:

@@ -165,6 +165,10 @@ class ScenarioConfig:
     v2x_range: float = 300.0  # [m] broadcast range
     v2x_latency: float = 0.1  # [s] message delay (rounded up to whole steps)
     v2x_loss: float = 0.0  # per-message, per-receiver drop probability
+    # [m] the jam's queue also covers this much of the upstream edge, ahead of the EMV
+    # (traffic "jam" only): the road behind the segment stays congested while a second
+    # EMV comes (a closed queue's tail recedes at the discharge speed, ~5 m/s)
+    queue_upstream: float = 0.0
     # --- a second EMV (congested-2emv): same type, behind the first at t=0 ---
     emv_count: int = 1  # 1 or 2
     # [s] headway of the second EMV behind the first, uniform per episode: it starts
@@ -370,6 +374,7 @@ class ScenarioConfig:
             )
         self._check_incident()
         self._check_second_emv()
+        self._check_queue_upstream()
         vlo, vhi = self.vehicles
         cap = self.capacity
         _check(vlo >= 0, "vehicles", f"in [0, {cap}]", self.vehicles)
@@ -396,6 +401,26 @@ class ScenarioConfig:
                "vehicles on the segment)", self.incident_position)  # fmt: skip
         if n:
             _check(self.lanes > 1, "incident_vehicles", "0 on a one-lane road", n)
+
+    def _check_queue_upstream(self) -> None:
+        """The upstream queue: a jam's, between the EMV and the segment."""
+        q = self.queue_upstream
+        _check(_is_number(q) and q >= 0, "queue_upstream", "a number of metres >= 0", q)
+        if q > 0:
+            _check(self.traffic == "jam", "queue_upstream", "0 unless traffic is 'jam'", q)
+            tail = -(q + self.length_range[1] + self.min_gap)
+            _check(self.emv_depart_pos <= tail, "emv_depart_pos",
+                   f"<= {tail:g} m with queue_upstream {q:g} m (the EMV starts behind the "
+                   "queue)", self.emv_depart_pos)  # fmt: skip
+
+    @property
+    def upstream_vehicles_max(self) -> int:
+        """Most vehicles the upstream queue can hold (``queue_upstream`` at the segment's
+        per-lane spacing, ``sim.scenario``); 0 without one."""
+        if not self.queue_upstream or not self.vehicles[1]:
+            return 0
+        per_lane = math.ceil(self.vehicles[1] / self.lanes)
+        return self.lanes * (math.floor(self.queue_upstream * per_lane / self.road_length) + 1)
 
     def _check_second_emv(self) -> None:
         """One or two EMVs; the second one's start (its headway behind the first) on the
@@ -435,7 +460,7 @@ class ScenarioConfig:
     @property
     def max_cvs(self) -> int:
         """Largest number of CVs any episode of this scenario can have."""
-        return round(self.vehicles[1] * self.cv_rate[1])
+        return round((self.vehicles[1] + self.upstream_vehicles_max) * self.cv_rate[1])
 
     @property
     def emv_floor_time(self) -> float:

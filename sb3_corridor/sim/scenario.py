@@ -115,7 +115,7 @@ def _queue(
     (front, lane, length) over the downstream edge at the same per-lane spacing."""
     per_lane = np.full(cfg.lanes, n // cfg.lanes)
     per_lane[rng.choice(cfg.lanes, size=n % cfg.lanes, replace=False)] += 1
-    front, lane, f_front, f_lane = [], [], [], []
+    front, lane, f_front, f_lane, up_front, up_lane = [], [], [], [], [], []
     for ln, count in enumerate(per_lane.tolist()):
         if count == 0:
             continue
@@ -126,6 +126,9 @@ def _queue(
         n_fill = int(cfg.downstream_length // spacing)
         f_front.append(cfg.road_length + phase + spacing * np.arange(n_fill))
         f_lane.append(np.full(n_fill, ln))
+        n_up = int((cfg.queue_upstream + phase) // spacing)  # the queue upstream, if any
+        up_front.append(phase - spacing * np.arange(1, n_up + 1))
+        up_lane.append(np.full(n_up, ln))
     order = rng.permutation(n)  # vehicle index order independent of the lane
     front_a = np.concatenate(front)[order] if front else np.zeros(0)
     lane_a = np.concatenate(lane)[order] if lane else np.zeros(0, dtype=int)
@@ -137,6 +140,11 @@ def _queue(
         np.clip(f_front_a - cfg.road_length, 0.0, cfg.downstream_length), f_lane_a, f_length,
         cfg.downstream_length, cfg.min_gap,
     )  # fmt: skip
+    n_up = sum(len(u) for u in up_front)
+    if n_up:  # after the segment's vehicles, in an order of their own (drawn only here)
+        up_order = rng.permutation(n_up)
+        front_a = np.concatenate([front_a, np.concatenate(up_front)[up_order]])
+        lane_a = np.concatenate([lane_a, np.concatenate(up_lane)[up_order]])
     return front_a, lane_a, f_front_a, f_lane_a, f_length
 
 
@@ -160,6 +168,7 @@ def _vehicles(
     lane: np.ndarray,
     rho: float,
     emv_lane: int,
+    n_upstream: int = 0,
     **filler: np.ndarray,
 ) -> EpisodeSpec:
     """Speeds, lengths, gap-resolved positions and the CV subset of the segment's vehicles
@@ -167,9 +176,19 @@ def _vehicles(
     n = len(front)
     speed = truncated_normal(rng, cfg.speed_mean, cfg.speed_std, *cfg.speed_range, n)
     length = truncated_normal(rng, cfg.length_mean, cfg.length_std, *cfg.length_range, n)
-    front = resolve_overlaps(
-        np.clip(front, 0.0, cfg.road_length), lane, length, cfg.road_length, cfg.min_gap
-    )
+    seg = np.arange(n) < n - n_upstream  # the last n_upstream queue on the upstream edge
+    front = front.astype(float).copy()
+    front[seg] = resolve_overlaps(
+        np.clip(front[seg], 0.0, cfg.road_length), lane[seg], length[seg], cfg.road_length,
+        cfg.min_gap,
+    )  # fmt: skip
+    if n_upstream:  # on [-queue_upstream, -min_gap]: a min gap to the segment's last car
+        room = cfg.queue_upstream - cfg.min_gap
+        up = ~seg
+        front[up] = resolve_overlaps(
+            np.clip(front[up] + cfg.queue_upstream, 0.0, room), lane[up], length[up], room,
+            cfg.min_gap,
+        ) - cfg.queue_upstream  # fmt: skip
     is_cv = np.zeros(n, dtype=bool)
     n_cv = min(n, round(rho * n))
     is_cv[rng.choice(n, size=n_cv, replace=False)] = True
@@ -188,14 +207,15 @@ def _vehicles(
 def _sample_jam(
     cfg: ScenarioConfig, rng: np.random.Generator, n: int, rho: float, emv_lane: int
 ) -> EpisodeSpec:
-    """``sample_episode`` for ``traffic="jam"``: a queue over the segment and downstream."""
+    """``sample_episode`` for ``traffic="jam"``: a queue over the segment and downstream
+    (and ``queue_upstream`` metres of the upstream edge: those vehicles come last)."""
     front, lane, f_front, f_lane, f_length = _queue(cfg, rng, n)
     if cfg.position_noise:
-        front = front + rng.normal(0.0, cfg.position_noise, n)
+        front = front + rng.normal(0.0, cfg.position_noise, len(front))
     f_speed = truncated_normal(rng, cfg.speed_mean, cfg.speed_std, *cfg.speed_range,
                                len(f_front))  # fmt: skip
     return _vehicles(
-        cfg, rng, front, lane, rho, emv_lane, filler_front=f_front,
+        cfg, rng, front, lane, rho, emv_lane, n_upstream=len(front) - n, filler_front=f_front,
         filler_lane=f_lane.astype(int), filler_length=f_length, filler_speed=f_speed,
     )  # fmt: skip
 

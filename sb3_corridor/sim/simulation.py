@@ -221,6 +221,8 @@ class CorridorSimulation:
         api.route.add("r_bg", edges)
         api.route.add("r_emv", [UPSTREAM_EDGE, *edges])
         api.route.add("r_fill", edges[1:])
+        if cfg.queue_upstream > 0:
+            api.route.add("r_up", [UPSTREAM_EDGE, *edges])
         vt = api.vehicletype
         vt.copy("DEFAULT_VEHTYPE", "hv")
         vt.setMaxSpeed("hv", cfg.speed_limit)
@@ -265,13 +267,14 @@ class CorridorSimulation:
         ids = [EMV_ID]
         for k in range(spec.n_vehicles):
             vid = f"v{k}"
+            up = spec.front[k] < 0  # in the queue on the upstream edge (queue_upstream)
             veh.add(
                 vid,
-                "r_bg",
+                "r_up" if up else "r_bg",
                 typeID="cv" if spec.is_cv[k] else "hv",
                 depart="now",
                 departLane=str(int(spec.lane[k])),
-                departPos=f"{spec.front[k]:.3f}",
+                departPos=f"{spec.front[k] + (cfg.upstream_length if up else 0.0):.3f}",
                 departSpeed=f"{spec.speed[k]:.3f}",
             )
             veh.setLength(vid, float(spec.length[k]))
