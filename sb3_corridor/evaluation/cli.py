@@ -155,6 +155,11 @@ def format_table(results: list[dict[str, Any]]) -> str:
             f"| {labels[r['policy']]} | {_fmt(r['t_emv'])} | {_fmt(r['t_corridor'])} | "
             f"{100 * r['collision_rate']:.1f} % | {eff} | {rem} | {r['unfinished']} |"
         )
+    if all("t_emv_2" in r for r in results):  # two EMVs: T_EMV above is the pair's mean
+        lines += ["", "| policy | first EMV [s] | second EMV [s] | slower of the two [s] |",
+                  "|---|---|---|---|"]  # fmt: skip
+        lines += [f"| {labels[r['policy']]} | {_fmt(r['t_emv_1'])} | {_fmt(r['t_emv_2'])} | "
+                  f"{_fmt(r['t_emv_max'])} |" for r in results]  # fmt: skip
     return "\n".join(lines)
 
 
