@@ -103,7 +103,9 @@ def render(results: list[dict[str, Any]], prov: dict[str, Any], episodes: int, s
         "*Headroom over the rule* = informed rule minus plain rule (`heuristic`), *to the "
         "floor* = `empty` minus informed rule: points of the avoidable delay "
         "(T_nocontrol - T_empty = 100), paired 95 % CI over the same episodes; > 0 means the "
-        "first of the two is faster. Per incident lane: lane 0 is the rightmost. With two "
+        "first of the two is faster. Per incident lane (lane 0 is the rightmost) on the "
+        "column's scale, so a lane whose episodes are slower than the column's mean can "
+        "show more than 100 points to the floor. With two "
         "EMVs T_EMV is the pair's mean; the second EMV's and the slower one's rows are on "
         "their own scales.",
         "",
