@@ -35,6 +35,10 @@ RATES = (0.0, 0.33, 0.67, 1.0)
 LEVELS = ("congested-light", "congested", "congested-heavy")
 # the policies of experiments.headroom's columns (kept here: headroom imports this module)
 HEADROOM_POLICIES = ("empty", "nocontrol", "bluelight", "throttle", "heuristic", "informed")
+HEADROOM_SCENARIOS = {
+    "congested-incident": "3 lanes, one closed by an incident",
+    "congested-2emv": "a second EMV 5-25 s behind the first",
+}
 
 
 def _grid(
@@ -50,10 +54,11 @@ def _grid(
     for rate in RATES[1:]:
         env = {"scenario": "congested", "lanes": 3, "cv_rate": rate}
         cols.append(("congested, 3 lanes", f"{rate:.0%} CV", env, (*POLICIES, *models)))
-    for rate in RATES[1:]:  # the same cells as experiments headroom (one cache)
-        env = {"scenario": "congested-incident", "cv_rate": rate}
-        cols.append(("congested-incident (3 lanes, one closed; headroom: reports/headroom.md)",
-                     f"{rate:.0%} CV", env, (*HEADROOM_POLICIES, *models)))  # fmt: skip
+    for name, what in HEADROOM_SCENARIOS.items():  # the cells of experiments headroom
+        for rate in RATES[1:]:
+            env = {"scenario": name, "cv_rate": rate}
+            cols.append((f"{name} ({what}; headroom: reports/headroom.md)", f"{rate:.0%} CV",
+                         env, (*HEADROOM_POLICIES, *models)))  # fmt: skip
     for comp in (0.0, 0.5, 1.0):
         env = {"scenario": "congested", "cv_rate": 0.67, "hv_compliance": comp}
         cols.append(("congested, 67 % CV: siren compliance", f"hv_compliance {comp:g}", env,

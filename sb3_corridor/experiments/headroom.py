@@ -25,11 +25,11 @@ from typing import Any
 from sb3_corridor.cli_args import output_folder, seed, size_threads
 from sb3_corridor.evaluation.stats import episode_seeds, paired_difference, summarize
 from sb3_corridor.experiments.benchmark import HEADROOM_POLICIES as POLICIES
-from sb3_corridor.experiments.benchmark import column_table, evaluate_columns
+from sb3_corridor.experiments.benchmark import HEADROOM_SCENARIOS, column_table, evaluate_columns
 from sb3_corridor.experiments.report import provenance, write_index
 
 HEADROOM_COMMAND = "python -m sb3_corridor.experiments headroom"
-SCENARIOS = ("congested-incident", "congested-2emv")
+SCENARIOS = tuple(HEADROOM_SCENARIOS)
 METRIC_NAMES = {"t_emv_2": "the second EMV (T_EMV_2)", "t_emv_max": "the pair's slower EMV"}
 RATES = (0.33, 0.67, 1.0)
 SMALL = 10.0  # [points] a scenario whose headroom is below this in every cell is "small"
