@@ -138,7 +138,12 @@ class TrainingRun:
         base = EnvConfig.from_kwargs(**env_kwargs).scenario
         self.stages = resolve_curriculum(run.get("curriculum", "paper"), base)
         policy = run["policy"]
-        env_kwargs.setdefault("action_mode", own_action_mode(algo, policy, algo_kwargs))
+        own = own_action_mode(algo, policy, algo_kwargs)
+        if algo in OWN_ACTION_MODE:
+            # their networks act in their own mode only; a mode in the yml's env_kwargs
+            # comes from the MAPPO block they share (shared_with), not from them
+            env_kwargs["action_mode"] = own
+        env_kwargs.setdefault("action_mode", own)
         if self.stages:
             # the first stage samples until the schedule file exists; slots must hold every
             # stage's largest episode (each stage is checked against them below)

@@ -223,3 +223,16 @@ def test_a_congested_run_trains_and_names_its_folder(tmp_path):
     assert config["eval_env"]["cv_rate"] == [0.33, 1.0]
     assert (run / "best_model.zip").exists()
     assert "--scenario congested" in res.stdout
+
+
+@pytest.mark.parametrize("algo, mode", [("qmix", "discrete"), ("maac", "committed-yield")])
+def test_algorithms_with_their_own_networks_keep_their_action_mode(tmp_path, algo, mode):
+    """congested-quick's MAPPO block names the maneuver mode; QMIX and MAAC share that
+    block's env options (shared_with) but act in their own mode."""
+    from sb3_corridor.training.hyperparams import run_settings
+    from sb3_corridor.training.run import TrainingRun
+
+    run, algo_kwargs = run_settings(algo, "quick", None, "congested")
+    assert run["env_kwargs"]["action_mode"] == "maneuver"  # what they inherit
+    training = TrainingRun(algo, run, algo_kwargs, tmp_path)
+    assert training.config.action_mode == mode
