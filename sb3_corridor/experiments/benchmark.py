@@ -34,7 +34,8 @@ POLICIES = ("empty", "nocontrol", "siren", "bluelight", "throttle", "heuristic")
 RATES = (0.0, 0.33, 0.67, 1.0)
 LEVELS = ("congested-light", "congested", "congested-heavy")
 # the policies of experiments.headroom's columns (kept here: headroom imports this module)
-HEADROOM_POLICIES = ("empty", "nocontrol", "bluelight", "throttle", "heuristic", "informed")
+HEADROOM_POLICIES = ("empty", "nocontrol", "bluelight", "throttle", "yield-always", "heuristic",
+                     "informed")  # fmt: skip
 HEADROOM_SCENARIOS = {
     "congested-incident": "3 lanes, one closed by an incident",
     "congested-2emv": "a second EMV 5-25 s behind the first",
