@@ -149,9 +149,9 @@ class TrainingRun:
             # stage's largest episode (each stage is checked against them below)
             env_kwargs.setdefault("vehicles", list(self.stages[0].vehicles))
             env_kwargs.setdefault("cv_rate", list(self.stages[0].cv_rate))
-            env_kwargs.setdefault(
-                "n_agent_slots", max(round(s.vehicles[1] * s.cv_rate[1]) for s in self.stages)
-            )
+            stage_cvs = (base.replace(vehicles=s.vehicles, cv_rate=s.cv_rate).max_cvs
+                         for s in self.stages)  # fmt: skip
+            env_kwargs.setdefault("n_agent_slots", max(stage_cvs))
             env_kwargs["schedule_file"] = str(self.run_dir / "curriculum.json")
         self.config = EnvConfig.from_kwargs(**env_kwargs)
         for stage in self.stages:

@@ -236,3 +236,14 @@ def test_algorithms_with_their_own_networks_keep_their_action_mode(tmp_path, alg
     assert run["env_kwargs"]["action_mode"] == "maneuver"  # what they inherit
     training = TrainingRun(algo, run, algo_kwargs, tmp_path)
     assert training.config.action_mode == mode
+
+
+def test_the_agent_slots_hold_the_cvs_of_the_upstream_queue(tmp_path):
+    """congested-2emv's queue goes on upstream of the segment: its CVs need slots too."""
+    from sb3_corridor.training.hyperparams import run_settings
+    from sb3_corridor.training.run import TrainingRun
+
+    run, algo_kwargs = run_settings("mappo", "quick", None, "congested-2emv")
+    training = TrainingRun("mappo", run, algo_kwargs, tmp_path)
+    assert training.config.agent_slots >= training.config.scenario.max_cvs
+    assert training.config.scenario.upstream_vehicles_max > 0
