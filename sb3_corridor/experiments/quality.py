@@ -100,11 +100,14 @@ def time_to(run: dict[str, Any], level: float) -> tuple[float, int] | None:
 
 
 def format_quality(result: dict[str, Any], reference: str = "heuristic", share: float = 0.9) -> str:
-    """Markdown: per run, the best delay removed and the time to ``share`` x the reference's."""
+    """Markdown: per run, the best delay removed, every baseline's on the run's evaluation
+    cell (the reference first), and the time to ``share`` x the reference's."""
+    others = {b for run in result["runs"] for b in run["baselines"]} - {reference}
+    names = [reference, *sorted(others)]
     lines = [
-        f"| run | evaluations | best removed | {reference} | throttle | time to {share:.0%} of "
+        f"| run | evaluations | best removed | {' | '.join(names)} | time to {share:.0%} of "
         f"{reference} [min] | agent-steps then |",
-        "|---|---|---|---|---|---|---|",
+        "|---" * (len(names) + 5) + "|",
     ]
     for run in result["runs"]:
         ref = run["baselines"].get(reference)
@@ -113,8 +116,8 @@ def format_quality(result: dict[str, Any], reference: str = "heuristic", share: 
         fmt = lambda v: "n/a" if v is None else f"{100 * v:.0f} %"  # noqa: E731
         when = f"{hit[0] / 60:.1f}" if hit else "not reached"
         steps = f"{hit[1]:,}" if hit else ""
+        cells = " | ".join(fmt(run["baselines"].get(b)) for b in names)
         lines.append(
-            f"| {run['run']} | {len(run['removed'])} | {fmt(best)} | {fmt(ref)} | "
-            f"{fmt(run['baselines'].get('throttle'))} | {when} | {steps} |"
+            f"| {run['run']} | {len(run['removed'])} | {fmt(best)} | {cells} | {when} | {steps} |"
         )
     return "\n".join(lines)

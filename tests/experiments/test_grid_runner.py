@@ -203,14 +203,14 @@ def test_dry_run_lists_runs_and_a_changed_spec_changes_only_its_runs(tmp_path, c
     assert "4 runs (2 done, 1 resume, 1 todo)" in out and f"{old}  older code 0ld" in out
 
 
-def test_the_shipped_ablation_spec_is_valid(capsys):
+def test_the_shipped_ablation_spec_is_valid(capsys, tmp_path):
     from sb3_corridor.experiments.spec import SPECS_DIR
 
     spec = load_spec("ablation")  # a shipped spec by name
     assert spec.source == str(SPECS_DIR / "ablation.yml")
     assert [m.key for m in spec.methods] == ["hier-gat", "flat-gat", "gcn", "mlp", "qmix", "maac"]
     assert spec.seeds == (0, 1, 2) and [s.scenario for s in spec.scenarios] == ["congested"]
-    assert _grid("ablation", "--dry-run") == 0
+    assert _grid("ablation", "--dry-run", "--out", str(tmp_path)) == 0  # not a real grid's
     assert "18 runs (18 todo)" in capsys.readouterr().out
 
 
