@@ -58,6 +58,16 @@ CASES = [
     (evaluate.main, [*EVAL, "heuristic", "--env-kwargs", "emv_depart_pos:abc"], "emv_depart_pos"),
     (evaluate.main, [*EVAL, "heuristic", "--env-kwargs", "reward_weights:[5,2"], "reward_weights"),
     (evaluate.main, [*EVAL, "heuristic", "--env-kwargs", "bluelight:abc"], "bluelight must be"),
+    (
+        evaluate.main,
+        [*EVAL, "informed", "--scenario", "congested-incident", "--env-kwargs", "incident_lane:5"],
+        "incident_lane must be",
+    ),
+    (
+        evaluate.main,
+        [*EVAL, "informed", "--scenario", "congested-2emv", "--env-kwargs", "emv_count:3"],
+        "emv_count must be 1 or 2",
+    ),
     (evaluate.main, [*EVAL, "heuristic", "--env-kwargs", "planner_interval:true"], "planner_"),
     (evaluate.main, [*EVAL, "heuristic", "--env-kwargs", "backend:X"], "backend must be one of"),
     (
