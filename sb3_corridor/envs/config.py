@@ -84,11 +84,11 @@ class EnvConfig:
             raise ConfigError(f"time_penalty must be a number >= 0, got {self.time_penalty!r}")
         if self.backend not in BACKENDS:
             raise ConfigError(f"backend must be one of {BACKENDS}, got {self.backend!r}")
-        need = self.scenario.vehicles[1] + 1
+        need = self.scenario.max_rows
         if not isinstance(self.max_vehicles, int) or self.max_vehicles < need:
             raise ConfigError(
-                f"max_vehicles must be an int >= {need} (vehicles upper bound + the EMV), "
-                f"got {self.max_vehicles!r}"
+                f"max_vehicles must be an int >= {need} (vehicles upper bound + the EMVs, "
+                f"the upstream queue and the incident's vehicles), got {self.max_vehicles!r}"
             )
         if self.n_agent_slots is not None:
             if not isinstance(self.n_agent_slots, int) or self.n_agent_slots < 1:
@@ -103,7 +103,7 @@ class EnvConfig:
 
     def check_sampling(self, scenario: ScenarioConfig) -> None:
         """Raise ``ConfigError`` if episodes of ``scenario`` do not fit this env's shapes."""
-        if scenario.vehicles[1] + 1 > self.max_vehicles:
+        if scenario.max_rows > self.max_vehicles:
             raise ConfigError(
                 f"vehicles {scenario.vehicles} do not fit max_vehicles={self.max_vehicles}"
             )

@@ -47,7 +47,10 @@ def headroom_grid(
 
 
 def _points(diff: dict[str, Any], scale: float) -> dict[str, Any]:
-    """A paired T_EMV difference [s] (a - b) as points of the avoidable delay saved by a."""
+    """A paired T_EMV difference [s] (a - b) as points of the avoidable delay saved by a
+    (``None`` points for a NaN ``scale``: the column has no avoidable delay)."""
+    if scale != scale:
+        return {"points": None, "n": diff["n"], "ci95": None}
     ci = diff["ci95"]
     out = {"points": None if diff["mean"] is None else -diff["mean"] / scale, "n": diff["n"]}
     out["ci95"] = None if ci is None else sorted((-ci[0] / scale, -ci[1] / scale))
@@ -66,7 +69,10 @@ def headroom(col: dict[str, Any]) -> dict[str, Any]:
         pick = {p: [e for e in v if subset is None or e.get("incident_lane") == subset]
                 for p, v in eps.items()}  # fmt: skip
         mean = {p: summarize(e.get(key) for e in eps[p])["mean"] for p in ("nocontrol", "empty")}
-        scale = max((mean["nocontrol"] - mean["empty"]) / 100.0, 1e-9)
+        if None in mean.values() or mean["nocontrol"] - mean["empty"] <= 1e-9:
+            scale = float("nan")  # no avoidable delay: no points (``_cell`` shows n/a)
+        else:
+            scale = (mean["nocontrol"] - mean["empty"]) / 100.0
         rule = paired_difference(pick["informed"], pick["heuristic"], key)
         floor = paired_difference(pick["empty"], pick["informed"], key)
         return {"over_rule": _points(rule, scale), "to_floor": _points(floor, scale)}

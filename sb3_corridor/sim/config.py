@@ -448,6 +448,13 @@ class ScenarioConfig:
         return per_lane * self.lanes
 
     @property
+    def max_rows(self) -> int:
+        """Most snapshot rows an episode can have: the background vehicles (with the
+        upstream queue), the EMVs and the incident's stopped vehicles."""
+        return (self.vehicles[1] + self.upstream_vehicles_max + self.emv_count
+                + self.incident_vehicles)  # fmt: skip
+
+    @property
     def uses_sublanes(self) -> bool:
         """Whether SUMO runs the sublane model (``sublane`` or SUMO's bluelight device)."""
         return self.sublane or self.bluelight

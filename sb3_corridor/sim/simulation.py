@@ -486,8 +486,7 @@ class CorridorSimulation:
         for arr in (snap.x, snap.y, snap.speed, snap.accel, snap.lane, snap.lat, snap.present):
             arr[[0, r]] = arr[[r, 0]]
         self._ids[0], self._ids[r] = self._ids[r], self._ids[0]
-        self._emv_drivers.reverse()
-        self._emv_rows = [r, 0]
+        self._emv_rows = [r, 0]  # the drivers stay in EMV order, as emv_rows
         self._swapped = self.swapped_now = True
 
     def _apply(

@@ -207,3 +207,35 @@ def test_the_queue_goes_on_upstream_ahead_of_the_first_emv():
         two(emv_depart_pos=-100.0)
     with pytest.raises(ConfigError, match="queue_upstream"):
         EnvConfig.from_kwargs(queue_upstream=50.0)  # paper traffic is not a jam
+
+
+def test_max_vehicles_counts_the_upstream_queue_the_emvs_and_the_incident():
+    cfg = two().scenario
+    assert cfg.max_rows == cfg.vehicles[1] + cfg.upstream_vehicles_max + 2
+    with pytest.raises(ConfigError, match="max_vehicles"):
+        two(max_vehicles=cfg.vehicles[1] + 1)  # the old bound: too few rows
+    inc = EnvConfig.from_kwargs(scenario="congested-incident").scenario
+    assert inc.max_rows == inc.vehicles[1] + 1 + 2
+
+
+@pytest.mark.slow
+def test_each_emv_keeps_its_gap_driver_when_the_lead_passes(make_env):
+    """The drivers are listed in EMV order, like ``emv_rows``: after the swap the first
+    EMV's driver still steers the first EMV (its speed guard state goes with it)."""
+    env = make_env(get_baseline("heuristic").env_config(two(cv_rate=1.0)))
+    rule = get_baseline("heuristic")
+    sim = None
+    owners = []
+
+    def policy(env, obs):
+        nonlocal sim
+        sim = env.simulation
+        pairs = zip(sim._emv_drivers, sim.emv_rows, strict=True)
+        owners.append({sim._ids[row]: id(d) for d, row in pairs})
+        batch = np.stack([obs[a] for a in env.agents])
+        return dict(zip(env.agents, rule.act(batch, env.layout, env.config.scenario),
+                        strict=True))  # fmt: skip
+
+    rollout(env, 4, policy)
+    assert sim.emv_rows[0] != 0  # the lead passed to the second EMV
+    assert owners[0] == owners[-1]  # each EMV id with the same driver throughout
