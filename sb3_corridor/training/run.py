@@ -158,11 +158,8 @@ class TrainingRun:
             self.config.check_sampling(
                 self.config.scenario.replace(vehicles=stage.vehicles, cv_rate=stage.cv_rate)
             )
-        if policy in POLICY_ALIASES and action_type(self.config.action_mode).residual:
-            # the residual modes share the lateral modes' spaces: the model must say which
-            kwargs = dict(self.algo_kwargs.get("policy_kwargs") or {})
-            kwargs["action_mode"] = self.config.action_mode
-            self.algo_kwargs = {**self.algo_kwargs, "policy_kwargs": kwargs}
+        if policy in POLICY_ALIASES:
+            self._fit_policy_kwargs()
         self.pretrain = PretrainSettings.from_any(run.get("pretrain"))
         if self.pretrain is not None and action_type(self.config.action_mode).residual:
             raise ConfigError(
@@ -182,6 +179,27 @@ class TrainingRun:
         self.eval_seeds = episode_seeds(EVAL_SEED_ROOT + seed, int(ev.get("episodes", 20)))
         self.save_freq = int(float(run.get("save_freq", 25_000)))
         self.n_envs = int(run.get("n_envs", 1))
+
+    def _fit_policy_kwargs(self) -> None:
+        """The CorridorPolicy's ``action_mode`` and ``control_log_std`` for the env's action
+        mode: the mode the env runs in wins over a preset's (``--env-kwargs action_mode:X``
+        on a preset that names another); the residual modes, which share the lateral
+        modes' spaces, are always named. A ``control_log_std`` of the wrong length is a
+        one-line ``ConfigError`` before anything starts."""
+        mode = self.config.action_mode
+        kwargs = dict(self.algo_kwargs.get("policy_kwargs") or {})
+        act = action_type(mode)
+        if act.residual or kwargs.get("action_mode") not in (None, mode):
+            kwargs["action_mode"] = mode
+        std = kwargs.get("control_log_std")
+        dims = act.space(max(self.config.scenario.lanes, 2)).shape[0] - 2 * act.hierarchical
+        if std is not None and len(std) != dims:
+            raise ConfigError(
+                f"policy_kwargs: control_log_std has {len(std)} values, action_mode {mode} has "
+                f"{dims} control commands; pass -params 'policy_kwargs:{{control_log_std: "
+                "null}' (or one value per command)"
+            )
+        self.algo_kwargs = {**self.algo_kwargs, "policy_kwargs": kwargs}
 
     def _make_env(self):
         vec = make_vec_env(

@@ -247,3 +247,20 @@ def test_the_agent_slots_hold_the_cvs_of_the_upstream_queue(tmp_path):
     training = TrainingRun("mappo", run, algo_kwargs, tmp_path)
     assert training.config.agent_slots >= training.config.scenario.max_cvs
     assert training.config.scenario.upstream_vehicles_max > 0
+
+
+def test_the_envs_action_mode_wins_over_the_presets_policy_mode(tmp_path):
+    """--env-kwargs action_mode on a preset whose policy_kwargs name another mode: the
+    policy follows the env; a control_log_std of the wrong length is one ConfigError."""
+    from sb3_corridor.sim.config import ConfigError
+    from sb3_corridor.training.hyperparams import run_settings
+    from sb3_corridor.training.run import TrainingRun
+
+    env = {"action_mode": "hierarchical-lateral"}
+    run, algo_kwargs = run_settings("mappo", "quick", None, "congested", env_kwargs=env)
+    with pytest.raises(ConfigError, match="control_log_std has 2 values"):
+        TrainingRun("mappo", run, algo_kwargs, tmp_path)
+    algo_kwargs["policy_kwargs"]["control_log_std"] = None
+    training = TrainingRun("mappo", run, algo_kwargs, tmp_path)
+    assert training.algo_kwargs["policy_kwargs"]["action_mode"] == "hierarchical-lateral"
+    assert training.algo_kwargs["policy_kwargs"]["local_context"] is True  # the rest stays
