@@ -72,9 +72,11 @@ def _configurations(scenario: str, vehicles: tuple[int, ...]) -> list[tuple[str,
     """(label, env options) of every measured configuration."""
     if scenario == "paper":
         return [(str(n), {"vehicles": (n, n)}) for n in vehicles]
-    from sb3_corridor.envs.scenarios import SCENARIOS
+    from sb3_corridor.envs.scenarios import DENSITY_LEVELS, SCENARIOS
 
-    family = [name for name in SCENARIOS if name.startswith(f"{scenario}-")] or [scenario]
+    # a family's density levels (congested-light/-medium/-heavy), not its variants
+    levels = [f"{scenario}-{level}" for level in DENSITY_LEVELS]
+    family = [name for name in levels if name in SCENARIOS] or [scenario]
     return [(name, {"scenario": name}) for name in family]
 
 
