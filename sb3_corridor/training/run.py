@@ -158,8 +158,6 @@ class TrainingRun:
             self.config.check_sampling(
                 self.config.scenario.replace(vehicles=stage.vehicles, cv_rate=stage.cv_rate)
             )
-        if policy in POLICY_ALIASES:
-            self._fit_policy_kwargs()
         self.pretrain = PretrainSettings.from_any(run.get("pretrain"))
         if self.pretrain is not None and action_type(self.config.action_mode).residual:
             raise ConfigError(
@@ -171,6 +169,8 @@ class TrainingRun:
                 f"pretrain: warm starts a CorridorPolicy ({', '.join(POLICY_ALIASES)}), "
                 f"not {algo}'s {run['policy']!r}"
             )
+        if policy in POLICY_ALIASES:  # after the checks above: they name the real problem
+            self._fit_policy_kwargs()
         ev = run.get("eval") or {}
         self.eval_freq = int(float(ev.get("freq", 50_000)))
         self.eval_config = self.config.replace(
