@@ -18,6 +18,7 @@ from sb3_corridor.sim.config import ConfigError
 from sb3_corridor.sim.scenario import draw_second_emv
 from sb3_corridor.sim.siren import SirenResponse
 from tests.conftest import make_snapshot, rollout
+from tests.sim.test_siren_compliance import _Vehicle
 
 
 def two(**kw) -> EnvConfig:
@@ -92,20 +93,9 @@ def test_the_pair_metrics_are_each_emvs_crossing_and_their_mean_and_max():
 
 
 # ------------------------------------------------------------------ siren, informed rule
-class _Api:
-    """A stand-in for TraCI's vehicle domain that records alignment commands."""
-
-    def __init__(self) -> None:
-        self.vehicle = self
-        self.calls: list[tuple[str, str]] = []
-
-    def setLateralAlignment(self, vid: str, align: str) -> None:
-        self.calls.append((vid, align))
-
-
 def test_a_complying_driver_moves_over_for_each_emv_in_turn():
     cfg = two().scenario
-    api, ids = _Api(), ["emv", "a", "emv2"]
+    api, ids = _Vehicle(), ["emv", "a", "emv2"]  # records alignment commands
     # driver "a" (lane 0, rear at 35.5 m); EMV 1 right behind it, EMV 2 far back
     snap = make_snapshot([20.0, 40.0, -200.0], [0, 0, 0], length=[6.5, 4.5, 6.5])
     resp = SirenResponse(cfg, np.array([1]))
