@@ -68,6 +68,12 @@ CASES = [
         [*EVAL, "informed", "--scenario", "congested-2emv", "--env-kwargs", "emv_count:3"],
         "emv_count must be 1 or 2",
     ),
+    (
+        evaluate.main,
+        [*EVAL, "informed", "--scenario", "congested-junction", "--env-kwargs", "emv_turn:up"],
+        "emv_turn must be",
+    ),
+    (evaluate.main, [*EVAL, "preempt"], "preempt needs a junction"),
     (evaluate.main, [*EVAL, "heuristic", "--env-kwargs", "planner_interval:true"], "planner_"),
     (evaluate.main, [*EVAL, "heuristic", "--env-kwargs", "backend:X"], "backend must be one of"),
     (

@@ -18,6 +18,9 @@ name           what it is
                its corridor avoids the closed lane (``envs.maneuvers.corridor_boundary``);
                with two EMVs a CV the first has passed waits for the second; elsewhere it
                is ``heuristic``. The headroom of a variant is informed minus heuristic
+``preempt``    signal pre-emption at a junction: the EMV's approach is given green once
+               the EMV is within ``PREEMPT_DISTANCE`` of the stop line (``sim.signal``);
+               the CVs follow ``heuristic`` (junction scenarios only)
 ``yield-always`` every CV holds the ``maneuver`` mode's "normal yield" towards the rule's
                corridor (between the leftmost lane and the rest) from the first step,
                whether an EMV comes or not: the corridor's constant sentinel (sublane
@@ -102,6 +105,15 @@ def _heuristic_overrides(config: EnvConfig) -> dict[str, Any]:
     return {"action_mode": "lateral"} if needs_lateral(config.scenario) else {}
 
 
+PREEMPT_DISTANCE = 150.0  # [m] the ``preempt`` baseline's detection distance
+
+
+def _preempt_overrides(config: EnvConfig) -> dict[str, Any]:
+    if not config.scenario.junction:
+        raise ConfigError("policy: preempt needs a junction (e.g. --scenario congested-junction)")
+    return {**_heuristic_overrides(config), "preempt_distance": PREEMPT_DISTANCE}
+
+
 BASELINES: dict[str, Baseline] = {
     b.name: b
     for b in (
@@ -137,6 +149,12 @@ BASELINES: dict[str, Baseline] = {
             "the rule rescue lane that knows the variant (a closed lane, a second EMV)",
             _heuristic_overrides,
             CorridorHeuristic(rescue_lane=RescueLanePolicy(informed=True)).act,
+        ),
+        Baseline(
+            "preempt",
+            "the rule's CVs, and the EMV's approach given green once it is 150 m away",
+            _preempt_overrides,
+            CorridorHeuristic().act,
         ),
         Baseline(
             "yield-always",

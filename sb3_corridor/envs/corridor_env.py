@@ -39,7 +39,11 @@ from sb3_corridor.envs.actions import (
 from sb3_corridor.envs.config import EnvConfig
 from sb3_corridor.envs.maneuvers import LocalView, Maneuvers, RescueLanePolicy, in_yield_range
 from sb3_corridor.envs.metrics import EpisodeMetrics
-from sb3_corridor.envs.observation import FOLLOWER_FEATURES, ObservationEncoder
+from sb3_corridor.envs.observation import (
+    FOLLOWER_FEATURES,
+    ObservationEncoder,
+    junction_features,
+)
 from sb3_corridor.envs.reward import (
     path_potential,
     reward_terms,
@@ -51,6 +55,7 @@ from sb3_corridor.sim.config import ScenarioConfig
 from sb3_corridor.sim.scenario import (
     EpisodeSpec,
     draw_incident,
+    draw_junction,
     draw_second_emv,
     place_incident,
     sample_drivers,
@@ -148,6 +153,7 @@ class CorridorParallelEnv(ParallelEnv):
         sampling = self._episode_scenario()
         emv2 = draw_second_emv(sampling, self._rng)  # these two: no draw without them
         incident = draw_incident(sampling, self._rng)
+        junction = draw_junction(sampling, self._rng)
         spec = sample_episode(sampling, self._rng)
         sumo_seed = int(self._rng.integers(0, 2**31 - 1))
         # draws added after the paper's (drivers, V2X) come from generators of their own,
@@ -156,6 +162,8 @@ class CorridorParallelEnv(ParallelEnv):
         self._spec = place_incident(self._spec, sampling, incident)
         if emv2 is not None:
             self._spec = replace(self._spec, emv2_lane=emv2[0], emv2_behind=emv2[1])
+        if junction is not None:
+            self._spec = replace(self._spec, emv_turn=junction[0], red_remaining=junction[1])
         if self._sim is None:
             self._sim = CorridorSimulation(
                 self.config.scenario, backend=self.config.backend, cv_mode=self.config.cv_mode
@@ -393,6 +401,12 @@ class CorridorParallelEnv(ParallelEnv):
             spec = self._spec
             where = (spec.incident_lane / cfg.lanes, spec.incident_front[0] / cfg.road_length)
             obs[:, self.layout.incident_info] = np.outer(obs[:, 0], where)
+        if self.layout.junction and len(rows):
+            where = junction_features(self._spec.emv_turn, snap)
+            info = np.outer(obs[:, 0], where)
+            if self.layout.v2x:  # the turn comes with the EMV's messages: none yet, unknown
+                info[:, :3] *= obs[:, self.layout.v2x_age] < 1.0
+            obs[:, self.layout.junction_info] = info
         if self.action_type.committed and len(rows):
             self._ask_yield_decisions(obs[: len(rows)])
         self._last_obs = obs

@@ -190,6 +190,9 @@ class RescueLanePolicy:
         if self.informed and layout.incident:
             blocked = np.rint(obs[:, layout.incident_info][:, 0] * scenario.lanes).astype(int)
             boundary = np.array([corridor_boundary(scenario.lanes, b) for b in blocked])
+        if self.informed and layout.junction:  # a right turn: beside the rightmost lane
+            right = obs[:, layout.junction_info][:, 0] > 0.5
+            boundary = np.where(right, turn_boundary(scenario.lanes, -1), boundary)
         left = (view.lane >= boundary) & (scenario.lanes > 1)
         lateral = np.where(react, np.where(left, 1.0, -1.0), 0.0)
         room = (scenario.lane_width - scenario.vehicle_width) / 2
@@ -200,6 +203,14 @@ class RescueLanePolicy:
         out = np.stack([accel, np.zeros(len(obs)), lateral], axis=1).astype(np.float32)
         out[~view.active] = 0.0
         return out
+
+
+def turn_boundary(lanes: int, turn: int) -> int:
+    """The informed rule's boundary for an EMV that turns at the junction ahead: the
+    German one (between the leftmost lane and the rest) for straight on and a left turn,
+    between the rightmost lane and the rest for a right turn, so that the rescue lane
+    leads into the lane the turn is made from (SUMO's right turns leave from lane 0)."""
+    return 1 if turn < 0 and lanes > 1 else max(lanes - 1, 0)
 
 
 def corridor_boundary(lanes: int, blocked_lane: int | None = None) -> int:

@@ -41,6 +41,11 @@ field          size       meaning
                           first leads, as received over V2X: [known, dx/L, dv/v_lim,
                           dlane] relative to the ego (the local EMV fields' form); all 0
                           before its first message and once it leads (it is then row 0).
+``junction``   8          only at a junction (``junction``): the EMV's route (its turn one-hot:
+                          [right, straight, left], from its V2X messages) and the signal of
+                          its movement (V2I: one-hot [red, yellow, green], seconds to the
+                          next switch / ``SIGNAL_TIME_SCALE`` capped at 1, pre-empted);
+                          0 in inactive slots.
 =============  =========  ==================================================================
 
 The global ``state()`` is ``nodes ‖ raw ‖ mask``, identical for every agent, and always
@@ -69,6 +74,8 @@ from sb3_corridor.sim.simulation import Snapshot
 RAW_X, RAW_Y, RAW_V, RAW_LANE, RAW_LENGTH = range(RAW_FEATURES)
 INCIDENT_FEATURES = 2  # [lane / lanes, front x / L] of an incident's stopped vehicles
 FOLLOWER_FEATURES = 4  # [known, dx / L, dv / v_lim, dlane] of the second EMV
+JUNCTION_FEATURES = 8  # [turn one-hot (3), signal one-hot (3), time to switch, pre-empted]
+SIGNAL_TIME_SCALE = 60.0  # [s] a switch this far away or more reads as 1.0
 V2X_AGE_SCALE = 10.0  # [s] ages at or above this read as 1.0 (no usable message)
 _HEADER = LOCAL_OFFSET + LOCAL_FEATURES
 _PER_VEHICLE = NODE_FEATURES + RAW_FEATURES + 1
@@ -80,23 +87,26 @@ class ObservationLayout:
 
     :param v2x: the observation has the ``v2x_age`` field
     :param incident: the observation has the ``incident`` field
-    :param follower: the observation ends with the ``follower`` field
+    :param follower: the observation has the ``follower`` field
+    :param junction: the observation ends with the ``junction`` field
     """
 
     max_vehicles: int
     v2x: bool = False
     incident: bool = False
     follower: bool = False
+    junction: bool = False
 
     @classmethod
     def from_size(cls, size: int) -> ObservationLayout:
         """The layout whose observation has ``size`` entries (``ValueError`` if none).
 
-        The optional fields have 1, 2 and 4 entries, so their total names them."""
+        The optional fields have 1, 2, 4 and 8 entries, so their total names them."""
         m, rest = divmod(size - _HEADER, _PER_VEHICLE)
-        if rest > 1 + INCIDENT_FEATURES + FOLLOWER_FEATURES or m < 1:
+        if rest > 1 + INCIDENT_FEATURES + FOLLOWER_FEATURES + JUNCTION_FEATURES or m < 1:
             raise ValueError(f"observation of size {size} is not a corridor observation")
-        return cls(m, v2x=bool(rest & 1), incident=bool(rest & 2), follower=bool(rest & 4))
+        return cls(m, v2x=bool(rest & 1), incident=bool(rest & 2), follower=bool(rest & 4),
+                   junction=bool(rest & 8))  # fmt: skip
 
     @cached_property
     def active(self) -> slice:
@@ -159,9 +169,15 @@ class ObservationLayout:
         start = self.incident_info.stop
         return slice(start, start + FOLLOWER_FEATURES * int(self.follower))
 
+    @cached_property
+    def junction_info(self) -> slice:
+        """The ``junction`` field (empty slice without a junction)."""
+        start = self.follower_info.stop
+        return slice(start, start + JUNCTION_FEATURES * int(self.junction))
+
     @property
     def size(self) -> int:
-        return self.follower_info.stop
+        return self.junction_info.stop
 
     @property
     def state_size(self) -> int:
@@ -206,6 +222,7 @@ class ObservationEncoder:
             v2x=scenario.v2x,
             incident=scenario.incident_vehicles > 0,
             follower=scenario.second_emv,
+            junction=scenario.junction,
         )
         self.accel_scale = accel_scale
         self.neighbour_range = neighbour_range
@@ -241,3 +258,13 @@ class ObservationEncoder:
             obs[:, 3] = strategy * on
             obs[:, 4] = corridor * on
         return obs, state
+
+
+def junction_features(turn: int, snap: Snapshot) -> np.ndarray:
+    """The ``junction`` field's values for the EMV's ``turn`` and the signal in ``snap``."""
+    out = np.zeros(JUNCTION_FEATURES, dtype=np.float32)
+    out[turn + 1] = 1.0
+    out[3 + snap.signal] = 1.0
+    out[6] = min(snap.signal_left / SIGNAL_TIME_SCALE, 1.0)
+    out[7] = float(snap.preempted)
+    return out

@@ -112,12 +112,18 @@ SECOND_EMV: dict[str, Any] = {"emv_count": 2, "emv_headway": [5.0, 25.0],
                               "queue_upstream": 150.0, "emv_depart_pos": -165.0,
                               "upstream_length": 500.0}  # fmt: skip
 
+# congested-junction: the segment's end is the stop line of a signalised junction (a
+# cross street, SUMO's own program), red for 10-40 s more at t=0; the EMV goes straight,
+# left or right (drawn per episode, known over V2X), background traffic straight on
+JUNCTION: dict[str, Any] = {"lanes": 3, "junction": True, "signal_red": [10.0, 40.0]}
+
 SCENARIOS: dict[str, dict[str, Any]] = {
     "paper": {},
     "congested": {**_CONGESTED, **DENSITY_LEVELS["medium"]},
     **{f"congested-{k}": {**_CONGESTED, **v} for k, v in DENSITY_LEVELS.items()},
     "congested-incident": {**_CONGESTED, **DENSITY_LEVELS["medium"], **INCIDENT},
     "congested-2emv": {**_CONGESTED, **DENSITY_LEVELS["medium"], **SECOND_EMV},
+    "congested-junction": {**_CONGESTED, **DENSITY_LEVELS["medium"], **JUNCTION},
 }
 DEFAULT_SCENARIO = "paper"
 

@@ -108,6 +108,8 @@ def run_episode(env: CorridorParallelEnv, runner: _PolicyRunner, seed: int) -> d
         obs, *_ = env.step(runner.actions(env, obs))
     spec = env.episode_spec
     facts = {"incident_lane": spec.incident_lane} if spec.incident_lane >= 0 else {}
+    if env.config.scenario.junction:
+        facts.update(emv_turn=spec.emv_turn, red_remaining=spec.red_remaining)
     return {
         "seed": seed,
         "vehicles": spec.n_vehicles,

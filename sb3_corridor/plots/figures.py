@@ -17,6 +17,8 @@ from sb3_corridor.envs.actions import STRATEGIES
 
 EMV, CV, HV = "tab:red", "tab:green", "tab:gray"
 INCIDENT = "tab:orange"  # an incident's stopped vehicles
+SIGNAL_COLORS = ("tab:red", "gold", "tab:green")  # the junction's red / yellow / green
+TURNS = {-1: "turns right", 0: "goes straight on", 1: "turns left"}
 
 
 def _color(traj: dict[str, np.ndarray], j: int) -> str:
@@ -96,8 +98,11 @@ def time_space(traj: dict[str, np.ndarray], path: str | Path, title: str = "") -
             xs = np.where(on, x[:, j], np.nan)
             color = _color(traj, j)
             ax.plot(t, xs, color=color, lw=2.5 if color == EMV else 1.0)
-        ax.set_ylim(0, float(traj["road_length"]))
+        ax.set_ylim(0, float(traj["road_length"]) + (5 if "signal" in traj else 0))
         ax.set_ylabel(f"lane {k}\nx [m]")
+        if "signal" in traj:  # the stop line, coloured by the signal of the EMV's movement
+            colors = [SIGNAL_COLORS[int(c)] for c in traj["signal"]]
+            ax.scatter(t, np.full(len(t), float(traj["road_length"])), c=colors, s=6, marker="s")
     axes[-1, 0].set_xlabel("t [s]")
     handles = _legend(traj)
     axes[0, 0].legend(handles=handles, loc="upper left", fontsize=8)
@@ -196,12 +201,23 @@ def road_snapshots(
             x0, y0 = traj["x"][i, j] - lengths[j], traj["y"][i, j] - widths[j] / 2
             ax.add_patch(patches.Rectangle((x0, y0), lengths[j], widths[j], color=color))
         ax.set_ylabel(f"t = {traj['t'][i]:.1f} s", rotation=0, ha="right", va="center")
+        if "signal" in traj:
+            _stop_line(ax, traj, i, lanes * width)
     axes[-1, 0].set_xlabel("x [m] (segment; driving direction ->)")
     handles = _legend(traj)
     axes[0, 0].legend(handles=handles, loc="upper left", fontsize=8, ncol=3,
                       bbox_to_anchor=(0.0, 1.6))  # fmt: skip
     axes[0, 0].set_title(title or "The road as the EMV passes")
     return _save(fig, path)
+
+
+def _stop_line(ax, traj: dict[str, np.ndarray], i: int, road_width: float) -> None:
+    """The junction's stop line at the segment's end in frame ``i``, coloured by the signal
+    of the EMV's movement, and where the EMV goes."""
+    length = float(traj["road_length"])
+    ax.plot([length, length], [0, road_width], color=SIGNAL_COLORS[int(traj["signal"][i])], lw=4)
+    ax.text(length + 1, road_width / 2, f"EMV {TURNS[int(traj['emv_turn'])]}", fontsize=7,
+            rotation=90, va="center")  # fmt: skip
 
 
 def birds_eye_gif(traj: dict[str, np.ndarray], path: str | Path, every: int = 2) -> Path:

@@ -19,13 +19,16 @@ def record_episode(
 
     Keys: ``t`` (T,), ``x``, ``y``, ``speed``, ``lane``, ``present`` (T, N + 1; column 0
     the first EMV throughout, also when a second one leads), ``is_cv``, ``length``,
-    ``width``, ``obstacle``, ``is_emv`` (N + 1,), ``cv_rows`` (K,), ``strategy`` /
+    ``width``, ``obstacle``, ``is_emv`` (N + 1,), ``cv_rows`` (K,), at a junction
+    ``signal`` (T,: the EMV's movement, 0 red / 1 yellow / 2 green) and ``emv_turn``
+    (-1 right, 0 straight, +1 left), ``strategy`` /
     ``corridor`` (T, slots; -1 without a hierarchical policy), ``obs`` (T, slots, size)
     and the episode metrics under ``metric_<name>``.
     """
     runner = _PolicyRunner(check_policy(policy, allow_pickle), allow_pickle)
     env = CorridorParallelEnv(runner.env_config(config))
-    frames: dict[str, list[Any]] = {k: [] for k in ("t", "x", "y", "speed", "lane", "present")}
+    keys = ("t", "x", "y", "speed", "lane", "present", "signal")
+    frames: dict[str, list[Any]] = {k: [] for k in keys}
     plans: dict[str, list[np.ndarray]] = {"strategy": [], "corridor": [], "obs": []}
     try:
         obs, _ = env.reset(seed=seed)
@@ -42,6 +45,7 @@ def record_episode(
             for key in ("x", "y", "speed", "lane", "present"):
                 frames[key].append(np.array(getattr(snap, key))[order])
             frames["t"].append(snap.time)
+            frames["signal"].append(snap.signal)
             for key in ("strategy", "corridor"):
                 plans[key].append(np.array([infos[a].get(key, -1) for a in slots]))
         out = {k: np.asarray(v) for k, v in frames.items()}
@@ -58,6 +62,10 @@ def record_episode(
         out["road_length"] = np.asarray(env.config.scenario.road_length)
         out["lanes"] = np.asarray(env.config.scenario.lanes)
         out["lane_width"] = np.asarray(env.config.scenario.lane_width)
+        if env.config.scenario.junction:
+            out["emv_turn"] = np.asarray(env.episode_spec.emv_turn)
+        else:
+            del out["signal"]
         return out
     finally:
         env.close()

@@ -74,6 +74,7 @@ def parse_range(value: Any, name: str, cast: type = float) -> tuple[Any, Any]:
 
 TRAFFIC_MODES = ("desired", "jam")
 MAX_INCIDENT_VEHICLES = 4
+EMV_TURNS = ("right", "straight", "left")  # index - 1 = the turn's sign (> 0: left)
 INCIDENT_VEHICLE_LENGTH = 4.5  # [m] each stopped vehicle of an incident
 INCIDENT_GAP = 1.0  # [m] between two stopped vehicles
 EMV_LATERAL_MODES = ("lane", "gap")
@@ -179,6 +180,18 @@ class ScenarioConfig:
     incident_lane: int | None = None  # None: a uniformly random lane per episode
     # [m] front of the first stopped vehicle from the segment start, uniform per episode
     incident_position: tuple[float, float] = (120.0, 170.0)
+    # --- a signalised junction at the segment's end (congested-junction) ---
+    # the segment's end (road_length) is the stop line of a junction with a cross street
+    # (one lane each way) and SUMO's own traffic-light program; background traffic goes
+    # straight on, the EMV goes straight, left or right (``emv_turn``)
+    junction: bool = False
+    # [s] red left on the segment's approach at t=0, uniform per episode (a queue at red)
+    signal_red: tuple[float, float] = (10.0, 40.0)
+    emv_turn: str | None = None  # "straight" / "left" / "right"; None: uniform per episode
+    emv_red_speed: float = 5.0  # [m/s] the EMV crosses a red light at most this fast
+    # [m] signal pre-emption (the ``preempt`` baseline): the EMV's approach gets green
+    # (after the cross street's yellow) once the EMV is this close to the stop line; 0: off
+    preempt_distance: float = 0.0
     # --- extra SUMO command-line options, appended verbatim ---
     sumo_args: tuple[str, ...] = field(default_factory=tuple)
 
@@ -196,7 +209,7 @@ class ScenarioConfig:
         set_(self, "speed_range", parse_range(self.speed_range, "speed_range", float))
         set_(self, "length_range", parse_range(self.length_range, "length_range", float))
         set_(self, "sumo_args", tuple(self.sumo_args))
-        for name in ("incident_position", "emv_headway"):
+        for name in ("incident_position", "emv_headway", "signal_red"):
             set_(self, name, parse_range(getattr(self, name), name, float))
         positive = "a finite number > 0"
         for name in (
@@ -375,6 +388,7 @@ class ScenarioConfig:
         self._check_incident()
         self._check_second_emv()
         self._check_queue_upstream()
+        self._check_junction()
         vlo, vhi = self.vehicles
         cap = self.capacity
         _check(vlo >= 0, "vehicles", f"in [0, {cap}]", self.vehicles)
@@ -412,6 +426,28 @@ class ScenarioConfig:
             _check(self.emv_depart_pos <= tail, "emv_depart_pos",
                    f"<= {tail:g} m with queue_upstream {q:g} m (the EMV starts behind the "
                    "queue)", self.emv_depart_pos)  # fmt: skip
+
+    def _check_junction(self) -> None:
+        """The junction fields: a red time, a turn, pre-emption only at a junction."""
+        lo, _ = self.signal_red
+        _check(lo >= 0, "signal_red", "a range of seconds >= 0", self.signal_red)
+        _check(self.emv_turn in (None, *EMV_TURNS), "emv_turn",
+               f"None or one of {', '.join(EMV_TURNS)}", self.emv_turn)  # fmt: skip
+        _check(_is_number(self.emv_red_speed) and self.emv_red_speed > 0, "emv_red_speed",
+               "a speed > 0 m/s", self.emv_red_speed)  # fmt: skip
+        d = self.preempt_distance
+        _check(_is_number(d) and d >= 0, "preempt_distance", "a number of metres >= 0", d)
+        if d > 0:
+            _check(self.junction, "preempt_distance", "0 without a junction", d)
+        if self.junction:  # one EMV, no incident: the combinations are not modelled yet
+            _check(self.emv_count == 1, "emv_count", "1 with a junction", self.emv_count)
+            _check(self.incident_vehicles == 0, "incident_vehicles", "0 with a junction",
+                   self.incident_vehicles)  # fmt: skip
+
+    @property
+    def turn(self) -> int | None:
+        """``emv_turn`` as -1 (right), 0 (straight), +1 (left); ``None`` when drawn."""
+        return None if self.emv_turn is None else EMV_TURNS.index(self.emv_turn) - 1
 
     @property
     def upstream_vehicles_max(self) -> int:

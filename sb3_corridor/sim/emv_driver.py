@@ -9,6 +9,11 @@ body, widened by ``min_gap_lat`` on both sides, overlaps the EMV's there; capped
 preferring the nearest of those within ``TIE_MARGIN`` of the best. A cleared lane (the
 paper's corridor) and a rescue lane between lanes are both found.
 
+At a junction (``junction``) the EMV keeps to the lanes it can make its turn from once
+it is within ``TURN_DISTANCE`` of the stop line (its centre inside one of them), like a
+driver who knows the route; SUMO would otherwise stop it at the end of a lane without
+the connection.
+
 A lateral move never sweeps through a vehicle beside the EMV (its body widened by
 ``min_gap_lat``): SUMO checks TraCI sublane changes for safety, but measured with SUMO
 1.28 it still let the EMV brush a vehicle alongside (2 collisions in 20 ``siren``
@@ -28,6 +33,8 @@ DEADBAND = 0.05  # [m] lateral errors below this are not corrected
 GUARD_DECEL = 4.5  # [m/s^2] braking the speed guard plans with (SUMO's default decel)
 GUARD_GAP = 2.0  # [m] stop this far behind the first vehicle in the EMV's path
 SIDE_AHEAD = 2.0  # [m] a vehicle whose rear is less than this ahead counts as beside
+TURN_DISTANCE = 60.0  # [m] from the stop line on, only the lanes of the EMV's turn
+TURN_MARGIN = -0.01  # [m] the centre this far inside a turning lane (< 0: its edges count)
 
 
 class GapSeekingDriver:
@@ -48,6 +55,7 @@ class GapSeekingDriver:
         self.candidates = np.unique(np.round(np.concatenate([grid, marks]), 6))
         self.target = float("nan")
         self._limited = False
+        self.turn_lanes: list[int] | None = None  # set by the simulation at a junction
 
     def free_distance(self, snap, centres: np.ndarray | None = None, row: int = 0) -> np.ndarray:
         """Free distance ahead [m] of every candidate lateral centre (or of ``centres``)
@@ -91,13 +99,24 @@ class GapSeekingDriver:
         blocked = np.where(inside, towards, sweeps)
         return ~blocked.any(axis=1)
 
+    def _on_route(self, snap, row: int) -> np.ndarray:
+        """Candidates whose centre lies in a lane the EMV can turn from (all of them far
+        from the stop line or without a junction)."""
+        cfg = self.config
+        if self.turn_lanes is None or cfg.road_length - snap.x[row] > TURN_DISTANCE:
+            return np.ones(len(self.candidates), dtype=bool)
+        lo = np.asarray(self.turn_lanes)[None, :] * cfg.lane_width + TURN_MARGIN
+        c = self.candidates[:, None]
+        return ((c >= lo) & (c <= lo + cfg.lane_width - 2 * TURN_MARGIN)).any(axis=1)
+
     def step(self, api, emv_id: str, snap, row: int = 0) -> None:
         """Steer the EMV ``emv_id`` (snapshot ``row``) towards the freest lateral position
         (before ``simulation.step``)."""
         y = snap.y[row]
         # the candidates and, last, the EMV's own lateral position (for the speed guard)
         everywhere = self.free_distance(snap, np.append(self.candidates, y), row)
-        free = np.where(self.reachable(snap, row), everywhere[:-1], -1.0)
+        free = np.where(self.reachable(snap, row) & self._on_route(snap, row),
+                        everywhere[:-1], -1.0)  # fmt: skip
         here = everywhere[-1]
         if free.max() >= 0:  # else boxed in beside other vehicles: hold the lateral position
             good = free >= free.max() - TIE_MARGIN

@@ -55,6 +55,10 @@ class EpisodeSpec:
     # one's front its front starts [m]
     emv2_lane: int = -1
     emv2_behind: float = 0.0
+    # a junction (``junction``): the EMV's turn (-1 right, 0 straight, +1 left) and the red
+    # left on the segment's approach at t=0 [s] (NaN: no junction)
+    emv_turn: int = 0
+    red_remaining: float = float("nan")
 
     @property
     def n_vehicles(self) -> int:
@@ -272,3 +276,14 @@ def draw_second_emv(cfg: ScenarioConfig, rng: np.random.Generator) -> tuple[int,
         return None
     lane = int(rng.integers(cfg.lanes))
     return lane, cfg.emv_speed * float(rng.uniform(*cfg.emv_headway))
+
+
+def draw_junction(cfg: ScenarioConfig, rng: np.random.Generator) -> tuple[int, float] | None:
+    """The junction of one episode: the EMV's turn (``emv_turn``, else uniform over right,
+    straight, left) and the red left on its approach at t=0 (uniform over
+    ``signal_red``); ``None`` and no draw without a junction. Drawn first, like the
+    incident, so ``empty``'s floor has the same turn and signal."""
+    if not cfg.junction:
+        return None
+    turn = cfg.turn if cfg.turn is not None else int(rng.integers(3)) - 1
+    return turn, float(rng.uniform(*cfg.signal_red))

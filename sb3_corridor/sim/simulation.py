@@ -53,8 +53,9 @@ from sb3_corridor.sim.backend import (
 )
 from sb3_corridor.sim.config import INCIDENT_VEHICLE_LENGTH, ScenarioConfig
 from sb3_corridor.sim.emv_driver import GapSeekingDriver
-from sb3_corridor.sim.network import UPSTREAM_EDGE, build_network, route_edges
+from sb3_corridor.sim.network import UPSTREAM_EDGE, build_network, emv_route_edges, route_edges
 from sb3_corridor.sim.scenario import EpisodeSpec
+from sb3_corridor.sim.signal import ApproachSignal, turn_lanes
 from sb3_corridor.sim.siren import SirenResponse
 
 EMV_ID = "emv"
@@ -64,6 +65,12 @@ LANE_CHANGE_MODE_TRACI_ONLY = 512  # no autonomous changes; TraCI requests safet
 LANE_COMMAND_THRESHOLD = 0.5
 LATERAL_DEADBAND = 0.05  # [m] lateral offset errors below this are not corrected
 EMV_MAX_SPEED_LAT = 1.5  # [m/s] the EMV's lateral speed (sublane model)
+# SUMO's default speed mode (31) without bit 3, "regard right of way at intersections":
+# at a junction the EMV does not wait for vehicles on links SUMO counts as its foes (with
+# the sublane model a left turn from a rescue lane waited for the straight-on traffic
+# beside it for the whole green: 42 s instead of 23 s in a measured episode); red lights
+# stay its type's junction-model parameters' (``sim.signal``)
+EMV_SPEED_MODE_JUNCTION = 23
 
 
 class CollisionWarning(UserWarning):
@@ -96,6 +103,11 @@ class Snapshot:
     # background delay); all False without an incident
     obstacle: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=bool))
     collisions: list[tuple[str, str]] = field(default_factory=list)
+    # at a junction (``sim.signal``): the EMV's movement (0 red, 1 yellow, 2 green; -1 no
+    # junction), seconds to the signal's next switch, and whether it is pre-empted now
+    signal: int = -1
+    signal_left: float = float("nan")
+    preempted: bool = False
 
 
 class CorridorSimulation:
@@ -130,6 +142,7 @@ class CorridorSimulation:
         self._spec: EpisodeSpec | None = None
         self._siren: SirenResponse | None = None
         self._emv_drivers: list[GapSeekingDriver] = []  # one per EMV, in emv_rows order
+        self._signal: ApproachSignal | None = None  # the junction's (``junction``)
         self._emv_rows: list[int] = [0]
         self._swapped = False
         self.swapped_now = False  # the first EMV left the segment this step (two EMVs)
@@ -219,7 +232,7 @@ class CorridorSimulation:
         self._spec = spec
         edges = route_edges(cfg)
         api.route.add("r_bg", edges)
-        api.route.add("r_emv", [UPSTREAM_EDGE, *edges])
+        api.route.add("r_emv", emv_route_edges(cfg, spec.emv_turn))
         api.route.add("r_fill", edges[1:])
         if cfg.queue_upstream > 0:
             api.route.add("r_up", [UPSTREAM_EDGE, *edges])
@@ -251,6 +264,9 @@ class CorridorSimulation:
             vt.setMaxSpeedLat("emv", EMV_MAX_SPEED_LAT)
         if cfg.emv_lateral == "gap":
             vt.setLateralAlignment("emv", "arbitrary")
+        if cfg.junction:  # crosses a red light, at most this fast (``sim.signal``)
+            vt.setParameter("emv", "junctionModel.jmDriveAfterRedTime", "1e9")
+            vt.setParameter("emv", "junctionModel.jmDriveRedSpeed", str(cfg.emv_red_speed))
         veh = api.vehicle
         emv_pos = cfg.upstream_length + cfg.emv_depart_pos  # position on the upstream edge
         veh.add(
@@ -263,6 +279,8 @@ class CorridorSimulation:
             departSpeed=f"{cfg.emv_depart_speed:.3f}",
         )
         veh.setSpeedFactor(EMV_ID, cfg.emv_speed / cfg.speed_limit)
+        if cfg.junction:  # an EMV with its siren on has the right of way at the junction
+            veh.setSpeedMode(EMV_ID, EMV_SPEED_MODE_JUNCTION)
         jam = cfg.traffic == "jam"
         ids = [EMV_ID]
         for k in range(spec.n_vehicles):
@@ -361,6 +379,13 @@ class CorridorSimulation:
         self._siren = SirenResponse(cfg, complying) if len(complying) else None
         gap = cfg.emv_lateral == "gap"
         self._emv_drivers = [GapSeekingDriver(cfg) for _ in self._emv_rows] if gap else []
+        self._signal = None
+        if cfg.junction:
+            lanes = turn_lanes(api, cfg, spec.emv_turn)
+            self._signal = ApproachSignal(api, cfg, lanes[0], spec.emv_turn)
+            self._signal.start(spec.red_remaining)
+            for driver in self._emv_drivers:  # keep to the lanes it can turn from
+                driver.turn_lanes = lanes
         self._snap = Snapshot(
             time=0.0,
             x=np.zeros(n),
@@ -410,6 +435,9 @@ class CorridorSimulation:
             if lat_v is not None:
                 lat[row] = res[lat_v]
         snap.time = self.api.simulation.getTime() - self._t0
+        if self._signal is not None:
+            snap.signal, snap.signal_left = self._signal.read()
+            snap.preempted = self._signal.preempted
         collisions = self.api.simulation.getCollisions()
         snap.collisions = [(c.collider, c.victim) for c in collisions]
         for collider, victim in snap.collisions:
@@ -452,6 +480,8 @@ class CorridorSimulation:
             rows = tuple(self._emv_rows)
             if self._siren is not None:
                 self._siren.step(self.api, self._ids, snap, rows)
+            if self._signal is not None and self.config.preempt_distance > 0:
+                self._signal.preempt(float(snap.x[0]), bool(snap.present[0]))
             for driver, row in zip(self._emv_drivers, rows, strict=False):  # [] w/o "gap"
                 if snap.present[row]:
                     driver.step(self.api, self._ids[row], snap, row)
