@@ -39,7 +39,15 @@ HEADROOM_POLICIES = ("empty", "nocontrol", "bluelight", "throttle", "yield-alway
 HEADROOM_SCENARIOS = {
     "congested-incident": "3 lanes, one closed by an incident",
     "congested-2emv": "a second EMV 5-25 s behind the first",
+    "congested-junction": "3 lanes to a signalised junction, the EMV straight on or turning",
 }
+# policies only some headroom scenarios have (signal pre-emption needs a junction)
+HEADROOM_EXTRA = {"congested-junction": ("preempt",)}
+
+
+def headroom_policies(scenario: str) -> tuple[str, ...]:
+    """The policies of a headroom scenario's columns."""
+    return (*HEADROOM_POLICIES, *HEADROOM_EXTRA.get(scenario, ()))
 
 
 def _grid(
@@ -59,7 +67,7 @@ def _grid(
         for rate in RATES[1:]:
             env = {"scenario": name, "cv_rate": rate}
             cols.append((f"{name} ({what}; headroom: reports/headroom.md)", f"{rate:.0%} CV",
-                         env, (*HEADROOM_POLICIES, *models)))  # fmt: skip
+                         env, (*headroom_policies(name), *models)))  # fmt: skip
     for comp in (0.0, 0.5, 1.0):
         env = {"scenario": "congested", "cv_rate": 0.67, "hv_compliance": comp}
         cols.append(("congested, 67 % CV: siren compliance", f"hv_compliance {comp:g}", env,

@@ -1,12 +1,13 @@
 """``python -m sb3_corridor.experiments headroom``: where a fixed rule is wrong, and by how much.
 
 For each scenario variant the rule does not model (``congested-incident``,
-``congested-2emv``) it runs
+``congested-2emv``, ``congested-junction``) it runs
 the non-learning policies and the **informed rule** (``informed``: the rule that knows the
 variant) at 33 / 67 / 100 % CV on the same seeds, and states the **headroom** of every
 cell: the informed rule minus the plain rule (``heuristic``), and the informed rule's
 distance to the floor (``empty``), in points of the avoidable delay with paired 95 % CIs
-(same episodes), overall and per incident lane. Writes ``reports/headroom.md`` + ``.json``;
+(same episodes), overall, per incident lane and per EMV turn; at a junction also signal
+pre-emption (``preempt``) over the rule. Writes ``reports/headroom.md`` + ``.json``;
 the cells are cached with the benchmark's (``reports/cells``), so a killed run resumes and
 ``experiments benchmark`` reuses them.
 
@@ -24,13 +25,18 @@ from typing import Any
 
 from sb3_corridor.cli_args import output_folder, seed, size_threads
 from sb3_corridor.evaluation.stats import episode_seeds, paired_difference, summarize
-from sb3_corridor.experiments.benchmark import HEADROOM_POLICIES as POLICIES
-from sb3_corridor.experiments.benchmark import HEADROOM_SCENARIOS, column_table, evaluate_columns
+from sb3_corridor.experiments.benchmark import (
+    HEADROOM_SCENARIOS,
+    column_table,
+    evaluate_columns,
+    headroom_policies,
+)
 from sb3_corridor.experiments.report import provenance, write_index
 
 HEADROOM_COMMAND = "python -m sb3_corridor.experiments headroom"
 SCENARIOS = tuple(HEADROOM_SCENARIOS)
 METRIC_NAMES = {"t_emv_2": "the second EMV (T_EMV_2)", "t_emv_max": "the pair's slower EMV"}
+TURN_NAMES = {-1: "EMV turns right", 0: "EMV goes straight on", 1: "EMV turns left"}
 RATES = (0.33, 0.67, 1.0)
 SMALL = 10.0  # [points] a scenario whose headroom is below this in every cell is "small"
 
@@ -40,7 +46,7 @@ def headroom_grid(
 ) -> list[tuple[str, str, dict[str, Any], tuple[str, ...]]]:
     """(section, label, env options, policies) of every column of the report."""
     return [
-        (name, f"{rate:.0%} CV", {"scenario": name, "cv_rate": rate}, POLICIES)
+        (name, f"{rate:.0%} CV", {"scenario": name, "cv_rate": rate}, headroom_policies(name))
         for name in scenarios
         for rate in RATES
     ]
@@ -60,13 +66,16 @@ def _points(diff: dict[str, Any], scale: float) -> dict[str, Any]:
 def headroom(col: dict[str, Any]) -> dict[str, Any]:
     """The headroom of one column: ``informed`` minus ``heuristic`` and ``empty`` minus
     ``informed``, in points (> 0: the first saves time), overall (``t_emv``), per incident
-    lane (``by_lane``) and, with two EMVs, on the second EMV's time and the pair's maximum
-    (``by_metric``), each on its own scale (its ``nocontrol`` minus ``empty`` mean)."""
+    lane (``by_lane``), per EMV turn (``by_turn``) and, with two EMVs, on the second EMV's
+    time and the pair's maximum (``by_metric``), each on its own scale (its ``nocontrol``
+    minus ``empty`` mean); with ``preempt`` in the column, pre-emption minus the plain rule
+    (``preempt``, in the ``over_rule`` form)."""
     by = {r["policy"]: r for r in col["rows"]}
-    eps = {p: by[p]["per_episode"] for p in ("heuristic", "informed", "empty", "nocontrol")}
+    names = ("heuristic", "informed", "empty", "nocontrol", *({"preempt"} & by.keys()))
+    eps = {p: by[p]["per_episode"] for p in names}
 
-    def both(subset=None, key: str = "t_emv") -> dict[str, Any]:
-        pick = {p: [e for e in v if subset is None or e.get("incident_lane") == subset]
+    def both(subset=None, key: str = "t_emv", group: str = "incident_lane") -> dict[str, Any]:
+        pick = {p: [e for e in v if subset is None or e.get(group) == subset]
                 for p, v in eps.items()}  # fmt: skip
         mean = {p: summarize(e.get(key) for e in eps[p])["mean"] for p in ("nocontrol", "empty")}
         if None in mean.values() or mean["nocontrol"] - mean["empty"] <= 1e-9:
@@ -75,17 +84,25 @@ def headroom(col: dict[str, Any]) -> dict[str, Any]:
             scale = (mean["nocontrol"] - mean["empty"]) / 100.0
         rule = paired_difference(pick["informed"], pick["heuristic"], key)
         floor = paired_difference(pick["empty"], pick["informed"], key)
-        return {"over_rule": _points(rule, scale), "to_floor": _points(floor, scale)}
+        out = {"over_rule": _points(rule, scale), "to_floor": _points(floor, scale)}
+        if "preempt" in pick:
+            out["preempt"] = _points(paired_difference(pick["preempt"], pick["heuristic"], key),
+                                     scale)  # fmt: skip
+        return out
 
-    lanes = sorted({e["incident_lane"] for e in eps["informed"] if "incident_lane" in e})
+    def values(group: str) -> list:
+        return sorted({e[group] for e in eps["informed"] if group in e})
+
     metrics = [k for k in ("t_emv_2", "t_emv_max") if eps["informed"] and k in eps["informed"][0]]
-    return {"all": both(), "by_lane": {lane: both(lane) for lane in lanes},
+    return {"all": both(), "by_lane": {lane: both(lane) for lane in values("incident_lane")},
+            "by_turn": {t: both(t, group="emv_turn") for t in values("emv_turn")},
             "by_metric": {k: both(key=k) for k in metrics}}  # fmt: skip
 
 
 def _largest(room: dict[str, Any]) -> float:
     """The largest headroom over the rule among a column's rows (all, lanes, metrics)."""
-    rows = [room["all"], *room["by_lane"].values(), *room["by_metric"].values()]
+    rows = [room["all"], *room["by_lane"].values(), *room["by_turn"].values(),
+            *room["by_metric"].values()]  # fmt: skip
     return max((r["over_rule"]["points"] or 0.0) for r in rows)
 
 
@@ -127,13 +144,18 @@ def render(results: list[dict[str, Any]], prov: dict[str, Any], episodes: int, s
                           f"and row (largest {best:+.0f}).", ""]  # fmt: skip
         room = headroom(col)
         lines += [f"### {col['label']}", "", *column_table(col), ""]
-        lines += ["| episodes | headroom over the rule [points] | informed to the floor [points] |",
-                  "|---|---|---|"]  # fmt: skip
+        signal = "preempt" in room["all"]
+        lines += ["| episodes | headroom over the rule [points] | informed to the floor [points] |"
+                  + (" pre-emption over the rule [points] |" if signal else ""),
+                  "|---|---|---|" + ("---|" if signal else "")]  # fmt: skip
         named = [("all (T_EMV)", room["all"]),
                  *((f"incident in lane {k}", v) for k, v in room["by_lane"].items()),
+                 *((TURN_NAMES[k], v) for k, v in room["by_turn"].items()),
                  *((METRIC_NAMES[k], v) for k, v in room["by_metric"].items())]  # fmt: skip
         for name, cell in named:
-            lines.append(f"| {name} | {_cell(cell['over_rule'])} | {_cell(cell['to_floor'])} |")
+            extra = f" {_cell(cell['preempt'])} |" if signal else ""
+            lines.append(f"| {name} | {_cell(cell['over_rule'])} | {_cell(cell['to_floor'])} |"
+                         + extra)  # fmt: skip
         lines.append("")
     return "\n".join(lines)
 

@@ -185,3 +185,26 @@ def test_the_informed_rule_passes_where_a_right_turn_needs_the_rightmost_lane():
     rule, informed = evaluate_policies(["heuristic", "informed"], cfg, [1, 2, 3], n_jobs=1,
                                        progress=False)  # fmt: skip
     assert informed["t_emv"]["mean"] < rule["t_emv"]["mean"] - 5.0
+
+
+def test_headroom_has_a_row_per_turn_and_the_pre_emption_column(monkeypatch):
+    from sb3_corridor.experiments import headroom as module
+    from sb3_corridor.experiments.headroom import headroom, render
+
+    def row(policy, times, turns=(-1, 0, 1)):
+        eps = [{"seed": s, "t_emv": t, "emv_turn": k}
+               for s, (t, k) in enumerate(zip(times, turns, strict=True))]  # fmt: skip
+        return {"policy": policy, "t_emv": {"mean": float(np.mean(times))}, "per_episode": eps}
+
+    col = {"section": "congested-junction", "label": "100% CV", "rows": [
+        row("nocontrol", [40.0, 40.0, 40.0]), row("empty", [20.0, 20.0, 20.0]),
+        row("heuristic", [36.0, 21.0, 22.0]), row("informed", [26.0, 21.0, 22.0]),
+        row("preempt", [30.0, 20.0, 21.0])]}  # fmt: skip
+    room = headroom(col)  # a point is 0.2 s here
+    assert room["by_turn"][-1]["over_rule"]["points"] == pytest.approx(10 / 0.2)
+    assert room["by_turn"][0]["over_rule"]["points"] == pytest.approx(0.0)
+    assert room["all"]["preempt"]["points"] == pytest.approx(8 / 3 / 0.2)
+    prov = {"command": "x", "machine": "m", "commit": "c", "dirty": False, "date": "d"}
+    monkeypatch.setattr(module, "column_table", lambda col: [])  # the policies' table
+    text = render([{**col, "policy_labels": {}}], prov, 3, 1)
+    assert "EMV turns right" in text and "pre-emption over the rule" in text
