@@ -175,6 +175,17 @@ class ObservationLayout:
         start = self.follower_info.stop
         return slice(start, start + JUNCTION_FEATURES * int(self.junction))
 
+    @cached_property
+    def variant(self) -> slice:
+        """The scenario variant's fields together (``incident`` ‖ ``follower`` ‖
+        ``junction``; empty on the plain scenarios): what the policies join to the slot's
+        own context, since the graph's node features do not carry them."""
+        return slice(self.v2x_age.stop, self.size)
+
+    @property
+    def variant_size(self) -> int:
+        return self.variant.stop - self.variant.start
+
     @property
     def size(self) -> int:
         return self.junction_info.stop

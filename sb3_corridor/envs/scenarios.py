@@ -38,6 +38,13 @@ does the same.
     second (SUMO's own rescue lane does the same, sumo #9494); the ``informed`` baseline
     reacts to the second EMV's V2X messages (the ``follower`` observation field) instead.
     ``t_emv`` is the pair's mean; each EMV's and the maximum are in the metrics.
+``congested-junction``
+    ``congested`` (medium) on three lanes whose segment ends at the stop line of a
+    signalised junction (netconvert's own program), red for 10-40 s more at the start so a
+    queue stands at it; the EMV goes straight on, left or right (drawn per episode, known to
+    CVs over V2X, the signal over V2I: the ``junction`` observation field). A right turn
+    leaves from the rightmost lane only, where the rule's corridor does not lead; the
+    ``informed`` baseline opens it there, ``preempt`` gives the EMV's approach green.
 """
 
 from __future__ import annotations

@@ -261,6 +261,8 @@ class Critic(nn.Module):
     :param n_lanes: lanes of the held plan's one-hot (0: flat policy, no plan features)
     :param deduplicate: encode each distinct global state once (MLP variant; the graph
         variant gets deduplicated graphs)
+    :param variant: size of the scenario variant's observation fields the head also reads
+        (``ObservationLayout.variant``; 0 on the plain scenarios)
     """
 
     def __init__(
@@ -272,6 +274,7 @@ class Critic(nn.Module):
         agent_aware: bool,
         n_lanes: int,
         deduplicate: bool = True,
+        variant: int = 0,
     ) -> None:
         super().__init__()
         self.encoder = encoder
@@ -279,6 +282,7 @@ class Critic(nn.Module):
         self.out_dim, self.hidden, self.n_lanes = out_dim, tuple(hidden), n_lanes
         self.deduplicate = deduplicate
         self.agent_aware = agent_aware
+        self.variant = variant
 
     @classmethod
     def pooled_dim(cls, out_dim: int, agent_aware: bool) -> int:
@@ -286,9 +290,10 @@ class Critic(nn.Module):
         raise NotImplementedError
 
     @classmethod
-    def input_dim(cls, out_dim: int, agent_aware: bool, n_lanes: int) -> int:
-        """Input size of the value head (pooled state [+ the slot's own features])."""
-        size = cls.pooled_dim(out_dim, agent_aware)
+    def input_dim(cls, out_dim: int, agent_aware: bool, n_lanes: int, variant: int = 0) -> int:
+        """Input size of the value head (pooled state [+ the slot's own features]
+        [+ the variant's fields])."""
+        size = cls.pooled_dim(out_dim, agent_aware) + variant
         if agent_aware:
             size += LOCAL_FEATURES
             if n_lanes:
@@ -297,7 +302,7 @@ class Critic(nn.Module):
 
     def new_head(self, agent_aware: bool) -> nn.Sequential:
         """A value head for the given critic input."""
-        size = self.input_dim(self.out_dim, agent_aware, self.n_lanes)
+        size = self.input_dim(self.out_dim, agent_aware, self.n_lanes, self.variant)
         return mlp((size, *self.hidden, 1), last_act=False)
 
     def rebuild_head(self, agent_aware: bool) -> None:
@@ -317,6 +322,8 @@ class Critic(nn.Module):
         self, obs: torch.Tensor, layout: ObservationLayout, graphs: GlobalGraphs | None
     ) -> torch.Tensor:
         pooled, inverse, own = self.state_features(obs, layout, graphs)
+        if self.variant:  # the incident, the second EMV, the junction: not in the graph
+            own.append(obs[:, layout.variant])
         if self.agent_aware:
             own.append(obs[:, layout.local])
             if self.n_lanes:
@@ -391,7 +398,9 @@ def build_components(
     """Planner, Controller and Critic of an encoder ``kind`` (``gat``, ``gcn``, ``mlp``);
     ``n_lanes`` 0 builds a flat policy (no plan); ``control_scale``: half range of each
     command (one controller output each); ``local_context``: the strategy and control
-    heads also read the 19-d local observation (``CorridorPolicy``).
+    heads also read the 19-d local observation (``CorridorPolicy``); they and the value
+    head always read the scenario variant's fields (``ObservationLayout.variant``, none on
+    the plain scenarios).
 
     The modules are created in one fixed order (planner encoder, critic encoder, value
     head, plan heads, plan embedding, controller encoder, control head): the order of
@@ -417,10 +426,10 @@ def build_components(
         critic_enc = mlp((layout.max_vehicles * (NODE_FEATURES + 1), *dims))
         plan_out = critic_out = dims[-1]
     critic_cls = GraphCritic if graph else MLPCritic
-    value_in = critic_cls.input_dim(critic_out, agent_aware, n_lanes)
+    value_in = critic_cls.input_dim(critic_out, agent_aware, n_lanes, layout.variant_size)
     value_head = mlp((value_in, *arch["critic_mlp"], 1), last_act=False)
     heads = plan_embed = ctrl_enc = None
-    extra = LOCAL_FEATURES if local_context else 0
+    extra = (LOCAL_FEATURES if local_context else 0) + layout.variant_size
     head_in = plan_out + extra
     if n_lanes:
         heads = (nn.Linear(plan_out + extra, len(STRATEGIES)), nn.Linear(plan_out, n_lanes))
@@ -435,7 +444,14 @@ def build_components(
     control_head = mlp((head_in, *arch["control_hidden"], len(control_scale)), last_act=False)
     planner = (GraphPlanner if graph else MLPPlanner)(plan_enc, plan_out, heads)
     critic = critic_cls(
-        critic_enc, critic_out, value_head, arch["critic_mlp"], agent_aware, n_lanes, deduplicate
+        critic_enc,
+        critic_out,
+        value_head,
+        arch["critic_mlp"],
+        agent_aware,
+        n_lanes,
+        deduplicate,
+        layout.variant_size,
     )
     if not n_lanes:
         controller = Controller(None, None, control_head, control_scale)

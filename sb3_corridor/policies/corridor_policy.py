@@ -301,7 +301,9 @@ class CorridorPolicy(ActorCriticPolicy):
         """
         state_dict = remap_state_dict(state_dict)
         w = state_dict.get("critic.head.0.weight")
-        legacy = self.critic.input_dim(self.critic.out_dim, False, self.critic.n_lanes)
+        legacy = self.critic.input_dim(
+            self.critic.out_dim, False, self.critic.n_lanes, self.critic.variant
+        )
         if self.agent_aware_critic and w is not None and w.shape[1] == legacy:
             self.agent_aware_critic = False
             self.critic.rebuild_head(agent_aware=False)
@@ -360,6 +362,17 @@ class CorridorPolicy(ActorCriticPolicy):
         v = self.value_norm.denormalize(self.critic(obs, self.layout, graphs))
         return v * (obs[:, self.layout.active] > 0.5).to(v.dtype)
 
+    def _extra_context(self, obs: torch.Tensor) -> torch.Tensor | None:
+        """What the strategy and control heads read beside their encoders' embeddings:
+        the local observation (``local_context``: where the EMV is, beyond the
+        controller's 30 m subgraph) and the scenario variant's fields (the incident, the
+        second EMV, the junction's turn and signal); ``None`` when neither."""
+        lay = self.layout
+        parts = [obs[:, lay.local]] if self.local_context else []
+        if lay.variant_size:
+            parts.append(obs[:, lay.variant])
+        return torch.cat(parts, dim=1) if parts else None
+
     def _actor(self, obs: torch.Tensor, graphs: GlobalGraphs | None = None):
         """Build the distribution; returns (dist, controller_fn(plan) -> mean), the
         function ``None`` for a flat policy (its control mean is already set)."""
@@ -367,15 +380,16 @@ class CorridorPolicy(ActorCriticPolicy):
         if graphs is None:
             graphs = self._global_graphs(obs)
         emb, corridor_in = self.planner.embed(obs, lay, graphs)
+        extra = self._extra_context(obs)
         if not self.hierarchical:
-            if self.local_context:
-                emb = torch.cat([emb, obs[:, lay.local]], dim=1)
+            if extra is not None:
+                emb = torch.cat([emb, extra], dim=1)
             dist = HybridDistribution()
             return dist.set_control(self.controller.mean(emb), self.log_std), None
         z = self.controller.context(obs, lay, graphs, emb)
-        if self.local_context:  # where the EMV is, beyond the controller's 30 m subgraph
-            z = torch.cat([z, obs[:, lay.local]], dim=1)
-            emb = torch.cat([emb, obs[:, lay.local]], dim=1)
+        if extra is not None:
+            z = torch.cat([z, extra], dim=1)
+            emb = torch.cat([emb, extra], dim=1)
         dist = HybridDistribution(
             *self.planner.plan_logits(emb, corridor_in),
             obs[:, lay.decision][:, 0] > 0.5,
