@@ -46,6 +46,12 @@ def build_parser() -> argparse.ArgumentParser:
         "-n", "--n-timesteps", type=positive_number, default=1e5, help="budget per trial"
     )
     p.add_argument("--eval-freq", type=float, default=25_000, help="timesteps between evaluations")
+    p.add_argument(
+        "--time-budget",
+        type=positive_number,
+        metavar="MIN",
+        help="wall-clock minutes per trial: it stops at its first evaluation after them",
+    )
     p.add_argument("--eval-episodes", type=int, default=10, help="episodes per evaluation")
     p.add_argument("--n-envs", type=int, help="simulations per trial (default: from yml)")
     p.add_argument("--env-kwargs", nargs="+", default=[], metavar="KEY:VALUE")
@@ -110,6 +116,7 @@ def main(argv: list[str] | None = None) -> int:
             n_envs=args.n_envs,
             env_kwargs=parse_env_kwargs(args.env_kwargs),
             seed=args.seed,
+            time_budget=None if args.time_budget is None else 60.0 * args.time_budget,
         )
         trial_run(settings, 0)  # the fixed settings, before any worker or SUMO starts
         study_args = (name, args.storage, study_dir, args.sampler, args.pruner, args.seed)

@@ -2,7 +2,10 @@
 
 The score is the evaluation's (``callbacks.evaluation``): mean T_EMV on the fixed eval
 seeds plus ``time_limit`` x collision rate, so a trial never wins by colliding. Every
-evaluation is reported to the trial; the pruner may stop the run there.
+evaluation is reported to the trial; the pruner may stop the run there. With a
+``time_budget`` a trial also stops at its first evaluation after that much wall clock
+(training and evaluations, ``wall_s``): the study then compares what each configuration
+reaches in the same minutes, the speed that matters here, not in the same agent-steps.
 """
 
 from __future__ import annotations
@@ -13,10 +16,11 @@ from typing import Any
 
 import optuna
 
+from sb3_corridor.envs.reward import RewardWeights
 from sb3_corridor.sim.config import ConfigError
 from sb3_corridor.training.hyperparams import run_settings
 from sb3_corridor.training.run import TrainingRun
-from sb3_corridor.tuning.samplers import SAMPLERS
+from sb3_corridor.tuning.samplers import SAMPLERS, with_shaping
 
 
 @dataclass(frozen=True)
@@ -34,6 +38,7 @@ class TuneSettings:
     n_envs: int | None = None
     env_kwargs: dict[str, Any] = field(default_factory=dict)
     seed: int = 0
+    time_budget: float | None = None  # [s] of wall clock per trial; None: n_timesteps only
 
 
 CONFIG_ERROR = "config_error"  # user attribute of a trial that failed on its configuration
@@ -74,6 +79,13 @@ def trial_run(
     )
 
 
+def preset_shaping(settings: TuneSettings) -> float:
+    """The ``path_shaping`` weight of the study's preset (with its env options)."""
+    run, _ = run_settings(settings.algo, settings.preset, settings.conf_file, settings.scenario,
+                          env_kwargs=settings.env_kwargs)  # fmt: skip
+    return RewardWeights.from_any(run["env_kwargs"].get("reward_weights")).path_shaping
+
+
 def objective(trial: optuna.Trial, settings: TuneSettings) -> float:
     """Train with the trial's hyperparameters; returns the best evaluation score.
 
@@ -82,13 +94,16 @@ def objective(trial: optuna.Trial, settings: TuneSettings) -> float:
     tell it from a crash and exit non-zero.
     """
     sampled_algo, sampled_env = SAMPLERS[settings.algo](trial)
+    sampled_env = with_shaping(trial, sampled_env, preset_shaping(settings))
     pruned = False
+    budget = settings.time_budget
 
     def report(entry: dict[str, Any]) -> bool:
         nonlocal pruned
         trial.report(entry["score"], entry["timesteps"])
         pruned = trial.should_prune()
-        return not pruned
+        out_of_time = budget is not None and entry.get("wall_s", 0.0) >= budget
+        return not (pruned or out_of_time)
 
     try:
         training = trial_run(settings, trial.number, sampled_algo, sampled_env)

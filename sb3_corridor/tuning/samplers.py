@@ -3,7 +3,9 @@
 rl-zoo3's ``sample_ppo_params`` draws the PPO arguments; its Optuna path never draws env
 arguments, so the five reward weights of the paper (Sec. III-D) are sampled here too, each
 log-uniformly within a factor 5 of the paper's value. ``time_penalty`` is kept from the
-preset (it only shifts every step's reward).
+preset (it only shifts every step's reward). A preset with the per-slot ``path_shaping``
+term (the maneuver design on ``congested``) keeps it, its weight sampled within a factor 5
+of the preset's (:func:`with_shaping`): the five weights alone would set it to 0.
 """
 
 from __future__ import annotations
@@ -25,6 +27,20 @@ def sample_reward_weights(trial: optuna.Trial) -> list[float]:
         trial.suggest_float(f"w_{n}", getattr(default, n) / 5, getattr(default, n) * 5, log=True)
         for n in TERMS
     ]
+
+
+def with_shaping(trial: optuna.Trial, env: dict[str, Any], preset_shaping: float) -> dict[str, Any]:
+    """``env`` with its five sampled reward weights as a mapping and, when the preset has
+    a ``path_shaping`` weight (> 0), that weight sampled log-uniform in [w / 5, 5 w]."""
+    weights = env.get("reward_weights")
+    if weights is None:
+        return env
+    named = dict(zip(TERMS, weights, strict=True))
+    if preset_shaping > 0:
+        named["path_shaping"] = trial.suggest_float(
+            "w_path_shaping", preset_shaping / 5, preset_shaping * 5, log=True
+        )
+    return {**env, "reward_weights": named}
 
 
 def _on_policy(trial: optuna.Trial) -> dict[str, Any]:
@@ -88,4 +104,6 @@ SAMPLERS: dict[str, Callable[[optuna.Trial], Sampled]] = {
 
 def params_to_hyperparams(algo: str, params: dict[str, Any]) -> Sampled:
     """Rebuild (algo kwargs, env kwargs) from a finished trial's ``params``."""
-    return SAMPLERS[algo](optuna.trial.FixedTrial(params))
+    trial = optuna.trial.FixedTrial(params)
+    algo_kwargs, env = SAMPLERS[algo](trial)
+    return algo_kwargs, with_shaping(trial, env, float(params.get("w_path_shaping", 0.0)))

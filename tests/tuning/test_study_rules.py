@@ -98,3 +98,42 @@ def test_a_storage_that_does_not_open_is_one_line(tmp_path):
     # a missing folder of an SQLite file is created
     study_module.make_storage(f"sqlite:///{tmp_path}/new/dir/x.db", tmp_path)
     assert (tmp_path / "new" / "dir" / "x.db").exists()
+
+
+def test_a_preset_with_path_shaping_keeps_it_sampled_and_exported(tmp_path):
+    from sb3_corridor.tuning.objective import preset_shaping
+    from sb3_corridor.tuning.samplers import SAMPLERS, params_to_hyperparams, with_shaping
+
+    congested = _settings(tmp_path, scenario="congested")
+    assert preset_shaping(congested) == pytest.approx(2.0)  # the maneuver design's weight
+    assert preset_shaping(_settings(tmp_path)) == 0.0  # paper's quick preset: none
+    trial = optuna.create_study(sampler=optuna.samplers.RandomSampler(0)).ask()
+    env = with_shaping(trial, SAMPLERS["mappo"](trial)[1], 2.0)
+    weights = env["reward_weights"]
+    assert 0.4 <= weights["path_shaping"] <= 10.0 and len(weights) == 6
+    _, exported = params_to_hyperparams("mappo", trial.params)
+    assert exported["reward_weights"] == pytest.approx(weights)
+    plain = optuna.create_study().ask()
+    assert (
+        "path_shaping"
+        not in with_shaping(plain, SAMPLERS["mappo"](plain)[1], 0.0)["reward_weights"]
+    )
+
+
+def test_a_time_budget_stops_the_trial_at_its_first_evaluation_after_it(tmp_path, monkeypatch):
+    seen = []
+
+    class FakeRun:
+        class evaluation:  # stands in for the run's evaluation callback
+            best_score = 30.0
+
+        def train(self, progress_bar, on_evaluation):
+            for k, wall in enumerate((50.0, 110.0, 130.0, 190.0)):
+                seen.append(wall)
+                if not on_evaluation({"score": 40.0 - k, "timesteps": 100 * k, "wall_s": wall}):
+                    return
+
+    monkeypatch.setattr(objective_module, "trial_run", lambda *a, **k: FakeRun())
+    trial = optuna.create_study(pruner=optuna.pruners.NopPruner()).ask()
+    score = objective_module.objective(trial, _settings(tmp_path, time_budget=120.0))
+    assert seen == [50.0, 110.0, 130.0] and score == 30.0

@@ -58,7 +58,8 @@ def test_two_workers_share_an_embedded_study_and_export(tmp_path):
     tuned = load_hyperparams("mappo", "tuned", str(yml))
     best = study.best_trial.params
     assert tuned["learning_rate"] == pytest.approx(best["learning_rate"])
-    assert tuned["env_kwargs"]["reward_weights"][0] == pytest.approx(best["w_emv_progress"])
+    weights = tuned["env_kwargs"]["reward_weights"]
+    assert weights["emv_progress"] == pytest.approx(best["w_emv_progress"])
     assert float(tuned["n_timesteps"]) == 4.0e5  # the quick block it was tuned from
     assert "default:" in yml.read_text() and "# MAPPO hyperparameters" in yml.read_text()
 
