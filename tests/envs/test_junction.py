@@ -157,6 +157,11 @@ def test_a_junction_episode_is_deterministic_and_starts_at_red(make_env):
     assert any(s == GREEN for t, s, _ in seen if 20.5 <= t <= 22.0)
     again, _ = _signals(env, 3)
     assert again == first
+    # T_EMV: from the segment's start to the EMV's front crossing the stop line (its end)
+    entered = next(t for t, _, x in seen if x >= 0.0)
+    crossed = next(t for t, _, x in seen if x >= env.config.scenario.road_length)
+    dt = env.config.scenario.step_length
+    assert crossed - entered - dt <= first["t_emv"] <= crossed - entered + dt
 
 
 @pytest.mark.slow
