@@ -10,6 +10,9 @@ Examples::
         --policy logs/compare/mappo/quick_1/best_model.zip
 
 ``episode`` plays one evaluation episode (no training) and draws its time-space diagram,
+(with ``--compare POLICY`` also ``lateral.png``: the same episode under a second policy,
+every vehicle's lateral position over time under both, e.g. a learned rescue lane beside
+the rule's)
 top views of the road as the EMV passes (``road.png``: lateral positions to scale, where a
 rescue lane shows), the strategy timeline and the planner's attention (hierarchical GAT
 models) and a bird's-eye GIF; the recorded episode is kept as ``episode.npz`` next to the figures.
@@ -55,6 +58,12 @@ def build_parser() -> argparse.ArgumentParser:
     )
     p.add_argument(
         "--vehicles", help="episode: background vehicles (default: the scenario's; 9-12 on paper)"
+    )
+    p.add_argument(
+        "--compare",
+        metavar="POLICY",
+        help="episode: the same episode under this policy too (e.g. heuristic), and "
+        "lateral.png: every vehicle's lateral position over time under both, side by side",
     )
     p.add_argument("--cv-rate", default="0.67", help="episode: CV penetration")
     p.add_argument("--seed", type=seed, default=1, help="episode seed (default 1)")
@@ -166,7 +175,7 @@ def plot_episode(args: argparse.Namespace, out: Path) -> list[Path]:
     config = EnvConfig.from_kwargs(**options)
     traj = record_episode(args.policy, config, args.seed, args.allow_pickle)
     save_episode(traj, out / "episode.npz")
-    name = Path(args.policy).stem if args.policy.endswith(".zip") else args.policy
+    name = _name(args.policy)
     title = f"{name}: T_EMV {float(traj['metric_t_emv']):.1f} s (seed {args.seed})"
     made = [
         figures.time_space(traj, out / "time_space.png", title),
@@ -182,7 +191,16 @@ def plot_episode(args: argparse.Namespace, out: Path) -> list[Path]:
         except ValueError as err:
             print(f"skipping the attention map: {err}")
     made.append(figures.birds_eye_gif(traj, out / "episode.gif"))
+    if args.compare:
+        other = record_episode(args.compare, config, args.seed, args.allow_pickle)
+        made.append(figures.lateral_compare({name: traj, _name(args.compare): other},
+                                            out / "lateral.png", args.seed))  # fmt: skip
     return made
+
+
+def _name(policy: str) -> str:
+    """A policy's label: a model file's stem, else the name as given."""
+    return Path(policy).stem if policy.endswith(".zip") else policy
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -211,6 +211,33 @@ def road_snapshots(
     return _save(fig, path)
 
 
+def lateral_compare(trajs: dict[str, dict[str, np.ndarray]], path: str | Path, seed: int) -> Path:
+    """Lateral position over time of every vehicle on the segment, one panel per policy
+    (the same episode): a rescue lane is the white band between lanes that the vehicles
+    ahead of the EMV leave open, the EMV's line (red) running through it. Only the
+    vehicles on the segment are drawn (0 <= x <= road length)."""
+    fig, axes = plt.subplots(1, len(trajs), figsize=(6 * len(trajs), 4.2), sharey=True,
+                             squeeze=False)  # fmt: skip
+    for ax, (name, traj) in zip(axes[0], trajs.items(), strict=True):
+        t, x, y, present = traj["t"], traj["x"], traj["y"], traj["present"]
+        length, lanes = float(traj["road_length"]), int(traj["lanes"])
+        width = float(traj["lane_width"])
+        for j in [*range(1, x.shape[1]), 0]:  # the EMV last, on top
+            on = present[:, j] & (x[:, j] >= 0) & (x[:, j] <= length)
+            if on.any():
+                color = _color(traj, j)
+                ax.plot(t, np.where(on, y[:, j], np.nan), color=color,
+                        lw=2.5 if color == EMV else 0.8)  # fmt: skip
+        for k in range(1, lanes):
+            ax.axhline(k * width, color="k", lw=0.6, ls="--")
+        ax.set(ylim=(0, lanes * width), xlabel="t [s]",
+               title=f"{name}: T_EMV {float(traj['metric_t_emv']):.1f} s")  # fmt: skip
+    axes[0, 0].set_ylabel("lateral position [m from the right road edge]")
+    axes[0, 0].legend(handles=_legend(next(iter(trajs.values()))), loc="upper left", fontsize=8)
+    fig.suptitle(f"Lateral positions on the segment, the same episode (seed {seed})")
+    return _save(fig, path)
+
+
 def _stop_line(ax, traj: dict[str, np.ndarray], i: int, road_width: float) -> None:
     """The junction's stop line at the segment's end in frame ``i``, coloured by the signal
     of the EMV's movement, and where the EMV goes."""

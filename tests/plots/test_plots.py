@@ -52,6 +52,20 @@ def test_congested_episode_records_the_lateral_positions(tmp_path):
     assert traj["width"][0] > traj["width"][1]  # the EMV is the wide one
 
 
+@pytest.mark.slow
+def test_a_junction_episode_records_its_signal_and_compares_two_policies(tmp_path):
+    res = _plot("episode", "--scenario", "congested-junction", "--policy", "informed",
+                "--compare", "heuristic", "--cv-rate", "1", "--seed", "1000",
+                "--out", str(tmp_path))  # fmt: skip
+    assert res.returncode == 0, res.stderr[-800:]
+    assert (tmp_path / "lateral.png").stat().st_size > 1000
+    from sb3_corridor.plots.recording import load_episode
+
+    traj = load_episode(tmp_path / "episode.npz")
+    assert int(traj["emv_turn"]) in (-1, 0, 1)
+    assert traj["signal"].shape == traj["t"].shape and set(np.unique(traj["signal"])) <= {0, 1, 2}
+
+
 @pytest.mark.parametrize(
     ("args", "needle"),
     [
