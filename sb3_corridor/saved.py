@@ -29,7 +29,7 @@ import yaml
 
 from sb3_corridor.envs.actions import ACTION_TYPES, action_mode_of_space
 from sb3_corridor.envs.config import EnvConfig
-from sb3_corridor.envs.observation import ObservationLayout
+from sb3_corridor.envs.observation import ObservationEncoder, ObservationLayout, variant_fields
 from sb3_corridor.pretrained import index, is_pretrained, model_file
 
 
@@ -66,6 +66,8 @@ class SavedModel:
     :param v2x: whether its observation has the V2X fields (``congested``)
     :param trained_env: flat env options it was trained on (``None``: unknown)
     :param allow_pickle: loads with SB3's own loader (runs code from the file)
+    :param variant: the scenario variant's fields its observation ends with (``incident``,
+        ``follower``, ``junction``: ``ObservationLayout``); none for a plain scenario
     """
 
     policy: str
@@ -77,6 +79,7 @@ class SavedModel:
     trained_env: dict[str, Any] | None = None
     allow_pickle: bool = False
     _objects: dict[str, Any] | None = field(default=None, repr=False, compare=False)
+    variant: tuple[str, ...] = ()
 
     @classmethod
     def read(cls, policy: str | os.PathLike, allow_pickle: bool = False) -> SavedModel:
@@ -114,9 +117,10 @@ class SavedModel:
             layout = ObservationLayout.from_size(int(spaces["observation_space"].shape[-1]))
         except (ValueError, TypeError, IndexError):
             raise ValueError("policy: the model was not trained on corridor observations") from None
+        variant = variant_fields(layout)
         return cls(
             policy, path, algo_class, mode, layout.max_vehicles, layout.v2x,
-            _trained_env(policy, path), allow_pickle, objects,
+            _trained_env(policy, path), allow_pickle, objects, variant,
         )  # fmt: skip
 
     @property
@@ -154,7 +158,25 @@ class SavedModel:
                 f"observations and the scenario has v2x: {str(config.scenario.v2x).lower()}; "
                 "evaluate it on a scenario like the one it was trained on"
             )
-        return config.replace(action_mode=self.action_mode, max_vehicles=self.max_vehicles)
+        config = config.replace(action_mode=self.action_mode, max_vehicles=self.max_vehicles)
+        fields = variant_fields(ObservationEncoder(config.scenario, 1).layout)
+        if self.variant and self.variant != fields:
+            raise ValueError(
+                f"policy: the model was trained with the {', '.join(self.variant)} "
+                f"observation field(s), this scenario has {', '.join(fields) or 'none'}; "
+                "evaluate it on a scenario like the one it was trained on"
+            )
+        return config
+
+    def observation_size(self, config: EnvConfig) -> int | None:
+        """The observation size the model takes on ``config`` (its :meth:`env_config`), or
+        ``None`` when it takes the env's whole observation. A model trained on a plain
+        scenario runs on a variant without the variant's fields (they end the
+        observation): it acts as it would without knowing the variant."""
+        env = ObservationEncoder(config.scenario, self.max_vehicles).layout
+        if self.variant or not env.variant_size:
+            return None
+        return env.variant.start
 
     def make_env(self, config: EnvConfig | None = None, **kwargs: Any):
         """A ``CorridorParallelEnv`` of :meth:`env_config` (close it when done)."""

@@ -279,3 +279,11 @@ def junction_features(turn: int, snap: Snapshot) -> np.ndarray:
     out[6] = min(snap.signal_left / SIGNAL_TIME_SCALE, 1.0)
     out[7] = float(snap.preempted)
     return out
+
+
+VARIANT_FIELDS = ("incident", "follower", "junction")  # in their order in the observation
+
+
+def variant_fields(layout: ObservationLayout) -> tuple[str, ...]:
+    """The scenario variant's fields a layout has, in order (``()`` on a plain scenario)."""
+    return tuple(k for k in VARIANT_FIELDS if getattr(layout, k))

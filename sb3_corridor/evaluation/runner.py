@@ -63,6 +63,7 @@ class _PolicyRunner:
         self._recurrent = False
         self._state = None
         self._start = None
+        self._sized: tuple[EnvConfig, int | None] | None = None  # (config, model obs size)
         if is_baseline(policy):
             self._act = get_baseline(policy).act
         else:  # trained models: loaded lazily, per worker
@@ -86,6 +87,11 @@ class _PolicyRunner:
         if self._act is None and self._model is None:
             return {}
         batch = np.stack([obs[a] for a in env.possible_agents])
+        if self._saved is not None:  # a plain scenario's model on a variant: without its fields
+            if self._sized is None or self._sized[0] is not env.config:
+                self._sized = (env.config, self._saved.observation_size(env.config))
+            size = self._sized[1]
+            batch = batch if size is None else batch[:, :size]
         if self._recurrent:
             if self._start is None:
                 self._start = np.ones(len(batch), dtype=bool)

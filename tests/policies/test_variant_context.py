@@ -47,3 +47,34 @@ def test_a_plain_scenarios_layout_has_no_variant_fields():
 
     assert ObservationLayout(20, v2x=True).variant_size == 0
     assert ObservationLayout(20, v2x=True, incident=True, junction=True).variant_size == 10
+
+
+def test_a_plain_scenarios_model_runs_on_a_variant_without_its_fields():
+    from dataclasses import replace
+
+    from sb3_corridor.envs.config import EnvConfig
+    from sb3_corridor.envs.observation import ObservationEncoder
+    from sb3_corridor.saved import SavedModel
+
+    saved = SavedModel.read("pretrained:congested-hier-gat")
+    assert saved.variant == ()
+    junction = saved.env_config(EnvConfig.from_kwargs(scenario="congested-junction"))
+    full = ObservationEncoder(junction.scenario, saved.max_vehicles).layout
+    assert saved.observation_size(junction) == full.size - 8  # the junction field cut off
+    plain = saved.env_config(EnvConfig.from_kwargs(scenario="congested"))
+    assert saved.observation_size(plain) is None
+    trained_at_junction = replace(saved, variant=("junction",))
+    assert trained_at_junction.observation_size(junction) is None
+    with pytest.raises(ValueError, match="trained with the junction observation field"):
+        trained_at_junction.env_config(EnvConfig.from_kwargs(scenario="congested"))
+
+
+@pytest.mark.slow
+def test_the_shipped_model_is_evaluated_on_the_junction():
+    from sb3_corridor.envs.config import EnvConfig
+    from sb3_corridor.evaluation.runner import evaluate_policies
+
+    cfg = EnvConfig.from_kwargs(scenario="congested-junction", cv_rate=1.0)
+    (row,) = evaluate_policies(["pretrained:congested-hier-gat"], cfg, [1], n_jobs=1,
+                               progress=False)  # fmt: skip
+    assert row["t_emv"]["mean"] > 16.0
