@@ -31,6 +31,9 @@ from sb3_corridor.progress import progress_bar
 
 BENCHMARK_COMMAND = "python -m sb3_corridor.experiments benchmark"
 POLICIES = ("empty", "nocontrol", "siren", "bluelight", "throttle", "heuristic")
+# a 0 % CV column has no CV: every policy that only commands CVs is `siren` there, episode
+# for episode, so those columns run the policies that do not command CVs
+NO_CV_POLICIES = ("empty", "nocontrol", "siren", "bluelight")
 RATES = (0.0, 0.33, 0.67, 1.0)
 LEVELS = ("congested-light", "congested", "congested-heavy")
 # the policies of experiments.headroom's columns (kept here: headroom imports this module)
@@ -59,7 +62,8 @@ def _grid(
     for level in LEVELS:
         for rate in RATES:
             env = {"scenario": level, "cv_rate": rate}
-            cols.append((level, f"{rate:.0%} CV", env, (*POLICIES, *models)))
+            policies = (*POLICIES, *models) if rate > 0 else NO_CV_POLICIES
+            cols.append((level, f"{rate:.0%} CV", env, policies))
     for rate in RATES[1:]:
         env = {"scenario": "congested", "lanes": 3, "cv_rate": rate}
         cols.append(("congested, 3 lanes", f"{rate:.0%} CV", env, (*POLICIES, *models)))
@@ -101,7 +105,9 @@ def render(results: list[dict[str, Any]], args: argparse.Namespace, prov: dict[s
         " a column runs on the same seeds). T_EMV in s, mean [95 % CI]; *removed* = share of"
         " the avoidable delay removed, (T_nocontrol - T) / (T_nocontrol - T_empty);"
         " *bg delay* = background vehicles' delay against free flow [veh·s] per second of"
-        " episode; collisions = share of episodes with one.",
+        " episode; collisions = share of episodes with one. A 0 % CV column has no CVs:"
+        " every policy that commands only CVs (`throttle`, `heuristic`, the learned ones) is"
+        " `siren` there, so it is not run again.",
         "",
         "Produced on {machine}, commit {commit}{dirty}, {date}.".format(
             **{**prov, "dirty": " (uncommitted changes)" if prov["dirty"] else ""}

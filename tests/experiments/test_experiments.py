@@ -328,11 +328,13 @@ def test_the_benchmark_summary_gives_each_policys_share_per_column():
     assert rows["pretrained:x"] == "| pretrained:x | 70 % | n/a | n/a |"
 
 
-def test_benchmark_models_join_every_congested_column_and_no_paper_one():
+def test_benchmark_models_join_every_congested_column_with_cvs_and_no_paper_one():
     from sb3_corridor.experiments.benchmark import _grid
 
     for section, _, env, policies in _grid(("m.zip",)):
-        assert ("m.zip" in policies) == (env["scenario"] != "paper"), section
+        has_cvs = env["cv_rate"] > 0
+        assert ("m.zip" in policies) == (env["scenario"] != "paper" and has_cvs), section
+        assert ("heuristic" in policies) == has_cvs, section
 
 
 def test_reports_written_before_collision_rate_still_read():
