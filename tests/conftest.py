@@ -132,3 +132,19 @@ def make_snapshot(
         is_cv=np.asarray(is_cv if is_cv is not None else [False] + [True] * (n - 1)),
         is_emv=is_emv,
     )
+
+
+def rescue_lane_laterals(scenario, informed: bool, field: str, values) -> np.ndarray:
+    """Lateral commands of the rescue-lane rule for one CV per lane of a 3-lane
+    ``scenario`` (the EMV 40 m behind them, V2X fresh), with the observation's variant
+    field ``field`` (an ``ObservationLayout`` slice, e.g. ``"incident_info"``) set to
+    ``values`` in every slot."""
+    from sb3_corridor.envs.maneuvers import RescueLanePolicy
+    from sb3_corridor.envs.observation import ObservationEncoder
+
+    enc = ObservationEncoder(scenario, 6)
+    snap = make_snapshot([0.0, 40.0, 40.0, 40.0], [0, 0, 1, 2])
+    obs, _ = enc.encode(snap, np.arange(1, 4), np.ones(3, dtype=bool), 3)
+    obs[:, enc.layout.v2x_age] = 0.05
+    obs[:, getattr(enc.layout, field)] = values
+    return RescueLanePolicy(informed=informed).act(obs, enc.layout, scenario)[:, 2]

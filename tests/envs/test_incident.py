@@ -11,12 +11,12 @@ import pytest
 from sb3_corridor.baselines import get_baseline
 from sb3_corridor.envs._kernels import step_statistics
 from sb3_corridor.envs.config import EnvConfig
-from sb3_corridor.envs.maneuvers import RescueLanePolicy, corridor_boundary
-from sb3_corridor.envs.observation import ObservationEncoder, ObservationLayout
+from sb3_corridor.envs.maneuvers import corridor_boundary
+from sb3_corridor.envs.observation import ObservationLayout
 from sb3_corridor.experiments.headroom import headroom
 from sb3_corridor.sim.config import INCIDENT_GAP, INCIDENT_VEHICLE_LENGTH, ConfigError
 from sb3_corridor.sim.scenario import draw_incident, place_incident, sample_episode
-from tests.conftest import make_snapshot, rollout
+from tests.conftest import make_snapshot, rescue_lane_laterals, rollout
 
 
 def incident(**kw) -> EnvConfig:
@@ -107,12 +107,7 @@ def test_the_informed_corridor_avoids_a_closed_lane_where_it_can(lanes, blocked,
 def _lateral(informed: bool, blocked_lane: int) -> np.ndarray:
     """Lateral commands of one CV per lane of a 3-lane incident road, EMV 40 m behind."""
     cfg = incident().scenario
-    enc = ObservationEncoder(cfg, 6)
-    snap = make_snapshot([0.0, 40.0, 40.0, 40.0], [0, 0, 1, 2])
-    obs, _ = enc.encode(snap, np.arange(1, 4), np.ones(3, dtype=bool), 3)
-    obs[:, enc.layout.v2x_age] = 0.05
-    obs[:, enc.layout.incident_info] = [blocked_lane / cfg.lanes, 0.75]
-    return RescueLanePolicy(informed=informed).act(obs, enc.layout, cfg)[:, 2]
+    return rescue_lane_laterals(cfg, informed, "incident_info", [blocked_lane / cfg.lanes, 0.75])
 
 
 def test_the_informed_rule_moves_the_corridor_only_off_a_closed_leftmost_lane():

@@ -11,13 +11,13 @@ import pytest
 
 from sb3_corridor.baselines import get_baseline
 from sb3_corridor.envs.config import EnvConfig
-from sb3_corridor.envs.maneuvers import RescueLanePolicy, turn_boundary
-from sb3_corridor.envs.observation import ObservationEncoder, ObservationLayout
+from sb3_corridor.envs.maneuvers import turn_boundary
+from sb3_corridor.envs.observation import ObservationLayout
 from sb3_corridor.sim.config import ConfigError
 from sb3_corridor.sim.emv_driver import TURN_DISTANCE, GapSeekingDriver
 from sb3_corridor.sim.scenario import draw_junction
 from sb3_corridor.sim.signal import GREEN, RED
-from tests.conftest import make_snapshot, rollout
+from tests.conftest import make_snapshot, rescue_lane_laterals, rollout
 
 
 def junction(**kw) -> EnvConfig:
@@ -89,15 +89,9 @@ def test_a_right_turn_moves_the_informed_corridor_beside_the_rightmost_lane(lane
 
 def _lateral(informed: bool, turn: int) -> np.ndarray:
     """Lateral commands of one CV per lane of the 3-lane junction road, EMV 40 m behind."""
-    cfg = junction().scenario
-    enc = ObservationEncoder(cfg, 6)
-    snap = make_snapshot([0.0, 40.0, 40.0, 40.0], [0, 0, 1, 2])
-    obs, _ = enc.encode(snap, np.arange(1, 4), np.ones(3, dtype=bool), 3)
-    obs[:, enc.layout.v2x_age] = 0.05
     info = np.zeros(8, dtype=np.float32)
     info[turn + 1] = 1.0
-    obs[:, enc.layout.junction_info] = info
-    return RescueLanePolicy(informed=informed).act(obs, enc.layout, cfg)[:, 2]
+    return rescue_lane_laterals(junction().scenario, informed, "junction_info", info)
 
 
 def test_the_informed_rule_opens_the_corridor_into_the_lane_of_a_right_turn():
