@@ -24,9 +24,9 @@ from typing import Any
 from sb3_corridor.cli_args import add_allow_pickle, output_folder, seed
 from sb3_corridor.envs.config import EnvConfig
 from sb3_corridor.evaluation.runner import check_policy, evaluate_policies
-from sb3_corridor.evaluation.stats import delay_removed, episode_seeds
-from sb3_corridor.experiments.grid import CellCache, cell_key
-from sb3_corridor.experiments.report import provenance, write_index
+from sb3_corridor.evaluation.stats import delay_removed, episode_seeds, paired_difference
+from sb3_corridor.experiments.grid import RULE, CellCache, cell_key
+from sb3_corridor.experiments.report import fmt_paired, provenance, write_index
 from sb3_corridor.progress import progress_bar
 
 BENCHMARK_COMMAND = "python -m sb3_corridor.experiments benchmark"
@@ -46,6 +46,8 @@ HEADROOM_SCENARIOS = {
 }
 # policies only some headroom scenarios have (signal pre-emption needs a junction)
 HEADROOM_EXTRA = {"congested-junction": ("preempt",)}
+# where each headroom scenario's own report is (`experiments headroom --out`)
+HEADROOM_REPORTS = {"congested-junction": "reports/headroom-junction/headroom.md"}
 
 
 def headroom_policies(scenario: str) -> tuple[str, ...]:
@@ -70,7 +72,8 @@ def _grid(
     for name, what in HEADROOM_SCENARIOS.items():  # the cells of experiments headroom
         for rate in RATES[1:]:
             env = {"scenario": name, "cv_rate": rate}
-            cols.append((f"{name} ({what}; headroom: reports/headroom.md)", f"{rate:.0%} CV",
+            room = HEADROOM_REPORTS.get(name, "reports/headroom.md")
+            cols.append((f"{name} ({what}; headroom: {room})", f"{rate:.0%} CV",
                          env, (*headroom_policies(name), *models)))  # fmt: skip
     for comp in (0.0, 0.5, 1.0):
         env = {"scenario": "congested", "cv_rate": 0.67, "hv_compliance": comp}
@@ -114,7 +117,10 @@ def render(results: list[dict[str, Any]], args: argparse.Namespace, prov: dict[s
         ),
         "",
     ]
-    lines += [*summary(results, tuple(getattr(args, "models", ()))), ""]
+    models = tuple(getattr(args, "models", ()))
+    lines += [*summary(results, models), ""]
+    lines += [*learned_vs_rule(results, models), ""]
+    lines += ablation_section(getattr(args, "ablation", None))
     section = None
     for col in results:
         if col["section"] != section:
@@ -127,15 +133,29 @@ def render(results: list[dict[str, Any]], args: argparse.Namespace, prov: dict[s
     return "\n".join(lines)
 
 
+def ablation_section(path: str | Path | None) -> list[str]:
+    """A grid's report (``experiments grid``'s ``<reports>/<name>-<scenario>.json``) as a
+    section of the benchmark, its headings one level down, the command that made it kept."""
+    if path is None:
+        return []
+    from sb3_corridor.experiments.grid_report import render as render_grid
+
+    table = json.loads(Path(path).read_text())
+    text = render_grid(table).splitlines()
+    title = f"## Ablations: {text[0].lstrip('# ')} (from `{path}`)"
+    return [title, *("#" + line if line.startswith("## ") else line for line in text[1:]), ""]
+
+
 def column_table(col: dict[str, Any]) -> list[str]:
     """The Markdown table of one evaluated column: a row per policy, with the share of
     the avoidable delay it removed against the column's ``nocontrol`` and ``empty``."""
+    by = {r["policy"]: r for r in col["rows"]}
+    rule = by.get(RULE)
     lines = [
         "| policy | T_EMV [s] | removed | T_corridor [s] | collisions | bg delay / s "
-        "| unfinished |",
-        "|---|---|---|---|---|---|---|",
+        "| unfinished |" + (" vs rule [s] |" if rule else ""),
+        "|---|---|---|---|---|---|---|" + ("---|" if rule else ""),
     ]
-    by = {r["policy"]: r for r in col["rows"]}
     t_nc, t_fl = by["nocontrol"]["t_emv"]["mean"], by["empty"]["t_emv"]["mean"]
     for r in col["rows"]:
         share = delay_removed(r["t_emv"]["mean"], t_nc, t_fl)
@@ -143,10 +163,45 @@ def column_table(col: dict[str, Any]) -> list[str]:
         eps = r["per_episode"]
         rate = sum(e["background_delay"] / max(e["episode_time"], 1e-9) for e in eps)
         rate /= len(eps)
-        lines.append(
+        line = (
             f"| {r['policy']} | {_fmt(r['t_emv'])} | {rem} | {r['t_corridor']['mean']:.2f} "
             f"| {100 * r['collision_rate']:.0f} % | {rate:.2f} | {r['unfinished']} |"
         )
+        if rule:
+            vs = "" if r is rule else fmt_paired(paired_difference(eps, rule["per_episode"]))
+            line += f" {vs} |"
+        lines.append(line)
+    return lines
+
+
+def learned_vs_rule(results: list[dict[str, Any]], models: tuple[str, ...]) -> list[str]:
+    """The robustness table: in every column with learned rows, each model's share of the
+    avoidable delay removed and its T_EMV minus the rule's, paired on the same episodes."""
+    cols = [c for c in results if {r["policy"] for r in c["rows"]} >= {*models, RULE}]
+    if not models or not cols:
+        return []
+    names = [f"M{i + 1}" for i in range(len(models))]
+    lines = [
+        "## Learned rows against the rule (`heuristic`), column by column",
+        "",
+        "Each cell: share of the avoidable delay removed; T_EMV minus the rule's in s, paired "
+        "on the same episodes [95 % CI] (below 0: faster than the rule). "
+        + "; ".join(f"{n} = `{m}`" for n, m in zip(names, models, strict=True))
+        + ".",
+        "",
+        "| column | rule | " + " | ".join(names) + " |",
+        "|---|---|" + "---|" * len(names),
+    ]
+    for col in cols:
+        by = {r["policy"]: r for r in col["rows"]}
+        removed = _removed(col)
+        cells = [f"{removed[RULE]:.0f} %" if RULE in removed else "n/a"]
+        for model in models:
+            share = f"{removed[model]:.0f} %" if model in removed else "n/a"
+            diff = paired_difference(by[model]["per_episode"], by[RULE]["per_episode"])
+            cells.append(f"{share}; {fmt_paired(diff)}")
+        lines.append(f"| {col['section'].split(' (')[0]}, {col['label']} | " + " | ".join(cells)
+                     + " |")  # fmt: skip
     return lines
 
 
@@ -288,6 +343,12 @@ def main(argv: list[str] | None = None) -> int:
         metavar="MODEL",
         help="learned rows on every congested column: saved .zip files or pretrained:<name>",
     )
+    p.add_argument(
+        "--ablation",
+        metavar="JSON",
+        help="a grid's report to include as the ablation section (e.g. the ablation spec's "
+        "reports/grids/ablation-congested.json)",
+    )
     add_allow_pickle(p)
     p.add_argument(
         "--cached-only",
@@ -298,6 +359,11 @@ def main(argv: list[str] | None = None) -> int:
     if args.episodes < 1 or args.jobs < 1:
         p.error("--episodes and --jobs must be >= 1")
     args.models = list(dict.fromkeys(m for m in args.models if m not in POLICIES))
+    if args.ablation is not None:
+        try:
+            ablation_section(args.ablation)
+        except (OSError, ValueError, KeyError, TypeError, IndexError) as err:
+            p.error(f"--ablation: cannot read a grid report from {args.ablation}: {err}")
     try:  # every model before the first cell: a bad one fails in one line, not an hour in
         for model in args.models:
             check_policy(model, args.allow_pickle)

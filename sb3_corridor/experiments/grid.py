@@ -18,13 +18,14 @@ from typing import Any
 
 from sb3_corridor.envs.config import EnvConfig
 from sb3_corridor.evaluation.runner import METRIC_KEYS, evaluate_policies
-from sb3_corridor.evaluation.stats import summarize
+from sb3_corridor.evaluation.stats import paired_difference, summarize
 from sb3_corridor.pretrained import is_pretrained, model_file
 
 # the code a cell's result depends on: the simulation and env for every cell, plus the
 # networks and algorithms for trained models
 _ENV_CODE = ("sim", "envs", "baselines", "evaluation/runner.py", "evaluation/stats.py")
 _MODEL_CODE = (*_ENV_CODE, "policies", "graph", "nn", "algos")
+RULE = "heuristic"  # the row every trained row is paired against in the grid's reports
 
 
 @functools.cache
@@ -113,4 +114,16 @@ def pooled(results: list[dict[str, Any]]) -> dict[str, Any]:
         }
         for r in results
     ]
+    return out
+
+
+def vs_reference(results: list[dict[str, Any]], reference: dict[str, Any]) -> dict[str, Any]:
+    """T_EMV of several runs of one method minus ``reference``'s, episode by episode on the
+    same seeds (``stats.paired_difference``): pooled over the runs (each run's episode
+    paired with the reference's), with each run's own mean difference in ``run_means``.
+    The pooled CI treats the runs' episodes as independent; ``run_means`` shows the
+    seed-to-seed spread it leaves out."""
+    ref = reference["per_episode"]
+    out = paired_difference([ep for r in results for ep in r["per_episode"]], ref)
+    out["run_means"] = [paired_difference(r["per_episode"], ref)["mean"] for r in results]
     return out

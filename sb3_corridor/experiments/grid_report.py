@@ -17,7 +17,7 @@ from typing import Any
 
 from sb3_corridor.evaluation.stats import delay_removed
 from sb3_corridor.experiments.methods import METHODS, format_budget
-from sb3_corridor.experiments.report import fmt
+from sb3_corridor.experiments.report import fmt, fmt_paired
 from sb3_corridor.experiments.report import write as write_report
 
 GRID_COMMAND = "python -m sb3_corridor.experiments grid"
@@ -90,6 +90,7 @@ def render(table: dict[str, Any]) -> str:
             cells = [_label(key, labels), _runs(table, key)]
             cells += [fmt((row.get(c["key"]) or {}).get(metric), metric) for c in cols]
             lines.append("| " + " | ".join(cells) + " |")
+    lines += _vs_rule(table, header, sep)
     if table.get("older_code"):
         lines += [
             "",
@@ -101,6 +102,27 @@ def render(table: dict[str, Any]) -> str:
         lines += ["", "Runs without a model (not trained yet, or failed: see their logs):", ""]
         lines += [f"- {m}" for m in table["missing"]]
     return "\n".join(lines) + "\n"
+
+
+def _vs_rule(table: dict[str, Any], header: list[str], sep: str) -> list[str]:
+    """The trained rows' T_EMV minus the rule's, paired on the same episodes: pooled over
+    the runs [95 % CI], each run's own mean difference in brackets."""
+    rows = [(k, r) for k, r in table["rows"].items() if any("vs_rule" in c for c in r.values())]
+    if not rows:
+        return []
+    lines = ["", "## T_EMV minus the rule's (`heuristic`), paired on the same episodes [s]", "",
+             "Below 0: faster than the rule. Pooled over the runs [95 % CI] (each run's own "
+             "mean difference).", "", "| " + " | ".join(header) + " |", sep]  # fmt: skip
+    for key, row in rows:
+        cells = [_label(key, table.get("labels", {})), _runs(table, key)]
+        for c in table["columns"]:
+            diff = (row.get(c["key"]) or {}).get("vs_rule")
+            text = fmt_paired(diff)
+            if diff and len(diff.get("run_means") or []) > 1:
+                text += " (" + ", ".join(f"{m:+.2f}" for m in diff["run_means"]) + ")"
+            cells.append(text)
+        lines.append("| " + " | ".join(cells) + " |")
+    return lines
 
 
 def _runs(table: dict[str, Any], key: str) -> str:

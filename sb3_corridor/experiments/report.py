@@ -94,6 +94,14 @@ def fmt(value: Any, metric: str) -> str:
     return str(value)
 
 
+def fmt_paired(diff: dict[str, Any] | None) -> str:
+    """A paired difference (``stats.paired_difference``) as ``+0.12 [-0.20, +0.44]``."""
+    if not diff or diff.get("mean") is None:
+        return "n/a"
+    lo, hi = diff["ci95"] if diff.get("ci95") else (diff["mean"], diff["mean"])
+    return f"{diff['mean']:+.2f} [{lo:+.2f}, {hi:+.2f}]"
+
+
 def render(table: dict[str, Any]) -> str:
     """Markdown of one table result (see ``experiments.cli``)."""
     claims = paper_claims().get(table["name"], {})

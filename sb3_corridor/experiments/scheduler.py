@@ -220,7 +220,7 @@ def _policies(spec: Any, jobs: list, scenario: str) -> list[str]:
 
 def build_tables(spec: Any, jobs: list, results: dict, cols: list, argv: list[str]) -> list[dict]:
     """One report table per scenario from the cell results (``grid_report.render``)."""
-    from sb3_corridor.experiments.grid import code_version, pooled
+    from sb3_corridor.experiments.grid import RULE, code_version, pooled, vs_reference
     from sb3_corridor.experiments.grid_report import add_delay_removed, column_key, row_key
     from sb3_corridor.experiments.plan import TRAIN_CODE
     from sb3_corridor.experiments.report import provenance
@@ -255,7 +255,10 @@ def build_tables(spec: Any, jobs: list, results: dict, cols: list, argv: list[st
                     ]
                     found = [r for r in found if r is not None]
                     if found:
-                        rows[key][column_key(rate)] = pooled(found)
+                        cell = rows[key][column_key(rate)] = pooled(found)
+                        rule = results.get((scenario.key, rate, RULE))
+                        if rule is not None:
+                            cell["vs_rule"] = vs_reference(found, rule)
         for baseline in spec.evaluation.baselines:
             for rate, _ in scol:
                 hit = results.get((scenario.key, rate, baseline))

@@ -358,3 +358,60 @@ def test_time_to_quality_is_the_first_collision_free_evaluation_at_the_level():
     assert "| 90 % | 80 % | 10 % | 3.0 | 30 |" in table
     root = Path("logs/x")
     assert group_name(root / "mappo" / "congested-quick_2", root) == "mappo/congested-quick"
+
+
+def _bench_column(times: dict[str, list[float]]) -> dict:
+    """A benchmark column whose policies ran the same seeds with these T_EMV values."""
+    rows = []
+    for policy, values in times.items():
+        eps = [{"seed": s, "t_emv": t, "background_delay": 0.0, "episode_time": 30.0}
+               for s, t in enumerate(values)]  # fmt: skip
+        mean = sum(values) / len(values)
+        row = {"t_corridor": {"mean": 0.0}, "collision_rate": 0.0, "unfinished": 0}
+        rows.append({**row, "policy": policy, "per_episode": eps, "t_emv": {"mean": mean}})
+    return {"section": "congested-heavy", "label": "67% CV", "rows": rows}
+
+
+def test_benchmark_rows_are_paired_with_the_rule_in_every_column():
+    from sb3_corridor.experiments.benchmark import column_table, learned_vs_rule
+
+    col = _bench_column({"empty": [16.0, 16.0], "nocontrol": [26.0, 30.0],
+                         "heuristic": [20.0, 22.0], "m.zip": [19.0, 21.0]})  # fmt: skip
+    table = column_table(col)
+    assert table[0].endswith("| vs rule [s] |")
+    rows = {line.split(" | ")[0][2:]: line for line in table[2:]}
+    assert rows["m.zip"].endswith("| -1.00 [-1.00, -1.00] |")  # paired: -1 on both seeds
+    assert rows["heuristic"].endswith("|  |")
+    lines = learned_vs_rule([col], ("m.zip",))
+    assert "M1 = `m.zip`" in lines[2]
+    assert lines[-1] == "| congested-heavy, 67% CV | 58 % | 67 %; -1.00 [-1.00, -1.00] |"
+    # a column without the rule has no pairing column, and no learned rows: no table
+    del col["rows"][2]
+    assert "vs rule" not in column_table(col)[0] and learned_vs_rule([col], ("m.zip",)) == []
+
+
+def test_benchmark_embeds_a_grid_report_and_refuses_a_bad_one_in_one_line(tmp_path, capsys):
+    import json
+
+    from sb3_corridor.experiments.benchmark import ablation_section, main
+
+    meta = {"command": "python -m sb3_corridor.experiments grid spec.yml", "date": "today",
+            "commit": "abc", "dirty": False, "machine": "here"}  # fmt: skip
+    cell = {"t_emv": {"mean": 20.0}, "collision_rate": 0.0, "delay_removed": 0.5,
+            "vs_rule": {"mean": 1.0, "ci95": [0.5, 1.5], "run_means": [0.5, 1.5]}}  # fmt: skip
+    table = {"title": "Grid ablation: congested", "meta": meta, "episodes": 100, "seed": 1,
+             "env": {"scenario": "congested"}, "columns": [{"key": "cv1", "label": "100% CV"}],
+             "rows": {"mlp": {"cv1": cell}}, "budgets": {"mlp": 8e5},
+             "runs": {"mlp": 2}}  # fmt: skip
+    path = tmp_path / "ablation-congested.json"
+    path.write_text(json.dumps(table))
+    lines = ablation_section(path)
+    assert lines[0] == f"## Ablations: Grid ablation: congested (from `{path}`)"
+    assert "### T_EMV minus the rule's (`heuristic`), paired on the same episodes [s]" in lines
+    assert any("+1.00 [+0.50, +1.50] (+0.50, +1.50)" in line for line in lines)
+    assert any(meta["command"] in line for line in lines)
+    (tmp_path / "bad.json").write_text("[1]")
+    with pytest.raises(SystemExit):
+        main(["--ablation", str(tmp_path / "bad.json"), "--cached-only"])
+    err = capsys.readouterr().err.strip().splitlines()[-1]
+    assert "--ablation: cannot read a grid report from" in err

@@ -268,7 +268,11 @@ class FakeBackend:
             }
             yield (
                 (policy, config),
-                {"policy": policy, "per_episode": [ep] * len(seeds), "t_emv": {"mean": value}},
+                {
+                    "policy": policy,
+                    "per_episode": [{**ep, "seed": s} for s in seeds],
+                    "t_emv": {"mean": value},
+                },
             )
 
     def close(self) -> None:
@@ -295,6 +299,9 @@ def test_a_failed_run_is_reported_with_its_log_and_the_rest_goes_on(tmp_path, ca
     assert report["rows"]["mlp"]["cv1"]["delay_removed"] == pytest.approx(0.5)
     md = (tmp_path / "out" / "reports" / "tiny-small.md").read_text()
     assert "| mlp | 1 x 3e+02 | 50 |" in md and "Runs without a model" in md
+    # the trained row against the rule, paired on the same episodes: 21 s - 18 s
+    assert report["rows"]["mlp"]["cv1"]["vs_rule"]["mean"] == pytest.approx(3.0)
+    assert "| mlp | 1 x 3e+02 | +3.00 [+3.00, +3.00] |" in md
     # the next command retries the failed run only, and the dry run says what was spent
     fake.submitted.clear()
     assert _grid(str(spec), "--no-progress") == 1
@@ -432,3 +439,17 @@ def test_the_same_grid_on_a_two_node_ray_cluster_gives_the_same_reports(local_gr
         cluster.shutdown()
     local_tmp, _, _ = local_grid
     assert _numbers(_report(tmp_path / "out")) == _numbers(_report(local_tmp / "out"))
+
+
+def test_runs_are_paired_with_the_rule_episode_by_episode():
+    from sb3_corridor.experiments.grid import vs_reference
+
+    def run(times):
+        return {"per_episode": [{"seed": s, "t_emv": t} for s, t in enumerate(times)]}
+
+    rule = run([20.0, 30.0, 40.0])
+    diff = vs_reference([run([19.0, 29.0, 39.0]), run([23.0, 33.0, 43.0])], rule)
+    # each run's mean difference, and the pooled one over its 6 paired episodes
+    assert diff["run_means"] == pytest.approx([-1.0, 3.0])
+    assert diff["mean"] == pytest.approx(1.0) and diff["n"] == 6
+    assert (diff["lower"], diff["higher"]) == (3, 3)
