@@ -121,12 +121,19 @@ def render(results: list[dict[str, Any]], args: argparse.Namespace, prov: dict[s
     lines += [*summary(results, models), ""]
     lines += [*learned_vs_rule(results, models), ""]
     lines += ablation_section(getattr(args, "ablation", None))
+    from sb3_corridor.experiments.headroom import headroom_table, small_note
+
     section = None
     for col in results:
+        room = col["env"]["scenario"] in HEADROOM_SCENARIOS
         if col["section"] != section:
             section = col["section"]
             lines += [f"## {section}", ""]
+            if room:
+                lines += small_note([c for c in results if c["section"] == section])
         lines += [f"### {col['label']}", "", *column_table(col)]
+        if room:
+            lines += ["", *headroom_table(col)]
         by = {r["policy"]: r for r in col["rows"]}
         t_nc, t_fl = by["nocontrol"]["t_emv"]["mean"], by["empty"]["t_emv"]["mean"]
         lines += [*_learned_paper_rows(col, args, t_nc, t_fl), ""]

@@ -137,27 +137,39 @@ def render(results: list[dict[str, Any]], prov: dict[str, Any], episodes: int, s
     for col in results:
         if col["section"] != section:
             section = col["section"]
-            best = max(_largest(headroom(c)) for c in results if c["section"] == section)
-            lines += [f"## {section}", ""]
-            if best < SMALL:
-                lines += [f"Headroom over the rule is under {SMALL:.0f} points in every cell "
-                          f"and row (largest {best:+.0f}).", ""]  # fmt: skip
-        room = headroom(col)
-        lines += [f"### {col['label']}", "", *column_table(col), ""]
-        signal = "preempt" in room["all"]
-        lines += ["| episodes | headroom over the rule [points] | informed to the floor [points] |"
-                  + (" pre-emption over the rule [points] |" if signal else ""),
-                  "|---|---|---|" + ("---|" if signal else "")]  # fmt: skip
-        named = [("all (T_EMV)", room["all"]),
-                 *((f"incident in lane {k}", v) for k, v in room["by_lane"].items()),
-                 *((TURN_NAMES[k], v) for k, v in room["by_turn"].items()),
-                 *((METRIC_NAMES[k], v) for k, v in room["by_metric"].items())]  # fmt: skip
-        for name, cell in named:
-            extra = f" {_cell(cell['preempt'])} |" if signal else ""
-            lines.append(f"| {name} | {_cell(cell['over_rule'])} | {_cell(cell['to_floor'])} |"
-                         + extra)  # fmt: skip
-        lines.append("")
+            lines += [f"## {section}", "", *small_note([c for c in results
+                                                        if c["section"] == section])]  # fmt: skip
+        lines += [f"### {col['label']}", "", *column_table(col), "", *headroom_table(col), ""]
     return "\n".join(lines)
+
+
+def small_note(cols: list[dict[str, Any]]) -> list[str]:
+    """The sentence a scenario's section opens with when its headroom over the rule is
+    under ``SMALL`` points in every cell and row of ``cols`` (its columns); else nothing."""
+    best = max(_largest(headroom(c)) for c in cols)
+    if best >= SMALL:
+        return []
+    return [f"Headroom over the rule is under {SMALL:.0f} points in every cell and row "
+            f"(largest {best:+.0f}).", ""]  # fmt: skip
+
+
+def headroom_table(col: dict[str, Any]) -> list[str]:
+    """One column's headroom rows (all episodes, per incident lane, per EMV turn, per
+    EMV of a pair), in points with paired 95 % CIs."""
+    room = headroom(col)
+    signal = "preempt" in room["all"]
+    lines = ["| episodes | headroom over the rule [points] | informed to the floor [points] |"
+             + (" pre-emption over the rule [points] |" if signal else ""),
+             "|---|---|---|" + ("---|" if signal else "")]  # fmt: skip
+    named = [("all (T_EMV)", room["all"]),
+             *((f"incident in lane {k}", v) for k, v in room["by_lane"].items()),
+             *((TURN_NAMES[k], v) for k, v in room["by_turn"].items()),
+             *((METRIC_NAMES[k], v) for k, v in room["by_metric"].items())]  # fmt: skip
+    for name, cell in named:
+        extra = f" {_cell(cell['preempt'])} |" if signal else ""
+        lines.append(f"| {name} | {_cell(cell['over_rule'])} | {_cell(cell['to_floor'])} |"
+                     + extra)  # fmt: skip
+    return lines
 
 
 def _slim(col: dict[str, Any]) -> dict[str, Any]:

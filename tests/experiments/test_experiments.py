@@ -415,3 +415,23 @@ def test_benchmark_embeds_a_grid_report_and_refuses_a_bad_one_in_one_line(tmp_pa
         main(["--ablation", str(tmp_path / "bad.json"), "--cached-only"])
     err = capsys.readouterr().err.strip().splitlines()[-1]
     assert "--ablation: cannot read a grid report from" in err
+
+
+def test_benchmark_states_the_headroom_in_the_columns_of_the_variants_only():
+    import argparse
+
+    from sb3_corridor.experiments.benchmark import render
+
+    times = {"empty": [16.0, 16.0], "nocontrol": [26.0, 30.0], "heuristic": [20.0, 22.0],
+             "informed": [18.0, 20.0]}  # fmt: skip
+    variant = {**_bench_column(times), "section": "congested-incident",
+               "env": {"scenario": "congested-incident", "cv_rate": 0.67}}  # fmt: skip
+    plain = {**_bench_column(times), "section": "congested",
+             "env": {"scenario": "congested", "cv_rate": 0.67}}  # fmt: skip
+    prov = {"argv": [], "machine": "m", "commit": "c", "dirty": False, "date": "d"}
+    args = argparse.Namespace(episodes=2, seed=1, models=[], out="nowhere")
+    text = render([plain, variant], args, prov)
+    head, tail = text.split("## congested-incident")
+    assert "headroom over the rule" not in head
+    # informed is 2 s faster than the rule on both episodes: 2 / 12 s of avoidable delay
+    assert "| all (T_EMV) | +17 [+17, +17] (n=2) |" in tail
