@@ -212,6 +212,12 @@ def test_the_shipped_ablation_spec_is_valid(capsys, tmp_path):
     assert spec.seeds == (0, 1, 2) and [s.scenario for s in spec.scenarios] == ["congested"]
     assert _grid("ablation", "--dry-run", "--out", str(tmp_path)) == 0  # not a real grid's
     assert "18 runs (18 todo)" in capsys.readouterr().out
+    spec = load_spec("ablation-variants")  # where a fixed rule is wrong; the informed rule
+    assert [s.scenario for s in spec.scenarios] == ["congested-incident", "congested-2emv",
+                                                    "congested-junction"]  # fmt: skip
+    assert "informed" in spec.evaluation.baselines
+    assert _grid("ablation-variants", "--dry-run", "--out", str(tmp_path / "v")) == 0
+    assert "9 runs (9 todo)" in capsys.readouterr().out
 
 
 class FakeBackend:

@@ -1,0 +1,37 @@
+# The ablation where a fixed rule is wrong (issue 28): hierarchical GAT vs flat GAT vs MLP
+# under MAPPO, trained from scratch on each variant of `congested` (a closed lane, a second
+# EMV, a signalised junction) and evaluated on 100 shared episodes at 33 / 67 / 100 % CV
+# beside the plain rule and the informed rule that knows the variant.
+#
+#   python -m sb3_corridor.experiments grid sb3_corridor/experiments/specs/ablation-variants.yml --dry-run
+#   python -m sb3_corridor.experiments grid sb3_corridor/experiments/specs/ablation-variants.yml --jobs 2
+#
+# Cost (docs/grids.md): 9 runs of the congested-quick preset (8e5 agent-steps, ~16 min
+# each on one free core), then 3 scenarios x 3 columns x (5 baselines + 3 models) x 100
+# episodes. One training seed: adding seeds 1 and 2 to `seeds` later trains only their
+# runs (every finished run and cell is kept). `preempt` is not a row here (it needs a
+# junction and the baselines are the same for every scenario): the benchmark has it.
+name: ablation-variants
+out: logs/grids/ablation-variants
+seeds: [0]
+budgets: [8.0e+5]           # agent-steps per run: the congested-quick preset's budget
+scenarios:
+  - congested-incident      # 3 lanes, one closed 120-170 m in (envs/scenarios.py)
+  - congested-2emv          # a second EMV 5-25 s behind the first
+  - congested-junction      # 3 lanes to a signalised junction; the EMV turns or not
+methods:                    # preset quick on congested-* = hyperparams blocks congested <- congested-quick
+  hier-gat: {algo: mappo, policy: hier-gat, preset: quick, label: "hier-gat (GNN-MAPPO)"}
+  flat-gat:
+    algo: mappo
+    policy: flat-gat
+    preset: quick
+    label: "flat-gat (w/o hierarchy: lateral commands)"
+    env_kwargs: {action_mode: lateral}
+    hyperparams: {policy_kwargs: {action_mode: lateral, local_context: true, control_log_std: null}}
+  mlp: {algo: mappo, policy: mlp, preset: quick, label: "mlp (w/o graph)"}
+evaluation:
+  cv_rates: [0.33, 0.67, 1.0]
+  episodes: 100
+  seed: 1                   # the benchmark's seed root; training and model selection use others
+  baselines: [empty, nocontrol, throttle, heuristic, informed]
+  model: best
