@@ -1,12 +1,12 @@
 """``python -m sb3_corridor.experiments benchmark``: the baselines on ``congested`` and ``paper``.
 
 Writes ``reports/benchmark.md`` + ``.json``: every non-learning policy (``empty``,
-``nocontrol``, ``siren``, ``bluelight``, ``throttle``, ``heuristic``) at 0 / 33 / 67 /
-100 % CV on the three congestion levels, the issue's checks (3 lanes, ``hv_compliance``
-0 / 0.5 / 1 for ``siren``, ``v2x_loss`` 0 / 0.5 for ``heuristic``) and the ``paper``
-scenario with the ``throttle`` sentinel beside its baselines. Cells are cached like the
-paper's tables (``experiments.grid``), so a killed run resumes. Delay removed =
-(T_nocontrol - T) / (T_nocontrol - T_empty) on the same seeds.
+``nocontrol``, ``siren``, ``bluelight``, ``throttle``, ``heuristic``, and on the sublane
+scenarios ``yield-always``) at 0 / 33 / 67 / 100 % CV on the three congestion levels,
+3 lanes, ``hv_compliance`` 0 / 0.5 / 1, ``v2x_loss`` 0 / 0.2 / 0.5, the variants where a
+fixed rule is wrong (with ``informed`` and their headroom) and the ``paper`` scenario.
+Cells are cached like the paper's tables (``experiments.grid``), so a killed run
+resumes. Delay removed = (T_nocontrol - T) / (T_nocontrol - T_empty) on the same seeds.
 
 ``--models M [M ...]`` adds learned rows (saved ``.zip`` files or ``pretrained:<name>``)
 to every ``congested`` column, on the same seeds as the baselines; the ``paper`` columns
@@ -30,7 +30,11 @@ from sb3_corridor.experiments.report import fmt_paired, provenance, write_index
 from sb3_corridor.progress import progress_bar
 
 BENCHMARK_COMMAND = "python -m sb3_corridor.experiments benchmark"
-POLICIES = ("empty", "nocontrol", "siren", "bluelight", "throttle", "heuristic")
+# `yield-always` (every CV at the rule's rescue-lane edge from the first step) is the
+# constant a learned policy is compared with: on `congested` it matches the rule
+POLICIES = ("empty", "nocontrol", "siren", "bluelight", "throttle", "heuristic", "yield-always")
+# `paper` has no sublane model, so no lateral rescue lane to hold
+PAPER_POLICIES = tuple(p for p in POLICIES if p != "yield-always")
 # a 0 % CV column has no CV: every policy that only commands CVs is `siren` there, episode
 # for episode, so those columns run the policies that do not command CVs
 NO_CV_POLICIES = ("empty", "nocontrol", "siren", "bluelight")
@@ -78,14 +82,14 @@ def _grid(
     for comp in (0.0, 0.5, 1.0):
         env = {"scenario": "congested", "cv_rate": 0.67, "hv_compliance": comp}
         cols.append(("congested, 67 % CV: siren compliance", f"hv_compliance {comp:g}", env,
-                     ("empty", "nocontrol", "siren", "heuristic", *models)))  # fmt: skip
+                     ("empty", "nocontrol", "siren", "heuristic", "yield-always", *models)))  # fmt: skip
     for loss in (0.0, 0.2, 0.5):
         env = {"scenario": "congested", "cv_rate": 0.67, "v2x_loss": loss}
         cols.append(("congested, 67 % CV: V2X loss", f"v2x_loss {loss:g}", env,
-                     ("empty", "nocontrol", "heuristic", *models)))  # fmt: skip
+                     ("empty", "nocontrol", "heuristic", "yield-always", *models)))  # fmt: skip
     for rate in RATES[1:]:
         env = {"scenario": "paper", "vehicles": "9-12", "cv_rate": rate}
-        cols.append(("paper (9-12 vehicles)", f"{rate:.0%} CV", env, POLICIES))
+        cols.append(("paper (9-12 vehicles)", f"{rate:.0%} CV", env, PAPER_POLICIES))
     return cols
 
 

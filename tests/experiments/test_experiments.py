@@ -335,6 +335,8 @@ def test_benchmark_models_join_every_congested_column_with_cvs_and_no_paper_one(
         has_cvs = env["cv_rate"] > 0
         assert ("m.zip" in policies) == (env["scenario"] != "paper" and has_cvs), section
         assert ("heuristic" in policies) == has_cvs, section
+        # the constant rescue lane needs the sublane model: every congested column with CVs
+        assert ("yield-always" in policies) == (has_cvs and env["scenario"] != "paper"), section
 
 
 def test_reports_written_before_collision_rate_still_read():
