@@ -81,8 +81,9 @@ def _grid(
                          env, (*headroom_policies(name), *models)))  # fmt: skip
     for comp in (0.0, 0.5, 1.0):
         env = {"scenario": "congested", "cv_rate": 0.67, "hv_compliance": comp}
+        rows = ("empty", "nocontrol", "siren", "heuristic", "yield-always", *models)
         cols.append(("congested, 67 % CV: siren compliance", f"hv_compliance {comp:g}", env,
-                     ("empty", "nocontrol", "siren", "heuristic", "yield-always", *models)))  # fmt: skip
+                     rows))  # fmt: skip
     for loss in (0.0, 0.2, 0.5):
         env = {"scenario": "congested", "cv_rate": 0.67, "v2x_loss": loss}
         cols.append(("congested, 67 % CV: V2X loss", f"v2x_loss {loss:g}", env,
