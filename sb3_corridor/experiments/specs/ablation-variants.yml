@@ -13,6 +13,7 @@
 # junction and the baselines are the same for every scenario): the benchmark has it.
 name: ablation-variants
 out: logs/grids/ablation-variants
+reports: reports/grids         # the reports (Markdown + JSON), kept in the repository
 seeds: [0]
 budgets: [8.0e+5]           # agent-steps per run: the congested-quick preset's budget
 scenarios:

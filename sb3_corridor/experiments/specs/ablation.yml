@@ -14,6 +14,7 @@
 # measures "without the hierarchy" with the held manoeuvres gone too.
 name: ablation
 out: logs/grids/ablation
+reports: reports/grids         # the reports (Markdown + JSON), kept in the repository
 seeds: [0, 1, 2]
 budgets: [8.0e+5]           # agent-steps per run: the congested-quick preset's budget
 scenarios:
