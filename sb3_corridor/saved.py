@@ -160,13 +160,27 @@ class SavedModel:
             )
         config = config.replace(action_mode=self.action_mode, max_vehicles=self.max_vehicles)
         fields = variant_fields(ObservationEncoder(config.scenario, 1).layout)
-        if self.variant and self.variant != fields:
+        mixed = self.trained_on_mixture and set(fields) <= set(self.variant)
+        if self.variant and self.variant != fields and not mixed:
             raise ValueError(
                 f"policy: the model was trained with the {', '.join(self.variant)} "
                 f"observation field(s), this scenario has {', '.join(fields) or 'none'}; "
                 "evaluate it on a scenario like the one it was trained on"
             )
+        if self.variant != fields:  # a mixture's model on one variant: the others' fields 0
+            config = config.replace(observe_variants=self.variant)
         return config
+
+    @property
+    def trained_on_mixture(self) -> bool:
+        """Whether it was trained on a mixture of variants (``EnvConfig.mixture``): then it
+        runs on each of them, the fields a variant lacks kept as zeros as in training."""
+        from sb3_corridor.envs.scenarios import SCENARIOS
+
+        env = self.trained_env or {}
+        name = env.get("scenario")
+        preset = SCENARIOS.get(name, {}) if isinstance(name, str) else {}
+        return bool(env.get("mixture") or preset.get("mixture"))
 
     def observation_size(self, config: EnvConfig) -> int | None:
         """The observation size the model takes on ``config`` (its :meth:`env_config`), or

@@ -74,6 +74,11 @@ CASES = [
         "emv_turn must be",
     ),
     (evaluate.main, [*EVAL, "preempt"], "preempt needs a junction"),
+    (
+        evaluate.main,
+        [*EVAL, "heuristic", "--scenario", "congested-mix", "--env-kwargs", "mixture:[fog]"],
+        "mixture must be a list of",
+    ),
     (evaluate.main, [*EVAL, "heuristic", "--env-kwargs", "planner_interval:true"], "planner_"),
     (evaluate.main, [*EVAL, "heuristic", "--env-kwargs", "backend:X"], "backend must be one of"),
     (

@@ -41,6 +41,11 @@ class EnvConfig:
         re-read at each reset when it changes: how a curriculum reaches envs that live in
         other processes (``callbacks.curriculum``); its ranges must fit ``max_vehicles``
         and the agent slots
+    :param mixture: names of ``envs.scenarios.MIXTURE_VARIANTS`` (``plain``,
+        ``incident``, ``2emv``, ``junction``): each episode is one of them, drawn
+        uniformly, on this config's scenario with that variant's options; every variant's
+        observation field is in every episode (``observe_variants``), zeros where the
+        episode lacks it. Empty: no mixture
     """
 
     scenario: ScenarioConfig = field(default_factory=ScenarioConfig)
@@ -54,8 +59,10 @@ class EnvConfig:
     planner_interval: int = 5
     schedule_file: str | None = None
     time_penalty: float = 0.0
+    mixture: tuple[str, ...] = ()
 
     def __post_init__(self) -> None:
+        self._set_mixture()
         object.__setattr__(self, "reward_weights", RewardWeights.from_any(self.reward_weights))
         constants = RewardConstants.from_any(self.reward_constants)
         object.__setattr__(self, "reward_constants", constants)
@@ -84,7 +91,8 @@ class EnvConfig:
             raise ConfigError(f"time_penalty must be a number >= 0, got {self.time_penalty!r}")
         if self.backend not in BACKENDS:
             raise ConfigError(f"backend must be one of {BACKENDS}, got {self.backend!r}")
-        need = self.scenario.max_rows
+        scenarios = [self.scenario, *self._variants.values()]
+        need = max(scen.max_rows for scen in scenarios)
         if not isinstance(self.max_vehicles, int) or self.max_vehicles < need:
             raise ConfigError(
                 f"max_vehicles must be an int >= {need} (vehicles upper bound + the EMVs, "
@@ -95,11 +103,60 @@ class EnvConfig:
                 raise ConfigError(
                     f"n_agent_slots must be None or an int >= 1, got {self.n_agent_slots!r}"
                 )
-            if self.n_agent_slots < self.scenario.max_cvs:
+            most = max(scen.max_cvs for scen in scenarios)
+            if self.n_agent_slots < most:
                 raise ConfigError(
-                    f"n_agent_slots must be >= {self.scenario.max_cvs} (the most CVs an "
-                    f"episode can have), got {self.n_agent_slots}"
+                    f"n_agent_slots must be >= {most} (the most CVs an episode can have), "
+                    f"got {self.n_agent_slots}"
                 )
+
+    def _set_mixture(self) -> None:
+        """Validate ``mixture`` and build its variants' scenarios (``variants``): each the
+        config's scenario with the variant's options, all with one observation layout."""
+        from sb3_corridor.envs.observation import ObservationEncoder, variant_fields
+        from sb3_corridor.envs.scenarios import MIXTURE_VARIANTS
+
+        set_ = object.__setattr__  # frozen dataclass
+        names = self.mixture
+        if (
+            isinstance(names, str)
+            or not isinstance(names, (list, tuple))
+            or any(n not in MIXTURE_VARIANTS for n in names)
+        ):
+            raise ConfigError(
+                f"mixture must be a list of {', '.join(MIXTURE_VARIANTS)}, got {names!r}"
+            )
+        set_(self, "mixture", tuple(dict.fromkeys(names)))
+        if isinstance(self.scenario, dict):
+            set_(self, "scenario", ScenarioConfig(**self.scenario))
+        variants = {}
+        for name in self.mixture:
+            try:
+                variants[name] = self.scenario.replace(**MIXTURE_VARIANTS[name])
+            except ConfigError as err:
+                raise ConfigError(f"mixture: variant {name!r}: {err}") from None
+            if variants[name].lanes != self.scenario.lanes:
+                raise ConfigError(
+                    f"mixture: variant {name!r} has {variants[name].lanes} lanes, the "
+                    f"scenario {self.scenario.lanes} (the action space needs one number)"
+                )
+        seen = set(self.scenario.observe_variants)
+        for scen in variants.values():
+            seen |= set(variant_fields(ObservationEncoder(scen, 1).layout))
+        if variants:
+            set_(self, "scenario", self.scenario.replace(observe_variants=tuple(seen)))
+            variants = {k: v.replace(observe_variants=tuple(seen)) for k, v in variants.items()}
+        set_(self, "_variants", variants)
+
+    @property
+    def variants(self) -> dict[str, ScenarioConfig]:
+        """The mixture's scenarios by name (empty without a mixture)."""
+        return self._variants
+
+    def variant_config(self, name: str) -> EnvConfig:
+        """This config for the mixture's variant ``name``: its scenario, no mixture."""
+        base = {f.name: getattr(self, f.name) for f in fields(self)}
+        return EnvConfig(**{**base, "scenario": self._variants[name], "mixture": ()})
 
     def check_sampling(self, scenario: ScenarioConfig) -> None:
         """Raise ``ConfigError`` if episodes of ``scenario`` do not fit this env's shapes."""
@@ -118,7 +175,7 @@ class EnvConfig:
         """The number of agent slots actually used (``n_agent_slots`` or derived)."""
         if self.n_agent_slots is not None:
             return self.n_agent_slots
-        return max(1, self.scenario.max_cvs)
+        return max(1, self.scenario.max_cvs, *(v.max_cvs for v in self._variants.values()))
 
     @classmethod
     def from_kwargs(cls, **kwargs: Any) -> EnvConfig:
@@ -184,4 +241,6 @@ class EnvConfig:
             schedule_file=self.schedule_file,
             time_penalty=self.time_penalty,
         )
+        if self.mixture:  # absent without one: the keys of every other config stay as they were
+            out["mixture"] = list(self.mixture)
         return out

@@ -84,6 +84,10 @@ class CorridorParallelEnv(ParallelEnv):
             raise ValueError(f"render_mode must be None (no renderer yet), got {render_mode!r}")
         base = config or EnvConfig()
         self.config = base.replace(**kwargs) if kwargs else base
+        # a mixture: each episode runs one variant's config (``_use_variant``); the spaces
+        # are the mixture's, the same for every variant (``EnvConfig.mixture``)
+        self._mixture = {n: self.config.variant_config(n) for n in self.config.mixture}
+        self._variant: str | None = None
         self.render_mode = render_mode
         n = self.config.agent_slots
         self.possible_agents = [f"cv_{k}" for k in range(n)]
@@ -143,6 +147,11 @@ class CorridorParallelEnv(ParallelEnv):
         """Initial conditions of the current episode."""
         return self._spec
 
+    @property
+    def variant(self) -> str | None:
+        """The mixture's variant of the current episode (``None`` without a mixture)."""
+        return self._variant
+
     # --------------------------------------------------------------- API
     def reset(
         self, seed: int | None = None, options: dict[str, Any] | None = None
@@ -150,6 +159,9 @@ class CorridorParallelEnv(ParallelEnv):
         """Sample a new episode (``seed`` reseeds the episode generator) and insert it."""
         if seed is not None or self._rng is None:
             self._rng = np.random.default_rng(seed)
+        if self._mixture:  # drawn first: the rest of the episode is drawn for the variant
+            names = list(self._mixture)
+            self._use_variant(names[int(self._rng.integers(len(names)))])
         sampling = self._episode_scenario()
         emv2 = draw_second_emv(sampling, self._rng)  # these two: no draw without them
         incident = draw_incident(sampling, self._rng)
@@ -291,6 +303,21 @@ class CorridorParallelEnv(ParallelEnv):
         active[: len(rows)] = snap.present[rows]
         return active
 
+    def _use_variant(self, name: str) -> None:
+        """Run the mixture's variant ``name`` from this episode on: its config, its
+        encoder (the same layout) and, when the road differs, a new simulation."""
+        if name == self._variant:
+            return
+        if self._sim is not None:  # one simulation per process (libsumo): restart it
+            self._sim.close()
+            self._sim = None
+        self.config = self._mixture[name]
+        self._encoder = ObservationEncoder(
+            self.config.scenario, self.config.max_vehicles, accel_scale=ACCEL_LIMIT
+        )
+        self._sampling, self._schedule_mtime = self.config.scenario, None
+        self._variant = name
+
     def _episode_scenario(self) -> ScenarioConfig:
         """The scenario to sample from: the config's, or the schedule file's ranges."""
         path = self.config.schedule_file
@@ -396,12 +423,13 @@ class CorridorParallelEnv(ParallelEnv):
             self._v2x.apply(obs, self.layout, snap, rows, scale)
         if self.layout.follower and len(rows):
             self._observe_follower(obs, snap, rows)
-        if self.layout.incident and len(rows):
+        # a mixture's fields of a variant the episode lacks stay zeros
+        if self.layout.incident and len(rows) and self.config.scenario.incident_vehicles:
             cfg = self.config.scenario
             spec = self._spec
             where = (spec.incident_lane / cfg.lanes, spec.incident_front[0] / cfg.road_length)
             obs[:, self.layout.incident_info] = np.outer(obs[:, 0], where)
-        if self.layout.junction and len(rows):
+        if self.layout.junction and len(rows) and self.config.scenario.junction:
             where = junction_features(self._spec.emv_turn, snap)
             info = np.outer(obs[:, 0], where)
             if self.layout.v2x:  # the turn comes with the EMV's messages: none yet, unknown

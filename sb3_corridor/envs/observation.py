@@ -68,7 +68,7 @@ from sb3_corridor.envs._kernels import (
     RAW_FEATURES,
     encode_into,
 )
-from sb3_corridor.sim.config import ScenarioConfig
+from sb3_corridor.sim.config import OBSERVABLE_VARIANTS, ScenarioConfig
 from sb3_corridor.sim.simulation import Snapshot
 
 RAW_X, RAW_Y, RAW_V, RAW_LANE, RAW_LENGTH = range(RAW_FEATURES)
@@ -228,12 +228,13 @@ class ObservationEncoder:
         neighbour_range: float = 50.0,
     ) -> None:
         self.scenario = scenario
+        extra = scenario.observe_variants  # a mixture's fields this variant lacks (zeros)
         self.layout = ObservationLayout(
             max_vehicles,
             v2x=scenario.v2x,
-            incident=scenario.incident_vehicles > 0,
-            follower=scenario.second_emv,
-            junction=scenario.junction,
+            incident=scenario.incident_vehicles > 0 or "incident" in extra,
+            follower=scenario.second_emv or "follower" in extra,
+            junction=scenario.junction or "junction" in extra,
         )
         self.accel_scale = accel_scale
         self.neighbour_range = neighbour_range
@@ -281,7 +282,7 @@ def junction_features(turn: int, snap: Snapshot) -> np.ndarray:
     return out
 
 
-VARIANT_FIELDS = ("incident", "follower", "junction")  # in their order in the observation
+VARIANT_FIELDS = OBSERVABLE_VARIANTS  # in their order in the observation
 
 
 def variant_fields(layout: ObservationLayout) -> tuple[str, ...]:

@@ -45,6 +45,11 @@ does the same.
     CVs over V2X, the signal over V2I: the ``junction`` observation field). A right turn
     leaves from the rightmost lane only, where the rule's corridor does not lead; the
     ``informed`` baseline opens it there, ``preempt`` gives the EMV's approach green.
+``congested-mix``
+    ``congested`` (medium) on three lanes, each episode one of the three variants above,
+    drawn uniformly (``mixture``), with every variant's observation field in every episode
+    (zeros where the episode lacks the variant: ``observe_variants``): one model for all
+    three. A model trained on it runs on each variant's own preset with the same fields.
 """
 
 from __future__ import annotations
@@ -124,6 +129,19 @@ SECOND_EMV: dict[str, Any] = {"emv_count": 2, "emv_headway": [5.0, 25.0],
 # left or right (drawn per episode, known over V2X), background traffic straight on
 JUNCTION: dict[str, Any] = {"lanes": 3, "junction": True, "signal_red": [10.0, 40.0]}
 
+# what each name of ``EnvConfig.mixture`` changes on the mixture's own scenario
+MIXTURE_VARIANTS: dict[str, dict[str, Any]] = {
+    "plain": {},
+    "incident": INCIDENT,
+    "2emv": SECOND_EMV,
+    "junction": JUNCTION,
+}
+
+# congested-mix: each episode one of the three variants, on three lanes
+# (the second EMV's upstream queue on three lanes needs 92 vehicle rows and 90 CV slots)
+MIXTURE: dict[str, Any] = {"lanes": 3, "mixture": ("incident", "2emv", "junction"),
+                           "max_vehicles": 96}  # fmt: skip
+
 SCENARIOS: dict[str, dict[str, Any]] = {
     "paper": {},
     "congested": {**_CONGESTED, **DENSITY_LEVELS["medium"]},
@@ -131,6 +149,7 @@ SCENARIOS: dict[str, dict[str, Any]] = {
     "congested-incident": {**_CONGESTED, **DENSITY_LEVELS["medium"], **INCIDENT},
     "congested-2emv": {**_CONGESTED, **DENSITY_LEVELS["medium"], **SECOND_EMV},
     "congested-junction": {**_CONGESTED, **DENSITY_LEVELS["medium"], **JUNCTION},
+    "congested-mix": {**_CONGESTED, **DENSITY_LEVELS["medium"], **MIXTURE},
 }
 DEFAULT_SCENARIO = "paper"
 

@@ -230,9 +230,10 @@ def summarize_policy(
     }
     for key in METRIC_KEYS:
         out[key] = summarize(ep[key] for ep in episodes)
-    if episodes and "t_emv_2" in episodes[0]:  # two EMVs: each one's and the slower's
+    # two EMVs: each one's and the slower's (over the episodes with two, in a mixture)
+    if any("t_emv_2" in ep for ep in episodes):
         for key in ("t_emv_1", "t_emv_2", "t_emv_max"):
-            out[key] = summarize(ep[key] for ep in episodes)
+            out[key] = summarize(ep.get(key) for ep in episodes)
     out["traffic_efficiency"] = out["traffic_efficiency"]["mean"]
     out["collision_rate"] = float(np.mean([ep["collided"] for ep in episodes]))
     out["unfinished"] = int(sum(not ep["emv_finished"] for ep in episodes))

@@ -72,6 +72,12 @@ congested:
   eval:
     env_kwargs: {density: 65-93, cv_rate: 0.0-1.0}
 
+# --scenario congested-mix: the three variants in one model (envs.scenarios); the second
+# EMV's upstream queue on three lanes needs 96 vehicle rows (the family's 72 do not fit)
+congested-mix:
+  env_kwargs:
+    max_vehicles: 96
+
 congested-paper:
   n_timesteps: 7.2e6
   eval:

@@ -75,6 +75,8 @@ def parse_range(value: Any, name: str, cast: type = float) -> tuple[Any, Any]:
 TRAFFIC_MODES = ("desired", "jam")
 MAX_INCIDENT_VEHICLES = 4
 EMV_TURNS = ("right", "straight", "left")  # index - 1 = the turn's sign (> 0: left)
+# the variants' observation fields, in their order in the observation (envs.observation)
+OBSERVABLE_VARIANTS = ("incident", "follower", "junction")
 INCIDENT_VEHICLE_LENGTH = 4.5  # [m] each stopped vehicle of an incident
 INCIDENT_GAP = 1.0  # [m] between two stopped vehicles
 EMV_LATERAL_MODES = ("lane", "gap")
@@ -192,6 +194,10 @@ class ScenarioConfig:
     # [m] signal pre-emption (the ``preempt`` baseline): the EMV's approach gets green
     # (after the cross street's yellow) once the EMV is this close to the stop line; 0: off
     preempt_distance: float = 0.0
+    # --- observation fields of variants this scenario does not have, kept as zeros
+    # ("incident", "follower", "junction"): one observation layout for every variant of a
+    # mixture (``EnvConfig.mixture``), so one model trains and runs on each of them
+    observe_variants: tuple[str, ...] = field(default_factory=tuple)
     # --- extra SUMO command-line options, appended verbatim ---
     sumo_args: tuple[str, ...] = field(default_factory=tuple)
 
@@ -209,6 +215,11 @@ class ScenarioConfig:
         set_(self, "speed_range", parse_range(self.speed_range, "speed_range", float))
         set_(self, "length_range", parse_range(self.length_range, "length_range", float))
         set_(self, "sumo_args", tuple(self.sumo_args))
+        _check(isinstance(self.observe_variants, (list, tuple))
+               and set(self.observe_variants) <= set(OBSERVABLE_VARIANTS), "observe_variants",
+               f"a list of {', '.join(OBSERVABLE_VARIANTS)}", self.observe_variants)  # fmt: skip
+        set_(self, "observe_variants",
+             tuple(v for v in OBSERVABLE_VARIANTS if v in self.observe_variants))  # fmt: skip
         for name in ("incident_position", "emv_headway", "signal_red"):
             set_(self, name, parse_range(getattr(self, name), name, float))
         positive = "a finite number > 0"

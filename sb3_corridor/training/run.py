@@ -149,15 +149,18 @@ class TrainingRun:
             # stage's largest episode (each stage is checked against them below)
             env_kwargs.setdefault("vehicles", list(self.stages[0].vehicles))
             env_kwargs.setdefault("cv_rate", list(self.stages[0].cv_rate))
-            stage_cvs = (base.replace(vehicles=s.vehicles, cv_rate=s.cv_rate).max_cvs
-                         for s in self.stages)  # fmt: skip
+            # a mixture's variants too (the second EMV's upstream queue adds CVs)
+            bases = [base, *EnvConfig.from_kwargs(**env_kwargs).variants.values()]
+            stage_cvs = (b.replace(vehicles=s.vehicles, cv_rate=s.cv_rate).max_cvs
+                         for s in self.stages for b in bases)  # fmt: skip
             env_kwargs.setdefault("n_agent_slots", max(stage_cvs))
             env_kwargs["schedule_file"] = str(self.run_dir / "curriculum.json")
         self.config = EnvConfig.from_kwargs(**env_kwargs)
         for stage in self.stages:
-            self.config.check_sampling(
-                self.config.scenario.replace(vehicles=stage.vehicles, cv_rate=stage.cv_rate)
-            )
+            for scen in (self.config.scenario, *self.config.variants.values()):
+                self.config.check_sampling(
+                    scen.replace(vehicles=stage.vehicles, cv_rate=stage.cv_rate)
+                )
         self.pretrain = PretrainSettings.from_any(run.get("pretrain"))
         if self.pretrain is not None and action_type(self.config.action_mode).residual:
             raise ConfigError(
