@@ -21,9 +21,10 @@ import sys
 from pathlib import Path
 from typing import Any
 
+from sb3_corridor.baselines import is_baseline
 from sb3_corridor.cli_args import add_allow_pickle, output_folder, seed
 from sb3_corridor.envs.config import EnvConfig
-from sb3_corridor.evaluation.runner import check_policy, evaluate_policies
+from sb3_corridor.evaluation.runner import check_policy, evaluate_policies, runner_config
 from sb3_corridor.evaluation.stats import delay_removed, episode_seeds, paired_difference
 from sb3_corridor.experiments.grid import RULE, CellCache, cell_key
 from sb3_corridor.experiments.report import fmt_paired, provenance, write_index
@@ -189,7 +190,11 @@ def column_table(col: dict[str, Any]) -> list[str]:
 def learned_vs_rule(results: list[dict[str, Any]], models: tuple[str, ...]) -> list[str]:
     """The robustness table: in every column with learned rows, each model's share of the
     avoidable delay removed and its T_EMV minus the rule's, paired on the same episodes."""
-    cols = [c for c in results if {r["policy"] for r in c["rows"]} >= {*models, RULE}]
+
+    def has(col: dict[str, Any]) -> set[str]:
+        return {r["policy"] for r in col["rows"]}
+
+    cols = [c for c in results if RULE in has(c) and has(c) & set(models)]
     if not models or not cols:
         return []
     names = [f"M{i + 1}" for i in range(len(models))]
@@ -209,12 +214,28 @@ def learned_vs_rule(results: list[dict[str, Any]], models: tuple[str, ...]) -> l
         removed = _removed(col)
         cells = [f"{removed[RULE]:.0f} %" if RULE in removed else "n/a"]
         for model in models:
+            if model not in by:  # trained on another variant: not run here
+                cells.append("-")
+                continue
             share = f"{removed[model]:.0f} %" if model in removed else "n/a"
             diff = paired_difference(by[model]["per_episode"], by[RULE]["per_episode"])
             cells.append(f"{share}; {fmt_paired(diff)}")
         lines.append(f"| {col['section'].split(' (')[0]}, {col['label']} | " + " | ".join(cells)
                      + " |")  # fmt: skip
     return lines
+
+
+def runs_on(policy: str, config: EnvConfig, allow_pickle: bool = False) -> bool:
+    """Whether ``policy`` can run on ``config``: every baseline of a column does; a model
+    trained on one variant (its observation field) runs only there, so the columns of the
+    other scenarios leave it out."""
+    if is_baseline(policy):
+        return True
+    try:
+        runner_config(policy, config, allow_pickle=allow_pickle)
+    except ValueError:
+        return False
+    return True
 
 
 def evaluate_columns(
@@ -234,6 +255,7 @@ def evaluate_columns(
     bar = progress_bar(total=sum(len(c[3]) for c in grid), desc="cells", unit="cell", mininterval=5)
     for section, label, env, policies in grid:
         config = EnvConfig.from_kwargs(**env)
+        policies = tuple(p for p in policies if runs_on(p, config, allow_pickle))
         keys = {pol: cell_key(pol, config, seeds) for pol in policies}
         found = {pol: cache.get(key) for pol, key in keys.items()}
         missing = [pol for pol, hit in found.items() if hit is None]

@@ -437,3 +437,23 @@ def test_benchmark_states_the_headroom_in_the_columns_of_the_variants_only():
     assert "headroom over the rule" not in head
     # informed is 2 s faster than the rule on both episodes: 2 / 12 s of avoidable delay
     assert "| all (T_EMV) | +17 [+17, +17] (n=2) |" in tail
+
+
+def test_benchmark_leaves_a_model_out_of_the_columns_it_cannot_run_on(monkeypatch):
+    from sb3_corridor.envs.config import EnvConfig
+    from sb3_corridor.experiments import benchmark
+
+    def fake(policy, config, allow_pickle=False):
+        if policy == "junction.zip" and not config.scenario.junction:
+            raise ValueError("policy: the model was trained with the junction field")
+        return config
+
+    monkeypatch.setattr(benchmark, "runner_config", fake)
+    plain = EnvConfig.from_kwargs(scenario="congested")
+    assert benchmark.runs_on("heuristic", plain) and benchmark.runs_on("m.zip", plain)
+    assert not benchmark.runs_on("junction.zip", plain)
+    assert benchmark.runs_on("junction.zip", EnvConfig.from_kwargs(scenario="congested-junction"))
+    col = _bench_column({"empty": [16.0, 16.0], "nocontrol": [26.0, 30.0],
+                         "heuristic": [20.0, 22.0], "m.zip": [19.0, 21.0]})  # fmt: skip
+    lines = benchmark.learned_vs_rule([col], ("m.zip", "junction.zip"))
+    assert lines[-1].endswith("| 67 %; -1.00 [-1.00, -1.00] | - |")
