@@ -126,7 +126,10 @@ def render(results: list[dict[str, Any]], args: argparse.Namespace, prov: dict[s
     models = tuple(getattr(args, "models", ()))
     lines += [*summary(results, models), ""]
     lines += [*learned_vs_rule(results, models), ""]
-    lines += ablation_section(getattr(args, "ablation", None))
+    try:  # read again now: a grid report rewritten while the benchmark ran is the one shown
+        lines += ablation_section(getattr(args, "ablation", None))
+    except (OSError, ValueError, KeyError, TypeError, IndexError) as err:
+        lines += [f"(The ablation report {args.ablation} could not be read: {err}.)", ""]
     from sb3_corridor.experiments.headroom import headroom_table, small_note
 
     section = None
