@@ -179,18 +179,13 @@ class RescueLanePolicy:
         view = LocalView.decode(obs, layout, scenario)
         not_passed = view.emv_known & (view.emv_behind > -self.resume_margin)
         behind = view.emv_behind  # [m] the next EMV that has not passed the CV
-        f_next = np.zeros(len(obs), dtype=bool)
         if self.informed and layout.follower:  # the second EMV, once the first has passed
             follower = obs[:, layout.follower_info]
             f_behind = -follower[:, 1] * scenario.road_length
             f_next = (follower[:, 0] > 0.5) & (f_behind > -self.resume_margin) & ~not_passed
             behind = np.where(f_next, f_behind, behind)
             not_passed = not_passed | f_next
-        # a CV the first EMV passed keeps its yield while the second is announced, however
-        # far (its V2X range): returning to the centre and moving out again, once it is
-        # within reaction_distance, closed the corridor in front of it (the constant
-        # corridor, `yield-always`, was 12 points faster at 67 % CV)
-        react = view.active & not_passed & ((behind <= self.reaction_distance) | f_next)
+        react = view.active & not_passed & (behind <= self.reaction_distance)
         boundary = np.full(len(obs), scenario.lanes - 1)
         if self.informed and layout.incident:
             blocked = np.rint(obs[:, layout.incident_info][:, 0] * scenario.lanes).astype(int)

@@ -132,7 +132,7 @@ def _lateral(informed: bool, follower_behind: float | None) -> float:
 def test_the_informed_rule_keeps_the_corridor_for_the_second_emv():
     assert _lateral(False, 80.0) == 0.0  # the rule returns to the centre
     assert _lateral(True, 80.0) == -1.0  # the informed rule stays at its edge
-    assert _lateral(True, 250.0) == -1.0  # ... however far the second is (V2X range)
+    assert _lateral(True, 250.0) == 0.0  # ... unless the second is beyond reaction range
     assert _lateral(True, None) == 0.0
 
 
