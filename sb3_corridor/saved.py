@@ -167,7 +167,7 @@ class SavedModel:
                 f"observation field(s), this scenario has {', '.join(fields) or 'none'}; "
                 "evaluate it on a scenario like the one it was trained on"
             )
-        if self.variant != fields:  # a mixture's model on one variant: the others' fields 0
+        if mixed and self.variant != fields:  # a mixture's model on one variant: others 0
             config = config.replace(observe_variants=self.variant)
         return config
 

@@ -305,7 +305,7 @@ class CorridorParallelEnv(ParallelEnv):
 
     def _use_variant(self, name: str) -> None:
         """Run the mixture's variant ``name`` from this episode on: its config, its
-        encoder (the same layout) and, when the road differs, a new simulation."""
+        encoder (the same layout) and a new simulation (the variants' roads differ)."""
         if name == self._variant:
             return
         if self._sim is not None:  # one simulation per process (libsumo): restart it
