@@ -48,6 +48,8 @@ class RunJob:
     :param log: its log file (kept outside ``run_dir``: a run that fails to start
         removes its folder, its log must stay)
     :param cpus: cores it keeps busy: one per SUMO process (``n_envs``)
+    :param columns: the grid scenarios (keys) in whose columns its model is evaluated:
+        the one it trained on, or every one for a method that ``train_on`` another
     """
 
     id: str
@@ -64,6 +66,7 @@ class RunJob:
     run_dir: Path
     log: Path
     cpus: int
+    columns: tuple[str, ...] = ()
 
     def model(self, which: str = "best") -> Path:
         """The saved model the reports evaluate (``best`` or ``final``)."""
@@ -106,10 +109,17 @@ def resolve_run(
     spec: GridSpec, method: MethodSpec, scenario: ScenarioSpec, budget: float, seed: int
 ) -> RunJob:
     """The run of ``method`` on ``scenario`` at ``budget`` with ``seed``, its settings
-    resolved and checked (a ``ConfigError`` names the method and scenario)."""
+    resolved and checked (a ``ConfigError`` names the method and scenario); a method that
+    trains on a scenario of its own (``train_on``) trains there whatever ``scenario`` is,
+    and is evaluated in every scenario's columns."""
     from sb3_corridor.training.cli import ALGO_POLICIES
     from sb3_corridor.training.hyperparams import run_settings
 
+    shown = tuple(s.key for s in spec.scenarios)
+    if method.train_on is not None:
+        scenario = method.train_on
+    else:
+        shown = (scenario.key,)
     where = f"methods.{method.key} on {scenario.key}"
     overrides = copy.deepcopy(method.run)
     evaluation = overrides.pop("eval", None) or {}
@@ -155,6 +165,7 @@ def resolve_run(
         run_dir=spec.out / "runs" / f"{run_id}-{key}",
         log=spec.out / "logs" / f"{run_id}-{key}.log",
         cpus=max(int(run.get("n_envs", 1)), 1),
+        columns=shown,
     )
 
 
@@ -201,8 +212,10 @@ def resolve_runs(
     ``reuse_older_code``: a run not finished with this code takes the folder of the same
     run finished with an older one (:func:`older_code_run`)."""
     jobs = []
-    for scenario in spec.scenarios:
+    for j, scenario in enumerate(spec.scenarios):
         for method in spec.methods:
+            if method.train_on is not None and j:
+                continue  # trained once, on its own scenario
             for budget in method.budgets:
                 for i, seed in enumerate(spec.seeds):
                     job = resolve_run(spec, method, scenario, budget, seed)

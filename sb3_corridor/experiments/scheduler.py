@@ -214,7 +214,7 @@ def evaluate_missing(
 
 def _policies(spec: Any, jobs: list, scenario: str) -> list[str]:
     """The rows of a scenario's columns: the baselines, then every trained model."""
-    models = [str(j.model(spec.evaluation.model)) for j in jobs if j.scenario == scenario]
+    models = [str(j.model(spec.evaluation.model)) for j in jobs if scenario in j.columns]
     return [*spec.evaluation.baselines, *(m for m in models if Path(m).exists())]
 
 
@@ -241,7 +241,7 @@ def build_tables(spec: Any, jobs: list, results: dict, cols: list, argv: list[st
                 mine = [
                     j
                     for j in jobs
-                    if j.scenario == scenario.key and j.method == method.key and j.budget == budget
+                    if scenario.key in j.columns and j.method == method.key and j.budget == budget
                 ]
                 have = [j for j in mine if j.model(spec.evaluation.model).exists()]
                 missing += [f"{j.id} (log {j.log})" for j in mine if j not in have]
@@ -336,7 +336,7 @@ def dry_run(spec: Any, jobs: list, cols: list, seeds: list[int]) -> None:
                 cached += 1
             else:
                 todo += 1
-        for job in (j for j in jobs if j.scenario == scenario.key):
+        for job in (j for j in jobs if scenario.key in j.columns):
             model = job.model(spec.evaluation.model)
             if not model.exists():
                 waiting += 1

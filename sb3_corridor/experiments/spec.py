@@ -41,7 +41,9 @@ from sb3_corridor.sim.config import ConfigError
 # settings of hyperparams/<algo>.yml (training.hyperparams.RUN_KEYS) other than the ones
 # the grid itself varies (scenario, policy, budget) or merges separately (env_kwargs)
 RUN_OVERRIDES = ("n_envs", "curriculum", "eval", "save_freq", "num_threads", "pretrain")
-METHOD_FIELDS = ("algo", "policy", "preset", "hyperparams", "env_kwargs", "budgets", "label")
+METHOD_FIELDS = (
+    "algo", "policy", "preset", "hyperparams", "env_kwargs", "budgets", "label", "train_on"
+)  # fmt: skip
 TOP_FIELDS = (
     "name",
     "out",
@@ -75,6 +77,9 @@ class MethodSpec:
     :param run: run settings over the preset's (``RUN_OVERRIDES``), ``train`` block first
     :param budgets: agent-steps of each of its runs
     :param label: row label in the reports
+    :param train_on: a scenario preset to train on instead of each of the grid's
+        scenarios (e.g. ``congested-mix``): its runs are trained once and evaluated in
+        every scenario's columns, beside the methods trained on each
     """
 
     key: str
@@ -86,6 +91,7 @@ class MethodSpec:
     run: dict[str, Any]
     budgets: tuple[float, ...]
     label: str
+    train_on: ScenarioSpec | None = None
 
 
 @dataclass(frozen=True)
@@ -243,6 +249,9 @@ def _method(
     if budgets is None:
         raise ConfigError(f"{where}.budgets: no budget (set 'budgets' here or at the top)")
     run = {**train, **{k: data[k] for k in RUN_OVERRIDES if k in data}}
+    train_on = data.get("train_on")
+    if train_on is not None:
+        train_on = _scenario(train_on, f"{where}.train_on")
     return MethodSpec(
         key=key,
         algo=algo,
@@ -253,6 +262,7 @@ def _method(
         run=run,
         budgets=budgets,
         label=data.get("label") or key,
+        train_on=train_on,
     )
 
 

@@ -94,6 +94,7 @@ def _with(data: dict, path: str, value) -> dict:
         ("evaluation.model", "last", "evaluation.model: expected 'best' or 'final'"),
         ("methods.heuristic", {"algo": "mappo"}, "methods.heuristic: the name of a baseline"),
         ("methods.a/b", {"algo": "mappo"}, "methods.a/b: expected a name of letters"),
+        ("methods.mlp.train_on", "jammed", "methods.mlp.train_on.scenario: unknown 'jammed'"),
     ],
 )
 def test_a_bad_spec_is_one_line_naming_the_field(path, value, needle):
@@ -217,7 +218,8 @@ def test_the_shipped_ablation_spec_is_valid(capsys, tmp_path):
                                                     "congested-junction"]  # fmt: skip
     assert "informed" in spec.evaluation.baselines
     assert _grid("ablation-variants", "--dry-run", "--out", str(tmp_path / "v")) == 0
-    assert "9 runs (9 todo)" in capsys.readouterr().out
+    assert "10 runs (10 todo)" in capsys.readouterr().out
+    assert spec.methods[-1].train_on.scenario == "congested-mix"  # one model, every column
 
 
 class FakeBackend:
@@ -316,6 +318,47 @@ def test_a_failed_run_is_reported_with_its_log_and_the_rest_goes_on(tmp_path, ca
     assert _grid(str(spec), "--dry-run") == 0
     out = capsys.readouterr().out
     assert "1 done, 1 failed" in out and "measured: 1 runs took 0.02 core-hours" in out
+
+
+def test_a_method_trained_on_its_own_scenario_trains_once_and_joins_every_table(
+    tmp_path, capsys, monkeypatch
+):
+    from sb3_corridor.experiments import backends, report
+
+    fake = FakeBackend()
+    monkeypatch.setattr(backends, "LocalBackend", lambda jobs: fake)
+    meta = {"date": "today", "commit": "abc", "dirty": False, "machine": "here", "python": "3"}
+    monkeypatch.setattr(report, "provenance", lambda argv: {**meta, "command": " ".join(argv)})
+    big = {"name": "big", "scenario": "paper", "env_kwargs": {"vehicles": 9, "cv_rate": 1.0}}
+    mix = {
+        "algo": "mappo",
+        "policy": "mlp",
+        "preset": "quick",
+        "hyperparams": TINY_HYPER,
+        "train_on": {"name": "both", "scenario": "paper", "env_kwargs": {"vehicles": "6-9"}},
+    }
+    data = _with(_with(TINY, "scenarios", [*TINY["scenarios"], big]), "methods.mix", mix)
+    spec = _spec(tmp_path, data)
+    assert _grid(str(spec), "--dry-run") == 0
+    runs, out = _listing(capsys)
+    assert set(runs) == {"mlp_small_3e2_s0", "mlp_small_3e2_s1", "mlp_big_3e2_s0",
+                         "mlp_big_3e2_s1", "mix_both_3e2_s0", "mix_both_3e2_s1"}  # fmt: skip
+    assert "6 runs (6 todo)" in out and "8 after training" in out  # mix: in both columns
+    job = next(j for j in backends_jobs(spec) if j.id == "mix_both_3e2_s0")
+    assert job.run["env_kwargs"]["vehicles"] == "6-9" and job.columns == ("small", "big")
+    assert _grid(str(spec), "--no-progress") == 1  # seed 1's runs fail (FakeBackend)
+    assert sorted(fake.submitted).count("mix_both_3e2_s0") == 1  # trained once
+    for name in ("small", "big"):
+        table = json.loads((tmp_path / "out" / "reports" / f"tiny-{name}.json").read_text())
+        assert table["runs"] == {"mlp": 1, "mix": 1}
+        assert table["models"]["mix"] == [str(job.model())]
+        assert table["rows"]["mix"]["cv1"]["vs_rule"]["mean"] == pytest.approx(3.0)
+
+
+def backends_jobs(spec: Path) -> list:
+    from sb3_corridor.experiments.plan import resolve_runs
+
+    return resolve_runs(load_spec(spec), check=False)
 
 
 # ---------------------------------------------------------------- slow: real grids

@@ -6,10 +6,10 @@
 #   python -m sb3_corridor.experiments grid sb3_corridor/experiments/specs/ablation-variants.yml --dry-run
 #   python -m sb3_corridor.experiments grid sb3_corridor/experiments/specs/ablation-variants.yml --jobs 2
 #
-# Cost (docs/grids.md): 9 runs of the congested-quick preset (8e5 agent-steps, ~16 min
+# Cost (docs/grids.md): 10 runs of the congested-quick preset (8e5 agent-steps, ~16 min
 # each on one free core), then 3 scenarios x 3 columns x (5 baselines + 3 models) x 100
-# episodes. One training seed: adding seeds 1 and 2 to `seeds` later trains only their
-# runs (every finished run and cell is kept). `preempt` is not a row here (it needs a
+# episodes (+ the mixture's model in every column). One training seed: adding seeds 1
+# and 2 to `seeds` later trains only their runs (every finished run and cell is kept). `preempt` is not a row here (it needs a
 # junction and the baselines are the same for every scenario): the benchmark has it.
 name: ablation-variants
 out: logs/grids/ablation-variants
@@ -30,6 +30,15 @@ methods:                    # preset quick on congested-* = hyperparams blocks c
     env_kwargs: {action_mode: lateral}
     hyperparams: {policy_kwargs: {action_mode: lateral, local_context: true, control_log_std: null}}
   mlp: {algo: mappo, policy: mlp, preset: quick, label: "mlp (w/o graph)"}
+  # one model for all three (issue 28): trained once on congested-mix (3 lanes, each
+  # episode one variant) at the same budget, evaluated in every scenario's columns; on
+  # congested-2emv (2 lanes) it runs on a road narrower than the one it trained on
+  mix-hier-gat:
+    algo: mappo
+    policy: hier-gat
+    preset: quick
+    train_on: congested-mix
+    label: "hier-gat, one model on the mixture (congested-mix)"
 evaluation:
   cv_rates: [0.33, 0.67, 1.0]
   episodes: 100
