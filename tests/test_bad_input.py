@@ -102,6 +102,12 @@ CASES = [
     (train.main, ["--env-kwargs", "reward_constants:{normal_speed: -1}"], "normal_speed must"),
     (train.main, ["--env-kwargs", "emv_depart_pos:abc"], "emv_depart_pos must be"),
     (train.main, ["--pretrain", "dance"], "pretrain: unknown rule 'dance'"),
+    (train.main, ["--env-kwargs", "exited_slots:all"], "exited_slots must be one of stop, team"),
+    (
+        train.main,
+        ["--algo", "qmix", "--env-kwargs", "exited_slots:team"],
+        "exited_slots: team needs mappo",
+    ),
     (train.main, ["--pretrain", "{rule: heuristic, steps: 0}"], "steps must be an int >= 1"),
     (tune.main, ["--storage", "foo://bar", "--n-trials", "1"], "storage: cannot open 'foo://bar'"),
     (tune.main, ["--env-kwargs", "foo:1", "--n-trials", "1"], "unknown environment option"),

@@ -39,8 +39,9 @@ class ActorCriticUpdates:
 
     def _begin_update(self) -> tuple[float, float | None, float, np.ndarray]:
         """Start one update: training mode, learning rates, value normalisation updated
-        from the active rows' returns. Returns (clip range, value clip range or None,
-        explained variance of the active rows, active mask of the buffer's rows)."""
+        from the valued rows' returns (active, and exited ones on the team reward: see
+        ``policy.valued``). Returns (clip range, value clip range or None, explained
+        variance of those rows, active mask of the buffer's rows)."""
         self.policy.set_training_mode(True)
         self._update_learning_rate(self.policy.optimizer)
         progress = self._current_progress_remaining
@@ -49,9 +50,13 @@ class ActorCriticUpdates:
         buf = self.rollout_buffer
         # (steps, envs) before the buffer's first get(), (rows, 1) after it
         active = buf.observations[..., self.active_index] > 0.5
-        returns = buf.returns.reshape(active.shape)[active]
+        valued = active
+        if hasattr(self.policy, "valued"):  # + exited slots on the team reward, if any
+            obs = th.as_tensor(buf.observations.reshape(-1, buf.observations.shape[-1]))
+            valued = self.policy.valued(obs).numpy().reshape(active.shape)
+        returns = buf.returns.reshape(active.shape)[valued]
         self.policy.value_norm.update(th.as_tensor(returns))
-        values = buf.values.reshape(active.shape)[active]
+        values = buf.values.reshape(active.shape)[valued]
         return clip_range, clip_vf, explained_variance(values, returns), active
 
     def _value_error(self, value: th.Tensor, target: th.Tensor) -> th.Tensor:

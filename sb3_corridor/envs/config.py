@@ -11,6 +11,8 @@ from sb3_corridor.sim.backend import BACKENDS
 from sb3_corridor.sim.config import ConfigError, ScenarioConfig
 from sb3_corridor.sim.simulation import CV_MODES
 
+EXITED_SLOTS = ("stop", "team")  # an exited CV's slot: paid nothing / the team reward
+
 
 @dataclass(frozen=True)
 class EnvConfig:
@@ -46,6 +48,13 @@ class EnvConfig:
         uniformly, on this config's scenario with that variant's options; every variant's
         observation field is in every episode (``observe_variants``), zeros where the
         episode lacks it. Empty: no mixture
+    :param exited_slots: what a slot whose CV has left the network gets until the
+        episode ends: ``"stop"`` (default) nothing, so its return ends at its exit (with
+        ``time_penalty`` > 0 leaving early spares a CV the remaining steps' cost);
+        ``"team"`` the team reward (without its ``path_shaping``), as the reference MAPPO
+        keeps a dead agent on the team reward; its observation then keeps the global
+        fields (``ego_index`` -1, see ``envs.observation``) so that the critic can value
+        it, and its actions are still ignored. MAPPO only.
     """
 
     scenario: ScenarioConfig = field(default_factory=ScenarioConfig)
@@ -60,6 +69,7 @@ class EnvConfig:
     schedule_file: str | None = None
     time_penalty: float = 0.0
     mixture: tuple[str, ...] = ()
+    exited_slots: str = "stop"
 
     def __post_init__(self) -> None:
         self._set_mixture()
@@ -91,6 +101,10 @@ class EnvConfig:
             raise ConfigError(f"time_penalty must be a number >= 0, got {self.time_penalty!r}")
         if self.backend not in BACKENDS:
             raise ConfigError(f"backend must be one of {BACKENDS}, got {self.backend!r}")
+        if self.exited_slots not in EXITED_SLOTS:
+            raise ConfigError(
+                f"exited_slots must be one of {', '.join(EXITED_SLOTS)}, got {self.exited_slots!r}"
+            )
         scenarios = [self.scenario, *self._variants.values()]
         need = max(scen.max_rows for scen in scenarios)
         if not isinstance(self.max_vehicles, int) or self.max_vehicles < need:
@@ -243,4 +257,6 @@ class EnvConfig:
         )
         if self.mixture:  # absent without one: the keys of every other config stay as they were
             out["mixture"] = list(self.mixture)
+        if self.exited_slots != "stop":  # likewise
+            out["exited_slots"] = self.exited_slots
         return out

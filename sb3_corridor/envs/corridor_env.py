@@ -5,8 +5,10 @@ number of CVs varies between episodes and SuperSuit's vector conversion needs a 
 agent set. Slot k holds the episode's k-th CV; a slot without a CV, or whose CV has left
 the network, is *inactive*: zero observation, zero reward, actions ignored (see
 ``envs.observation`` for the ``active`` flag). All slots stay in ``agents`` until the
-episode ends, and every slot receives the shared team reward plus its own
-``path_shaping`` term (``envs.reward``; weight 0 by default).
+episode ends, and every active slot receives the shared team reward plus its own
+``path_shaping`` term (``envs.reward``; weight 0 by default). With ``exited_slots:
+team`` a slot whose CV has left keeps the team reward to the episode's end, and the
+global fields of its observation (``EnvConfig.exited_slots``).
 
 Actions: ``Box([-4, -1], [4, 1])`` = [acceleration m/s^2, lane command] by default;
 the other action modes (hierarchical plan + control, binary yield, a discrete grid) are
@@ -40,6 +42,7 @@ from sb3_corridor.envs.config import EnvConfig
 from sb3_corridor.envs.maneuvers import LocalView, Maneuvers, RescueLanePolicy, in_yield_range
 from sb3_corridor.envs.metrics import EpisodeMetrics
 from sb3_corridor.envs.observation import (
+    EXITED_EGO,
     FOLLOWER_FEATURES,
     ObservationEncoder,
     junction_features,
@@ -115,6 +118,7 @@ class CorridorParallelEnv(ParallelEnv):
         self._strategy = np.zeros(n)
         self._corridor = np.zeros(n)
         self._acting = np.zeros(n, dtype=bool)  # slots active before the coming step
+        self._exited = np.zeros(n, dtype=bool)  # slots whose CV has left the network
         self._committed = np.zeros(n, dtype=bool)  # committed-yield: yields held
         self._potential = np.zeros(n)  # path_shaping's Phi per slot, of the last snapshot
         size = self._encoder.layout.size
@@ -205,6 +209,7 @@ class CorridorParallelEnv(ParallelEnv):
         self._corridor[:] = 0.0
         self._committed[:] = False
         self._acting = self._active(snap)
+        self._exited[:] = False
         self._potential[:] = 0.0
         self._potential[: len(self._sim.cv_rows)] = path_potential(
             snap, self.config.scenario, self._sim.cv_rows
@@ -238,12 +243,18 @@ class CorridorParallelEnv(ParallelEnv):
         terminated = all(snap.x[r] >= road or not snap.present[r] for r in emv_rows)
         truncated = (not terminated) and snap.time >= cfg.scenario.time_limit - 1e-9
         active = self._active(snap)
+        self._exited |= self._acting & ~active
         obs = self._observe(snap, active)
         agents = self.possible_agents
         acted, self._acting = self._acting, active
         shaping = self._path_shaping(snap, rows, terminated or truncated)
         w = cfg.reward_weights.path_shaping
-        rewards = {a: (reward + w * shaping[i] if acted[i] else 0.0) for i, a in enumerate(agents)}
+        # an exited slot's reward: nothing ("stop"), or the team reward to the end ("team")
+        after = reward if cfg.exited_slots == "team" else 0.0
+        rewards = {
+            a: reward + w * shaping[i] if acted[i] else (after if self._exited[i] else 0.0)
+            for i, a in enumerate(agents)
+        }
         infos = {
             a: {"reward_terms": {**terms, "path_shaping": float(shaping[i])},
                 "active": bool(active[i])}
@@ -437,5 +448,9 @@ class CorridorParallelEnv(ParallelEnv):
             obs[:, self.layout.junction_info] = info
         if self.action_type.committed and len(rows):
             self._ask_yield_decisions(obs[: len(rows)])
+        if self.config.exited_slots == "team" and self._exited.any():
+            # what the critic values an exited slot from: the global state, no ego
+            obs[self._exited, self.layout.ego_index] = EXITED_EGO
+            obs[self._exited, self.layout.shared] = self._state
         self._last_obs = obs
         return {a: obs[i] for i, a in enumerate(self.possible_agents)}

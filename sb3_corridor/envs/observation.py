@@ -11,6 +11,9 @@ field          size       meaning
 ``active``     1          1.0 if this slot holds a CV that is still in the network, else 0.
                           An inactive slot's whole vector is zero and its actions are ignored.
 ``ego_index``  1          row of the ego vehicle in the padded arrays below (float).
+                          -1 (``EXITED_EGO``) in the slot of a CV that has left, with
+                          ``exited_slots: team``: that slot keeps ``nodes``, ``raw`` and
+                          ``mask`` (the true state) for the critic, all else 0.
 ``decision``   1          1.0 on the hierarchical planner's decision steps (every
                           ``planner_interval`` env steps from the episode start), else 0.
 ``strategy``   1          the high-level strategy this slot currently holds (0..3, see
@@ -77,6 +80,7 @@ FOLLOWER_FEATURES = 4  # [known, dx / L, dv / v_lim, dlane] of the second EMV
 JUNCTION_FEATURES = 8  # [turn one-hot (3), signal one-hot (3), time to switch, pre-empted]
 SIGNAL_TIME_SCALE = 60.0  # [s] a switch this far away or more reads as 1.0
 V2X_AGE_SCALE = 10.0  # [s] ages at or above this read as 1.0 (no usable message)
+EXITED_EGO = -1.0  # ego_index of an exited CV's slot that the critic still values
 _HEADER = LOCAL_OFFSET + LOCAL_FEATURES
 _PER_VEHICLE = NODE_FEATURES + RAW_FEATURES + 1
 

@@ -23,7 +23,10 @@ Architecture (paper Sec. III-C), all sizes configurable:
   The value of an **inactive slot** (no CV, or its CV has left) is exactly 0: after its
   exit the slot is paid nothing until the episode ends, so GAE bootstraps 0 there and
   the exit step ends the slot's return (per-slot episode ends, for every algorithm that
-  reads these values: MAPPO, TRPO).
+  reads these values: MAPPO, TRPO). With the env's ``exited_slots: team`` an exited
+  CV's slot is paid the team reward to the episode's end and its observation keeps the
+  global state (``ego_index`` -1): the critic values it like an active slot
+  (:meth:`CorridorPolicy.valued`), the actor never sees it.
 
 Variants (``variant=``): ``hier-gat`` (the method), ``flat-gat`` (GNN-Flat: the
 planner-sized global encoder outputs the continuous action directly, no plan), ``gcn``
@@ -355,12 +358,19 @@ class CorridorPolicy(ActorCriticPolicy):
             return None
         return global_graphs(obs, self.layout, self.graph_config, self.deduplicate)
 
+    def valued(self, obs: torch.Tensor) -> torch.Tensor:
+        """Rows the critic values (B,): active slots and, with the env's ``exited_slots:
+        team``, the slots of CVs that have left (``ego_index`` -1); every other row's
+        value is exactly 0 (see module)."""
+        lay = self.layout
+        return (obs[:, lay.active][:, 0] > 0.5) | (obs[:, lay.ego_index][:, 0] < -0.5)
+
     def _values(self, obs: torch.Tensor, graphs: GlobalGraphs | None = None) -> torch.Tensor:
-        """V per row (denormalised); exactly 0 for inactive slots (see module)."""
+        """V per row (denormalised); exactly 0 for rows not :meth:`valued` (see module)."""
         if graphs is None:
             graphs = self._global_graphs(obs)
         v = self.value_norm.denormalize(self.critic(obs, self.layout, graphs))
-        return v * (obs[:, self.layout.active] > 0.5).to(v.dtype)
+        return v * self.valued(obs)[:, None].to(v.dtype)
 
     def _extra_context(self, obs: torch.Tensor) -> torch.Tensor | None:
         """What the strategy and control heads read beside their encoders' embeddings:
@@ -410,9 +420,11 @@ class CorridorPolicy(ActorCriticPolicy):
         Only the active rows are evaluated: an inactive slot's observation is all zeros
         and the env ignores its action, so it gets the zero action, value 0 (as
         :meth:`predict_values` gives it) and log-probability 0 without running the
-        planner, controller or critic. MAPPO masks such rows out of its losses and TRPO's
-        buffer drops them; SB3's plain ``PPO.train`` knows no active slots (continue
-        training a model with ``MAPPO.load``, see ``algos.mappo``).
+        planner, controller or critic (an exited slot under ``exited_slots: team`` gets
+        the critic's value, nothing else). MAPPO masks such rows out of its losses (its
+        value loss keeps the exited ones) and TRPO's buffer drops them; SB3's plain
+        ``PPO.train`` knows no active slots (continue training a model with
+        ``MAPPO.load``, see ``algos.mappo``).
         """
         active = obs[:, self.layout.active][:, 0] > 0.5
         if bool(active.all()):
@@ -424,6 +436,10 @@ class CorridorPolicy(ActorCriticPolicy):
             actions[rows], values[rows], log_prob[rows] = self._forward_rows(
                 obs[rows], deterministic
             )
+        exited = self.valued(obs) & ~active  # valued, never acted for (exited_slots: team)
+        if bool(exited.any()) and not self.defer_values:
+            rows = exited.nonzero()[:, 0]
+            values[rows] = self._values(obs[rows])
         return actions, values, log_prob
 
     def _forward_rows(self, obs: torch.Tensor, deterministic: bool):
@@ -435,10 +451,10 @@ class CorridorPolicy(ActorCriticPolicy):
 
     def batched_values(self, obs: torch.Tensor, chunk: int = 8192) -> torch.Tensor:
         """V (B, 1) of many rows at once, e.g. a whole rollout (``obs`` on any device, each
-        chunk of ``chunk`` rows moved to the policy's), active rows only (an inactive
-        slot's value is 0); no gradient. Returned on ``obs``'s device."""
+        chunk of ``chunk`` rows moved to the policy's), :meth:`valued` rows only (any
+        other row's value is 0); no gradient. Returned on ``obs``'s device."""
         out = obs.new_zeros((obs.shape[0], 1))
-        rows = (obs[:, self.layout.active][:, 0] > 0.5).nonzero()[:, 0]
+        rows = self.valued(obs).nonzero()[:, 0]
         with torch.no_grad():
             for start in range(0, rows.shape[0], chunk):
                 part = rows[start : start + chunk]

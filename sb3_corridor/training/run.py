@@ -172,6 +172,12 @@ class TrainingRun:
                 f"pretrain: warm starts a CorridorPolicy ({', '.join(POLICY_ALIASES)}), "
                 f"not {algo}'s {run['policy']!r}"
             )
+        if self.config.exited_slots != "stop" and (algo != "mappo" or policy not in POLICY_ALIASES):
+            raise ConfigError(
+                f"exited_slots: {self.config.exited_slots} needs mappo with a CorridorPolicy "
+                f"({', '.join(POLICY_ALIASES)}), whose critic values exited slots; not "
+                f"{algo}'s {policy!r}"
+            )
         if policy in POLICY_ALIASES:  # after the checks above: they name the real problem
             self._fit_policy_kwargs()
         ev = run.get("eval") or {}

@@ -20,9 +20,14 @@ from sb3_corridor.envs.observation import ObservationLayout
 
 
 def corridor_obs(
-    layout: ObservationLayout, active: np.ndarray, rng: np.random.Generator, vehicles: int = 3
+    layout: ObservationLayout,
+    active: np.ndarray,
+    rng: np.random.Generator,
+    vehicles: int = 3,
+    exited: np.ndarray | None = None,
 ) -> np.ndarray:
-    """One step's observations (slots, size): slot k is ego row k + 1; inactive slots zero."""
+    """One step's observations (slots, size): slot k is ego row k + 1; inactive slots zero,
+    except ``exited`` ones (``exited_slots: team``): ego index -1 and the global fields."""
     slots = len(active)
     m = layout.max_vehicles
     nodes = rng.uniform(0, 1, (m, 8)).astype(np.float32)
@@ -36,6 +41,11 @@ def corridor_obs(
     nodes, raw = nodes * mask[:, None], raw * mask[:, None]
     obs = np.zeros((slots, layout.size), np.float32)
     for k in range(slots):
+        if exited is not None and exited[k]:
+            obs[k, layout.ego_index] = -1.0
+            obs[k, layout.nodes] = nodes.reshape(-1)
+            obs[k, layout.raw] = raw.reshape(-1)
+            obs[k, layout.mask] = mask
         if not active[k]:
             continue
         obs[k, layout.active] = 1.0
@@ -50,7 +60,8 @@ def corridor_obs(
 class ScriptedVecEnv(VecEnv):
     """Replays ``active`` (T + 1, slots), ``rewards`` (T, slots), ``dones`` (T,) in a loop.
 
-    Step t's observation has slots ``active[t]``; after step t the env returns
+    Step t's observation has slots ``active[t]`` (and ``exited[t]``: slots of CVs that
+    have left, valued by the critic, see ``corridor_obs``); after step t the env returns
     ``rewards[t]`` and, when ``dones[t]``, ends the episode (every slot ``done``) and
     returns the next step's observation as the first of a new episode, like SuperSuit.
     """
@@ -63,12 +74,15 @@ class ScriptedVecEnv(VecEnv):
         action_mode: str = "hierarchical",
         max_vehicles: int = 4,
         seed: int = 0,
+        exited: np.ndarray | None = None,
     ) -> None:
         self.render_mode = None
         self.layout = ObservationLayout(max_vehicles)
         self.active, self.rewards, self.dones = active, rewards, dones
         rng = np.random.default_rng(seed)
-        self.frames = [corridor_obs(self.layout, a, rng) for a in active]
+        exited = np.zeros_like(active) if exited is None else exited
+        pairs = zip(active, exited, strict=True)
+        self.frames = [corridor_obs(self.layout, a, rng, exited=e) for a, e in pairs]
         space = gymnasium.spaces.Box(-np.inf, np.inf, (self.layout.size,), np.float32)
         super().__init__(active.shape[1], space, action_type(action_mode).space(2))
         self.slots_per_env = active.shape[1]

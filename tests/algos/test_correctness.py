@@ -50,6 +50,39 @@ def test_a_slot_that_leaves_ends_its_own_return(algo):
     assert buf.advantages[3, 1] == pytest.approx(STEP_REWARD[3] - buf.values[3, 1], abs=1e-5)
 
 
+def test_an_exited_slot_on_the_team_reward_is_valued_to_the_episode_end(monkeypatch):
+    # exited_slots: team: slot 1's CV leaves on step 3, its slot is paid the team reward
+    # to the episode's end (step 5) and its frames 4-5 carry the global state for the critic
+    exited = ~ACTIVE & (np.arange(T + 1) < 6)[:, None]
+    env = ScriptedVecEnv(ACTIVE, np.repeat(STEP_REWARD[:, None], 2, 1), DONES, exited=exited)
+    model = MAPPO("hier-gat", env, n_steps=T, batch_size=2 * T, seed=0)
+    _collect(model)
+    buf = model.rollout_buffer
+    assert np.all(buf.values[4:6, 1] != 0.0)  # (6 on: a new episode, slot 1 active again)
+    with torch.no_grad():
+        last = model.policy.predict_values(torch.as_tensor(env.frames[T])).numpy().ravel()
+    ends = DONES[:, None] | (ACTIVE[:-1] & ~ACTIVE[1:] & ~exited[1:])  # the exit is no end
+    expected = hand_gae(buf.rewards, buf.values, last, ends, model.gamma, model.gae_lambda)
+    np.testing.assert_allclose(buf.advantages[:6], expected[:6], rtol=1e-5, atol=1e-5)
+    # the exit step bootstraps from the exited slot's value: A != r - V
+    assert buf.advantages[3, 1] != pytest.approx(STEP_REWARD[3] - buf.values[3, 1], abs=1e-3)
+    # the critic learns the exited rows' returns, the actor only the active rows'
+    seen = {}
+    value_loss, actor_rows = model._value_loss, []
+
+    def spy(values, returns, old_values, clip_vf):
+        seen["rows"] = seen.get("rows", 0) + len(values)
+        return value_loss(values, returns, old_values, clip_vf)
+
+    evaluate = model.policy.evaluate_actions
+    monkeypatch.setattr(model, "_value_loss", spy)
+    monkeypatch.setattr(model.policy, "evaluate_actions",
+                        lambda o, a: actor_rows.append(len(o)) or evaluate(o, a))  # fmt: skip
+    model.n_epochs = 1
+    model.train()
+    assert sum(actor_rows) == ACTIVE[:-1].sum() and seen["rows"] == ACTIVE[:-1].sum() + 2
+
+
 def _actor_after_train(vf_coef: float, separate: bool, state, opt_state, buffer, model):
     model.vf_coef = vf_coef
     model.separate_grad_clip = separate

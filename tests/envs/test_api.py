@@ -161,3 +161,22 @@ def test_a_cv_that_leaves_is_paid_for_its_exit_step_then_nothing(make_env):
             exits += was[a] and not now[a] and not (any(term.values()) or any(trunc.values()))
         was = now
     assert exits >= 1
+
+
+def test_with_exited_slots_team_a_cv_that_leaves_keeps_the_team_reward_and_the_state(make_env):
+    env = make_env(vehicles=6, cv_rate=1.0, n_agent_slots=6, exited_slots="team")
+    obs, _ = env.reset(seed=0)
+    full = {a: np.array([4.0, 0.0], np.float32) for a in env.possible_agents}
+    lay, cvs = env.layout, [a for a in env.possible_agents if obs[a][0]]
+    gone: set[str] = set()
+    while env.agents:
+        obs, rew, _, _, infos = env.step(full)
+        team = next((rew[a] for a in cvs if a not in gone), None)  # a slot that acted
+        for a in cvs:
+            if a in gone:  # left before this step: the team reward, and the state
+                assert team is None or rew[a] == pytest.approx(team)
+                assert obs[a][lay.ego_index][0] == -1.0 and obs[a][lay.active][0] == 0.0
+                np.testing.assert_array_equal(obs[a][lay.shared], env.state())
+                assert not obs[a][lay.local].any()
+        gone |= {a for a in cvs if not infos[a]["active"]}
+    assert gone, "no CV left before the EMV: the test saw nothing"

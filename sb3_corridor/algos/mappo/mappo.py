@@ -7,6 +7,9 @@ critic inside the policy (``CorridorPolicy``). On top of PPO this class adds (ov
 * **active masks**: slots whose observation ``active`` flag (column ``active_index``) is 0
   hold no CV; they never enter advantage normalisation, the losses or the statistics
   (their GAE terms are computed but masked out), and the policy does not evaluate them;
+  with the env's ``exited_slots: team`` the slots of CVs that have left are paid the
+  team reward to the episode's end, and the critic is trained on them too (the
+  reference's dead agents, ``policy.valued``), the actor is not;
 * **value normalisation**: the critic predicts normalised values; the running mean / var
   of the returns (``policy.value_norm``) is updated each iteration from the active
   returns, and the value loss is taken in normalised units;
@@ -32,7 +35,8 @@ the loss choices; SB3's ``PPO.train`` knows none of them.
 
 Per-slot episode ends need nothing here: the env pays each slot until its CV's exit
 step and the policy's value of an inactive slot is exactly 0, so SB3's GAE ends the
-slot's return at its exit (``policies.corridor_policy``).
+slot's return at its exit (``policies.corridor_policy``). With ``exited_slots: team`` the
+exited slot's return runs to the episode's end instead, bootstrapped by the critic.
 """
 
 from __future__ import annotations
@@ -183,6 +187,14 @@ class MAPPO(ActorCriticUpdates, PPO):
             values = self.policy.batched_values(obs)
         return values.numpy().reshape(observations.shape[:-1])
 
+    def _exited_rows(self, obs: th.Tensor, active: th.Tensor) -> th.Tensor | None:
+        """Rows of exited CVs the critic values (``exited_slots: team``), or ``None``."""
+        valued = getattr(self.policy, "valued", None)
+        if valued is None:
+            return None
+        exited = valued(obs) & ~active
+        return exited if bool(exited.any()) else None
+
     def _update_learning_rate(self, optimizers) -> None:
         """Like SB3's, but each param group keeps its ``lr_scale`` (critic vs actor)."""
         lr = self.lr_schedule(self._current_progress_remaining)
@@ -213,6 +225,13 @@ class MAPPO(ActorCriticUpdates, PPO):
                     data.observations[active], data.actions[active]
                 )
                 values = values.flatten()
+                returns, old_values = data.returns[active], data.old_values[active]
+                exited = self._exited_rows(data.observations, active)
+                if exited is not None:  # exited_slots: team: the critic learns their values
+                    values = th.cat([values, self.policy.predict_values(
+                        data.observations[exited]).flatten()])  # fmt: skip
+                    returns = th.cat([returns, data.returns[exited]])
+                    old_values = th.cat([old_values, data.old_values[exited]])
                 adv = data.advantages[active]
                 if self.normalize_advantage and len(adv) > 1:
                     adv = (adv - adv.mean()) / (adv.std() + 1e-8)
@@ -224,9 +243,7 @@ class MAPPO(ActorCriticUpdates, PPO):
                 pg_losses.append(policy_loss.item())
                 clip_fractions.append(th.mean((th.abs(ratio - 1) > clip_range).float()).item())
 
-                value_loss = self._value_loss(
-                    values, data.returns[active], data.old_values[active], clip_vf
-                )
+                value_loss = self._value_loss(values, returns, old_values, clip_vf)
                 value_losses.append(value_loss.item())
                 entropy_loss = -th.mean(-log_prob) if entropy is None else -th.mean(entropy)
                 entropy_losses.append(entropy_loss.item())
