@@ -37,9 +37,10 @@ def eval_cell(run_dir: Path) -> tuple[EnvConfig, list[int]]:
     saved = yaml.safe_load((run_dir / "config.yml").read_text()) or {}
     env = dict(saved.get("eval_env") or {})
     env["schedule_file"] = None
-    episodes = int(((saved.get("eval") or {}).get("episodes")) or 20)
+    ev = saved.get("eval") or {}
+    root = ev.get("seed", saved.get("seed", 0))  # a fixed list (``eval.seed``), or the run's
     return EnvConfig.from_kwargs(**env), episode_seeds(
-        EVAL_SEED_ROOT + int(saved.get("seed", 0)), episodes
+        EVAL_SEED_ROOT + int(root), int(ev.get("episodes") or 20)
     )
 
 

@@ -185,7 +185,12 @@ class TrainingRun:
         self.eval_config = self.config.replace(
             schedule_file=None, n_agent_slots=None, **(ev.get("env_kwargs") or {})
         )
-        self.eval_seeds = episode_seeds(EVAL_SEED_ROOT + seed, int(ev.get("episodes", 20)))
+        # validation episodes: the run's seed's, or a fixed list (``eval.seed``: a study's
+        # trials, each with its own training seed, are then scored on the same episodes)
+        eval_root = ev.get("seed", seed)
+        if isinstance(eval_root, bool) or not isinstance(eval_root, int) or eval_root < 0:
+            raise ConfigError(f"eval.seed must be an integer >= 0, got {eval_root!r}")
+        self.eval_seeds = episode_seeds(EVAL_SEED_ROOT + eval_root, int(ev.get("episodes", 20)))
         self.save_freq = int(float(run.get("save_freq", 25_000)))
         self.n_envs = int(run.get("n_envs", 1))
 

@@ -11,10 +11,17 @@ Examples::
     python -m sb3_corridor.tune --algo mappo --storage postgresql://user@host/optuna \\
         --study-name corridor --n-trials 100 --n-jobs 2
 
+    # the report: trials, best vs preset, importances, the held-out check (cells cached)
+    python -m sb3_corridor.tune --algo mappo --scenario congested --preset quick \
+        --n-trials 0 --report reports/tuning.md
+
 A study lives in ``<log-folder>/tune/<algo>/<study-name>/`` (``journal.log`` = the
 embedded storage, one folder per trial run). Rerunning the same command continues it:
-finished trials are kept and only the missing ones run. ``--export`` writes the best
-trial into the given YAML as a ``tuned`` block, used with ``--preset tuned``.
+finished trials are kept and only the missing ones run. A new study's first trial is the
+preset itself (its baseline under the same protocol; ``--no-baseline`` leaves it out), and
+every trial is scored on the same validation episodes. ``--export`` writes the best
+trial into the given YAML as a ``tuned`` block, used with ``--preset tuned``;
+``--report`` writes ``tuning/report.py``'s report (adopt the best trial only if it says so).
 """
 
 from __future__ import annotations
@@ -68,6 +75,28 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--seed", type=seed, default=0)
     p.add_argument("-f", "--log-folder", default="logs")
     p.add_argument("--export", metavar="YML", help="write the best trial as a 'tuned' block")
+    p.add_argument(
+        "--report",
+        metavar="MD",
+        help="write the study's report (Markdown + JSON beside it), with the held-out check",
+    )
+    p.add_argument(
+        "--heldout-episodes",
+        type=int,
+        default=100,
+        help="episodes per CV rate of the report's held-out check (default 100)",
+    )
+    p.add_argument(
+        "--heldout-seed",
+        type=seed,
+        default=1,
+        help="root of the held-out seed list (default 1, the benchmark's)",
+    )
+    p.add_argument(
+        "--no-baseline",
+        action="store_true",
+        help="do not enqueue the preset itself as a new study's first trial",
+    )
     p.add_argument("--no-progress", action="store_true")
     return p
 
@@ -83,7 +112,8 @@ def main(argv: list[str] | None = None) -> int:
     from sb3_corridor.envs.options import parse_env_kwargs
     from sb3_corridor.training.hyperparams import load_hyperparams, preset_block
     from sb3_corridor.tuning.export import best_block, export_block
-    from sb3_corridor.tuning.objective import TuneSettings, trial_run
+    from sb3_corridor.tuning.objective import TuneSettings, baseline_trial, trial_run
+    from sb3_corridor.tuning.report import PRESET_ATTR
     from sb3_corridor.tuning.study import (
         StorageError,
         config_errors,
@@ -92,10 +122,12 @@ def main(argv: list[str] | None = None) -> int:
         run_workers,
     )
 
-    for name in ("n_trials", "n_jobs", "n_timesteps", "eval_freq", "eval_episodes"):
+    for name in ("n_trials", "n_jobs", "n_timesteps", "eval_freq", "eval_episodes",
+                 "heldout_episodes"):  # fmt: skip
         value = getattr(args, name)
         if value < (0 if name == "n_trials" else 1):
-            parser.error(f"--{name.replace('_', '-')} must be >= {0 if name == 'n_trials' else 1}")
+            low = 0 if name == "n_trials" else 1
+            parser.error(f"--{name.replace('_', '-')} must be >= {low}")
     default_name = f"{args.algo}_{args.preset or 'default'}"
     if args.scenario != "paper":
         default_name = f"{args.algo}_{args.scenario}_{args.preset or 'default'}"
@@ -120,9 +152,19 @@ def main(argv: list[str] | None = None) -> int:
         )
         trial_run(settings, 0)  # the fixed settings, before any worker or SUMO starts
         study_args = (name, args.storage, study_dir, args.sampler, args.pruner, args.seed)
-        start = len(open_study(*study_args).get_trials(deepcopy=False))  # the storage answers
+        study = open_study(*study_args)  # the storage answers
+        start = len(study.get_trials(deepcopy=False))
+        if args.report:
+            report_path = writable_report(args.report)
     except (ConfigError, StorageError) as err:
         parser.error(str(err))
+    if start == 0 and args.n_trials and not args.no_baseline:
+        params, outside = baseline_trial(settings)
+        if outside:
+            print(f"the preset is not in the search space ({', '.join(outside)}): no "
+                  "baseline trial")  # fmt: skip
+        else:  # trial 0: the preset itself, scored like every other trial
+            study.enqueue_trial(params, user_attrs={PRESET_ATTR: True})
     if args.n_trials:
         study = run_workers(settings, study_args, args.n_trials, args.n_jobs, not args.no_progress)
     else:
@@ -158,7 +200,26 @@ def main(argv: list[str] | None = None) -> int:
             parser.error(str(err))
         comment = f"best trial #{best.number} of study {name!r} (score {best.value:.3f})"
         print(f"wrote the 'tuned' block of {export_block(args.export, block, comment)}")
+    if args.report:
+        from sb3_corridor.tuning.report import build, write
+
+        data = build(study, settings, args, sys.argv[1:] if argv is None else argv, report_path)
+        md, js = write(data, report_path)
+        check = data["heldout"]
+        print(f"report: {md} ({js}); {check if isinstance(check, str) else check['verdict']}")
     return 0
+
+
+def writable_report(path: str) -> Path:
+    """``--report``'s path, its folder created (a one-line ``ConfigError`` if it cannot be)."""
+    out = Path(path)
+    if out.suffix != ".md":
+        raise ConfigError(f"--report: expected a .md file, got {path!r}")
+    try:
+        out.parent.mkdir(parents=True, exist_ok=True)
+    except OSError as err:
+        raise ConfigError(f"--report: cannot create {str(out.parent)!r}: {err.strerror}") from None
+    return out
 
 
 if __name__ == "__main__":

@@ -66,7 +66,12 @@ def trial_run(
             "save_freq": settings.eval_freq,
             "n_envs": settings.n_envs or None,
         },
-        eval_overrides={"freq": settings.eval_freq, "episodes": settings.eval_episodes},
+        # every trial is scored on the same validation episodes (the study's seed's)
+        eval_overrides={
+            "freq": settings.eval_freq,
+            "episodes": settings.eval_episodes,
+            "seed": settings.seed,
+        },
         env_kwargs={**settings.env_kwargs, **(sampled_env or {})},
     )
     return TrainingRun(
@@ -79,11 +84,23 @@ def trial_run(
     )
 
 
+def preset_weights(settings: TuneSettings) -> tuple[dict[str, Any], RewardWeights]:
+    """The algorithm kwargs and reward weights of the study's preset (with its env options)."""
+    run, algo_kwargs = run_settings(settings.algo, settings.preset, settings.conf_file,
+                                    settings.scenario, env_kwargs=settings.env_kwargs)  # fmt: skip
+    return algo_kwargs, RewardWeights.from_any(run["env_kwargs"].get("reward_weights"))
+
+
 def preset_shaping(settings: TuneSettings) -> float:
     """The ``path_shaping`` weight of the study's preset (with its env options)."""
-    run, _ = run_settings(settings.algo, settings.preset, settings.conf_file, settings.scenario,
-                          env_kwargs=settings.env_kwargs)  # fmt: skip
-    return RewardWeights.from_any(run["env_kwargs"].get("reward_weights")).path_shaping
+    return preset_weights(settings)[1].path_shaping
+
+
+def baseline_trial(settings: TuneSettings) -> tuple[dict[str, Any], list[str]]:
+    """The study's first trial: the preset's own parameters (``samplers.preset_params``)."""
+    from sb3_corridor.tuning.samplers import preset_params
+
+    return preset_params(settings.algo, *preset_weights(settings))
 
 
 def objective(trial: optuna.Trial, settings: TuneSettings) -> float:

@@ -102,6 +102,44 @@ SAMPLERS: dict[str, Callable[[optuna.Trial], Sampled]] = {
 }
 
 
+class _PresetTrial:
+    """Answers a sampler's suggestions with a preset's own values (hand-written: Optuna's
+    ``FixedTrial`` needs the parameter names up front, which only the sampler knows);
+    a value the search space does not hold is listed in ``outside``."""
+
+    def __init__(self, values: dict[str, Any]) -> None:
+        self.values, self.params, self.outside = values, {}, []
+
+    def suggest_float(self, name: str, low: float, high: float, **_: Any) -> float:
+        value = self.values.get(name)
+        if not isinstance(value, (int, float)) or not low <= value <= high:
+            self.outside.append(f"{name}={value!r}")
+            value = low
+        self.params[name] = float(value)
+        return float(value)
+
+    def suggest_categorical(self, name: str, choices: Any) -> Any:
+        value = self.values.get(name)
+        if value not in choices:
+            self.outside.append(f"{name}={value!r}")
+            value = choices[0]
+        self.params[name] = value
+        return value
+
+
+def preset_params(
+    algo: str, algo_kwargs: dict[str, Any], weights: RewardWeights
+) -> tuple[dict[str, Any], list[str]]:
+    """The trial parameters that reproduce a preset (its algorithm kwargs and reward
+    weights), and the ones the search space cannot hold (then the preset is not a trial
+    of the study): what ``tune`` enqueues as the study's first trial, its baseline."""
+    values = {**algo_kwargs, **{f"w_{n}": getattr(weights, n) for n in (*TERMS, "path_shaping")}}
+    trial = _PresetTrial(values)
+    _, env = SAMPLERS[algo](trial)  # type: ignore[arg-type]
+    with_shaping(trial, env, weights.path_shaping)  # type: ignore[arg-type]
+    return trial.params, trial.outside
+
+
 def params_to_hyperparams(algo: str, params: dict[str, Any]) -> Sampled:
     """Rebuild (algo kwargs, env kwargs) from a finished trial's ``params``."""
     trial = optuna.trial.FixedTrial(params)
