@@ -169,7 +169,8 @@ class RescueLanePolicy:
     slow_accel: float = -2.0
     # the informed rule: with an incident (the observation's ``incident`` field) the
     # corridor moves to the open lanes (``corridor_boundary``); with two EMVs a CV the
-    # first has passed reacts to the second (``follower``) instead of returning
+    # first has passed reacts to the second (``follower``) instead of returning, and
+    # every CV reacts to an EMV as soon as it hears of it
     informed: bool = False
 
     def act(
@@ -185,7 +186,13 @@ class RescueLanePolicy:
             f_next = (follower[:, 0] > 0.5) & (f_behind > -self.resume_margin) & ~not_passed
             behind = np.where(f_next, f_behind, behind)
             not_passed = not_passed | f_next
-        react = view.active & not_passed & (behind <= self.reaction_distance)
+        # with two EMVs the informed rule reacts to every EMV it has heard of (the V2X
+        # range), not only within reaction_distance: the first EMV drives through a queue
+        # upstream of the segment, and the 200 m reaction left the corridor ahead of it
+        # closed (congested-2emv, 67 % CV, 50 episodes: its T_EMV 27.0 s at 200 m, 23.8 s
+        # reacting at any distance, the constant yield-always 23.8 s; reports/findings.md)
+        reach = np.inf if self.informed and layout.follower else self.reaction_distance
+        react = view.active & not_passed & (behind <= reach)
         boundary = np.full(len(obs), scenario.lanes - 1)
         if self.informed and layout.incident:
             blocked = np.rint(obs[:, layout.incident_info][:, 0] * scenario.lanes).astype(int)

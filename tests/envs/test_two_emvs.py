@@ -132,8 +132,18 @@ def _lateral(informed: bool, follower_behind: float | None) -> float:
 def test_the_informed_rule_keeps_the_corridor_for_the_second_emv():
     assert _lateral(False, 80.0) == 0.0  # the rule returns to the centre
     assert _lateral(True, 80.0) == -1.0  # the informed rule stays at its edge
-    assert _lateral(True, 250.0) == 0.0  # ... unless the second is beyond reaction range
+    assert _lateral(True, 250.0) == -1.0  # ... at any distance it has heard of it from
     assert _lateral(True, None) == 0.0
+
+
+def test_the_informed_rule_reacts_to_the_first_emv_as_soon_as_it_hears_of_it():
+    cfg = two().scenario
+    enc = ObservationEncoder(cfg, 4)
+    snap = make_snapshot([100.0 - 250.0, 100.0], [0, 0])  # the EMV 250 m behind the CV
+    obs, _ = enc.encode(snap, np.array([1]), np.ones(1, dtype=bool), 1)
+    obs[:, enc.layout.v2x_age] = 0.05
+    act = {inf: RescueLanePolicy(informed=inf).act(obs, enc.layout, cfg)[0, 2] for inf in (0, 1)}
+    assert act == {0: 0.0, 1: -1.0}  # the rule waits for 200 m, the informed rule yields
 
 
 # ------------------------------------------------------------------ real SUMO
