@@ -54,7 +54,7 @@ from stable_baselines3.common.policies import ActorCriticPolicy
 from torch import nn
 
 from sb3_corridor.envs.actions import STRATEGIES, action_type
-from sb3_corridor.envs.observation import ObservationLayout
+from sb3_corridor.envs.observation import EXITED_EGO, ObservationLayout
 from sb3_corridor.graph.builder import GraphConfig
 from sb3_corridor.nn.value_norm import ValueNormalizer
 from sb3_corridor.policies.components import (
@@ -362,8 +362,8 @@ class CorridorPolicy(ActorCriticPolicy):
         """Rows the critic values (B,): active slots and, with the env's ``exited_slots:
         team``, the slots of CVs that have left (``ego_index`` -1); every other row's
         value is exactly 0 (see module)."""
-        lay = self.layout
-        return (obs[:, lay.active][:, 0] > 0.5) | (obs[:, lay.ego_index][:, 0] < -0.5)
+        lay = self.layout  # the marker is exact: an empty slot's content never counts
+        return (obs[:, lay.active][:, 0] > 0.5) | (obs[:, lay.ego_index][:, 0] == EXITED_EGO)
 
     def _values(self, obs: torch.Tensor, graphs: GlobalGraphs | None = None) -> torch.Tensor:
         """V per row (denormalised); exactly 0 for rows not :meth:`valued` (see module)."""
