@@ -72,6 +72,12 @@ class RunJob:
         """The saved model the reports evaluate (``best`` or ``final``)."""
         return self.run_dir / MODEL_FILES[which]
 
+    def reported(self, which: str = "best") -> bool:
+        """Whether its model joins the reports: the run is finished (``final_model.zip``)
+        and has that model. A run stopped part-way keeps a ``best_model.zip`` from its
+        periodic evaluations; it is not the method at the grid's budget."""
+        return (self.run_dir / MODEL_FILES["final"]).exists() and self.model(which).exists()
+
     def payload(self) -> dict[str, Any]:
         """Plain data a worker process (or Ray task) trains it from."""
         return {

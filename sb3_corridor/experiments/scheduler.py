@@ -214,8 +214,9 @@ def evaluate_missing(
 
 def _policies(spec: Any, jobs: list, scenario: str) -> list[str]:
     """The rows of a scenario's columns: the baselines, then every trained model."""
-    models = [str(j.model(spec.evaluation.model)) for j in jobs if scenario in j.columns]
-    return [*spec.evaluation.baselines, *(m for m in models if Path(m).exists())]
+    which = spec.evaluation.model
+    models = [str(j.model(which)) for j in jobs if scenario in j.columns and j.reported(which)]
+    return [*spec.evaluation.baselines, *models]
 
 
 def build_tables(spec: Any, jobs: list, results: dict, cols: list, argv: list[str]) -> list[dict]:
@@ -243,7 +244,7 @@ def build_tables(spec: Any, jobs: list, results: dict, cols: list, argv: list[st
                     for j in jobs
                     if scenario.key in j.columns and j.method == method.key and j.budget == budget
                 ]
-                have = [j for j in mine if j.model(spec.evaluation.model).exists()]
+                have = [j for j in mine if j.reported(spec.evaluation.model)]
                 missing += [f"{j.id} (log {j.log})" for j in mine if j not in have]
                 older += [f"{j.id} (code {j.code})" for j in have if j.code != current]
                 runs[key] = len(have)

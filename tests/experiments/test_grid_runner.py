@@ -310,10 +310,14 @@ def test_a_failed_run_is_reported_with_its_log_and_the_rest_goes_on(tmp_path, ca
     # the trained row against the rule, paired on the same episodes: 21 s - 18 s
     assert report["rows"]["mlp"]["cv1"]["vs_rule"]["mean"] == pytest.approx(3.0)
     assert "| mlp | 1 x 3e+02 | +3.00 [+3.00, +3.00] |" in md
-    # the next command retries the failed run only, and the dry run says what was spent
+    # the next command retries the failed run only, and the dry run says what was spent;
+    # a best model left by a run stopped part-way is not reported as the method's
     fake.submitted.clear()
+    failed = next((tmp_path / "out" / "runs").glob("mlp_small_3e2_s1-*"))
+    (failed / "best_model.zip").write_bytes(b"")
     assert _grid(str(spec), "--no-progress") == 1
     assert fake.submitted == ["mlp_small_3e2_s1"]
+    assert _report(tmp_path / "out")["runs"] == {"mlp": 1}
     capsys.readouterr()
     assert _grid(str(spec), "--dry-run") == 0
     out = capsys.readouterr().out
