@@ -264,3 +264,30 @@ def test_the_envs_action_mode_wins_over_the_presets_policy_mode(tmp_path):
     training = TrainingRun("mappo", run, algo_kwargs, tmp_path)
     assert training.algo_kwargs["policy_kwargs"]["action_mode"] == "hierarchical-lateral"
     assert training.algo_kwargs["policy_kwargs"]["local_context"] is True  # the rest stays
+
+
+def test_eval_seed_fixes_the_validation_episodes_across_training_seeds(tmp_path):
+    """A study's trials train with their own seeds and are scored on the same episodes
+    (``eval.seed``); time-to-quality reads the same list back from config.yml."""
+    import yaml
+
+    from sb3_corridor.evaluation.stats import episode_seeds
+    from sb3_corridor.experiments.quality import eval_cell
+    from sb3_corridor.sim.config import ConfigError
+    from sb3_corridor.training.hyperparams import run_settings
+    from sb3_corridor.training.run import EVAL_SEED_ROOT, TrainingRun
+
+    run, algo_kwargs = run_settings("mappo", "quick", None, "paper", eval_overrides={"seed": 7})
+    seeds = {s: TrainingRun("mappo", run, algo_kwargs, tmp_path, seed=s).eval_seeds
+             for s in (0, 3)}  # fmt: skip
+    assert seeds[0] == seeds[3] == episode_seeds(EVAL_SEED_ROOT + 7, len(seeds[0]))
+    run.pop("eval")
+    assert (
+        TrainingRun("mappo", run, algo_kwargs, tmp_path, seed=3).eval_seeds[0]
+        == (episode_seeds(EVAL_SEED_ROOT + 3, 1)[0])
+    )  # without it: the run's own seed's
+    with pytest.raises(ConfigError, match=r"eval\.seed must be an integer >= 0"):
+        TrainingRun("mappo", {**run, "eval": {"seed": -1}}, algo_kwargs, tmp_path)
+    saved = {"seed": 3, "eval": {"seed": 7, "episodes": 4}, "eval_env": {}}
+    (tmp_path / "config.yml").write_text(yaml.safe_dump(saved))
+    assert eval_cell(tmp_path)[1] == episode_seeds(EVAL_SEED_ROOT + 7, 4)
