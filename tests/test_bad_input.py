@@ -111,6 +111,7 @@ CASES = [
     (train.main, ["--pretrain", "{rule: heuristic, steps: 0}"], "steps must be an int >= 1"),
     (tune.main, ["--storage", "foo://bar", "--n-trials", "1"], "storage: cannot open 'foo://bar'"),
     (tune.main, ["--env-kwargs", "foo:1", "--n-trials", "1"], "unknown environment option"),
+    (tune.main, ["--n-trials", "0", "--report", "tuning.txt"], "--report: expected a .md file"),
     (tune.main, ["--storage", "postgresql://u@127.0.0.1:9/db", "--n-trials", "1"], "cannot open"),
     (experiments.main, ["penetration", "--out", "<file>"], "is a file, expected a folder"),
     (diagnose.main, ["traffic", "--json", "/nonexistent/x.json"], "argument --json"),

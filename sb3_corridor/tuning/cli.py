@@ -12,7 +12,7 @@ Examples::
         --study-name corridor --n-trials 100 --n-jobs 2
 
     # the report: trials, best vs preset, importances, the held-out check (cells cached)
-    python -m sb3_corridor.tune --algo mappo --scenario congested --preset quick \
+    python -m sb3_corridor.tune --algo mappo --scenario congested --preset quick \\
         --n-trials 0 --report reports/tuning.md
 
 A study lives in ``<log-folder>/tune/<algo>/<study-name>/`` (``journal.log`` = the
@@ -134,6 +134,7 @@ def main(argv: list[str] | None = None) -> int:
     name = args.study_name or default_name
     study_dir = str(Path(args.log_folder) / "tune" / args.algo / name)
     try:
+        report_path = writable_report(args.report) if args.report else None
         # fail early on a bad preset
         load_hyperparams(args.algo, args.preset, args.conf_file, args.scenario)
         settings = TuneSettings(
@@ -154,8 +155,6 @@ def main(argv: list[str] | None = None) -> int:
         study_args = (name, args.storage, study_dir, args.sampler, args.pruner, args.seed)
         study = open_study(*study_args)  # the storage answers
         start = len(study.get_trials(deepcopy=False))
-        if args.report:
-            report_path = writable_report(args.report)
     except (ConfigError, StorageError) as err:
         parser.error(str(err))
     if start == 0 and args.n_trials and not args.no_baseline:
