@@ -11,6 +11,27 @@ from sb3_corridor.algos import ALGORITHM_NAMES
 from sb3_corridor.cli_args import output_file, size_threads
 
 
+def check_scenario(parser: argparse.ArgumentParser, args: argparse.Namespace) -> None:
+    """``--scenario``: ``paper`` or ``congested`` for the env target; a ``congested``
+    scenario preset for ``train --preset``; nothing else takes it (one line, exit 2)."""
+    from sb3_corridor.envs.scenarios import SCENARIOS
+
+    if args.scenario is None:
+        return
+    if args.target == "env":
+        if args.scenario not in ("paper", "congested"):
+            parser.error(f"--scenario for env must be paper or congested, got {args.scenario!r}")
+    elif args.target == "train" and args.preset:
+        congested = [n for n in SCENARIOS if n.startswith("congested")]
+        if args.scenario not in congested:
+            parser.error(
+                f"--scenario for train --preset must be one of {', '.join(congested)}, "
+                f"got {args.scenario!r}"
+            )
+    else:
+        parser.error("--scenario applies to the env target and to train --preset only")
+
+
 def main(argv: list[str] | None = None) -> int:
     """Entry point; returns the exit code."""
     parser = argparse.ArgumentParser(prog="python -m sb3_corridor.benchmark", description=__doc__)
@@ -24,10 +45,10 @@ def main(argv: list[str] | None = None) -> int:
     )
     parser.add_argument(
         "--scenario",
-        default="paper",
-        choices=("paper", "congested"),
-        help="env: the scenario family measured (default paper: 6 / 12 / 18 vehicles; "
-        "congested: its three density levels)",
+        default=None,
+        help="env: the scenario family measured (paper, the default: 6 / 12 / 18 vehicles; "
+        "congested: its three density levels); train --preset: the congested scenario "
+        "preset trained on (default congested; e.g. congested-mix, congested-incident)",
     )
     parser.add_argument(
         "--min-steps", type=int, default=3000,
@@ -52,8 +73,8 @@ def main(argv: list[str] | None = None) -> int:
     )  # fmt: skip
     parser.add_argument(
         "--preset", metavar="NAME",
-        help="contention: train with a --scenario congested preset's settings (e.g. "
-        "maneuver) instead of the paper preset's",
+        help="train, contention: train with a --scenario congested preset's settings (e.g. "
+        "quick, maneuver) instead of the paper preset's",
     )  # fmt: skip
     parser.add_argument(
         "--unsized-tests", action="store_true",
@@ -104,11 +125,14 @@ def main(argv: list[str] | None = None) -> int:
         parser.error(f"--iterations must be >= 1, got {args.iterations}")
     if args.rounds is not None and args.rounds < 1:
         parser.error(f"--rounds must be >= 1, got {args.rounds}")
-    contention_only = args.unsized or args.no_tests or args.unsized_tests or args.preset
+    contention_only = args.unsized or args.no_tests or args.unsized_tests
     if args.target != "contention" and contention_only:
-        parser.error(
-            "--unsized, --unsized-tests, --no-tests and --preset apply to the contention target"
-        )
+        parser.error("--unsized, --unsized-tests and --no-tests apply to the contention target")
+    if args.preset and args.target not in ("train", "contention"):
+        parser.error("--preset applies to the train and contention targets only")
+    if args.preset and args.compare:
+        parser.error("--preset and --compare do not combine (--compare measures the paper preset)")
+    check_scenario(parser, args)
     if args.unsized_tests and not args.unsized:
         parser.error("--unsized-tests needs --unsized")
     if args.target != "train" and args.compare:
@@ -126,7 +150,7 @@ def main(argv: list[str] | None = None) -> int:
     if args.target == "env":
         from sb3_corridor.benchmark import env as bench
 
-        result = bench.run(min_steps=args.min_steps, scenario=args.scenario)
+        result = bench.run(min_steps=args.min_steps, scenario=args.scenario or "paper")
     elif args.target == "layers":
         from sb3_corridor.benchmark import layers as bench
 
@@ -145,7 +169,11 @@ def main(argv: list[str] | None = None) -> int:
             except (ValueError, RuntimeError) as exc:  # git, or a side's measurement failed
                 parser.exit(2, f"error: {exc}\n")
         else:
-            result = bench.run(iterations=args.iterations)
+            result = bench.run(
+                iterations=args.iterations,
+                preset=args.preset,
+                scenario=args.scenario or "congested",
+            )
         if args.markdown:
             command = "python -m sb3_corridor.benchmark " + " ".join(argv or sys.argv[1:])
             table = bench.markdown(result, command)

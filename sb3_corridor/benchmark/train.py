@@ -85,12 +85,16 @@ class _TimedVecEnv(VecEnvWrapper):
         return out
 
 
-def measure(iterations: int = 3, warmup: int = 1, preset: str | None = None) -> dict[str, Any]:
+def measure(
+    iterations: int = 3, warmup: int = 1, preset: str | None = None, scenario: str = "congested"
+) -> dict[str, Any]:
     """Time ``iterations`` MAPPO iterations after ``warmup`` untimed ones (this process).
 
     :param preset: ``None``: the paper preset's hyperparameters on the middle curriculum
-        stage (module docstring); else a ``--scenario congested --preset NAME`` run's
+        stage (module docstring); else a ``--scenario SCENARIO --preset NAME`` run's
         (``maneuver``, ``quick``...) on its first curriculum stage's traffic
+    :param scenario: with ``preset``, the ``congested`` scenario preset it trains on
+        (``congested-mix``: 90 agent slots a simulation against ``congested``'s 34)
     """
     import sb3_corridor
     from sb3_corridor.algos import MAPPO
@@ -108,9 +112,9 @@ def measure(iterations: int = 3, warmup: int = 1, preset: str | None = None) -> 
             action_mode="hierarchical",
         )
     else:
-        run_cfg, algo_kwargs = split_params(load_hyperparams("mappo", preset, None, "congested"))
+        run_cfg, algo_kwargs = split_params(load_hyperparams("mappo", preset, None, scenario))
         stage = {k: v for k, v in (run_cfg.get("curriculum") or [{}])[0].items() if k != "start"}
-        env = {"scenario": "congested", **(run_cfg.get("env_kwargs") or {}), **stage}
+        env = {"scenario": scenario, **(run_cfg.get("env_kwargs") or {}), **stage}
         config = EnvConfig.from_kwargs(**env)
     n_envs = int(run_cfg.get("n_envs", 2))
     slots = config.agent_slots
@@ -152,6 +156,8 @@ def measure(iterations: int = 3, warmup: int = 1, preset: str | None = None) -> 
         "mean_episode_env_steps": round(ep_len, 1),
         "projected_paper_curriculum_h": round(projected, 2),
         "paper_preset_h": round(PAPER_PRESET_STEPS / rate / 3600.0, 2),
+        "scenario": "paper (middle stage)" if preset is None else f"{scenario} --preset {preset}",
+        "agent_slots": slots,
         "code": str(Path(sb3_corridor.__file__).resolve().parent),
         "workload": {
             "policy": str(run_cfg["policy"]),
@@ -251,10 +257,17 @@ def _summary(runs: list[dict[str, Any]]) -> dict[str, Any]:
     return out
 
 
-def run(iterations: int = 3, compare: str | None = None, rounds: int = 2) -> dict[str, Any]:
-    """Measure the current code; with ``compare`` also revision ``compare``, alternating."""
+def run(
+    iterations: int = 3,
+    compare: str | None = None,
+    rounds: int = 2,
+    preset: str | None = None,
+    scenario: str = "congested",
+) -> dict[str, Any]:
+    """Measure the current code (``preset``, ``scenario``: see :func:`measure`); with
+    ``compare`` also revision ``compare``, alternating (the paper preset only)."""
     if compare is None:
-        return measure(iterations)
+        return measure(iterations, preset=preset, scenario=scenario)
     here = Path(__file__).resolve().parents[2]  # the tree holding this sb3_corridor
     with tempfile.TemporaryDirectory(prefix="sb3c-bench-") as tmp:
         rev = _export(compare, here, Path(tmp))

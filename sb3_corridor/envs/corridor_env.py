@@ -268,6 +268,8 @@ class CorridorParallelEnv(ParallelEnv):
             self.last_episode_metrics = self._metrics.summary(snap.time)
             for a in agents:
                 infos[a].update(self.last_episode_metrics)
+                if self._mixture:  # which variant the episode was (training's monitor.csv)
+                    infos[a]["variant"] = self._variant
             self.agents = []
         terms_d = dict.fromkeys(agents, terminated)
         truncs_d = dict.fromkeys(agents, truncated)

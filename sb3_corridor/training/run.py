@@ -223,9 +223,9 @@ class TrainingRun:
         name = (
             "monitor.csv" if self.state is None else f"resume{self.state['timesteps']}.monitor.csv"
         )
-        return VecMonitor(
-            vec, filename=str(self.run_dir / name), info_keywords=("t_emv", "collided")
-        )
+        # a mixture's episodes also say their variant, so its learning can be read per variant
+        keys = ("t_emv", "collided") + (("variant",) if self.config.mixture else ())
+        return VecMonitor(vec, filename=str(self.run_dir / name), info_keywords=keys)
 
     def _build_model(self, env) -> Any:
         """A new model, or the one of the last checkpoint (and its replay buffer)."""

@@ -238,7 +238,13 @@ def test_contention_divides_each_side_by_side_rate_by_the_solo_one(monkeypatch, 
         (["train", "--markdown", "x.md"], "--markdown needs --compare"),
         (["env", "--compare", "HEAD"], "--compare applies to the train target only"),
         (["env", "--markdown", "x.md"], "--markdown applies to the train and contention"),
-        (["train", "--unsized"], "--unsized, --unsized-tests, --no-tests and --preset apply"),
+        (["train", "--unsized"], "--unsized, --unsized-tests and --no-tests apply"),
+        (["layers", "--preset", "quick"], "--preset applies to the train and contention"),
+        (["train", "--preset", "quick", "--compare", "HEAD"], "--preset and --compare do not"),
+        (["env", "--scenario", "congested-mix"], "--scenario for env must be paper or congested"),
+        (["train", "--preset", "quick", "--scenario", "paper"], "--scenario for train --preset"),
+        (["train", "--scenario", "congested-mix"], "--scenario applies to the env target and"),
+        (["contention", "--scenario", "congested"], "--scenario applies to the env target and"),
         (["contention", "--unsized-tests"], "--unsized-tests needs --unsized"),
         (["train", "--compare", "HEAD", "--rounds", "0"], "--rounds must be >= 1"),
         (["train", "--rounds", "3"], "--rounds needs --compare"),
@@ -248,6 +254,22 @@ def test_train_benchmark_bad_arguments(args, needle, capsys):
     with pytest.raises(SystemExit):
         main(args)
     assert needle in capsys.readouterr().err
+
+
+def test_train_measures_a_preset_on_the_scenario_asked_for(monkeypatch, capsys):
+    from sb3_corridor.benchmark import train
+
+    calls = []
+
+    def measure(iterations, warmup=1, preset=None, scenario="congested"):
+        calls.append((iterations, preset, scenario))
+        return {"agent_steps_per_s": 1.0, "scenario": f"{scenario} --preset {preset}"}
+
+    monkeypatch.setattr(train, "measure", measure)
+    assert main(["train", "--preset", "quick", "--scenario", "congested-mix"]) == 0
+    assert main(["train", "--preset", "quick", "--iterations", "2"]) == 0
+    assert calls == [(3, "quick", "congested-mix"), (2, "quick", "congested")]
+    assert "congested-mix --preset quick" in capsys.readouterr().out
 
 
 @pytest.mark.slow

@@ -103,3 +103,8 @@ def test_a_seed_gives_the_same_variant_and_episode_and_only_its_field_is_filled(
         assert seen == {variant}, variant  # the other variants' fields stay zero
     for seed in (0, 1):
         assert (rollout(env, seed, policy), env.variant) == runs[seed]
+    # the last step's infos name the variant (training's monitor.csv column)
+    obs, _ = env.reset(seed=2)
+    while env.agents:
+        obs, _, _, _, infos = env.step(policy(env, obs))
+    assert {i["variant"] for i in infos.values()} == {runs[2][1]}

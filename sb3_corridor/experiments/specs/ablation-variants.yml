@@ -6,8 +6,8 @@
 #   python -m sb3_corridor.experiments grid sb3_corridor/experiments/specs/ablation-variants.yml --dry-run
 #   python -m sb3_corridor.experiments grid sb3_corridor/experiments/specs/ablation-variants.yml --jobs 2
 #
-# Cost (docs/grids.md): 10 runs of the congested-quick preset (8e5 agent-steps, ~16 min
-# each on one free core), then 3 scenarios x 3 columns x (5 baselines + 3 models) x 100
+# Cost (docs/grids.md): 9 runs of the congested-quick preset (8e5 agent-steps, 10-37 min
+# each on a shared core) and the mixture's run (2.4e6), then 3 scenarios x 3 columns x (5 baselines + 3 models) x 100
 # episodes (+ the mixture's model in every column). One training seed: adding seeds 1
 # and 2 to `seeds` later trains only their runs (every finished run and cell is kept). `preempt` is not a row here (it needs a
 # junction and the baselines are the same for every scenario): the benchmark has it.
@@ -31,13 +31,17 @@ methods:                    # preset quick on congested-* = hyperparams blocks c
     hyperparams: {policy_kwargs: {action_mode: lateral, local_context: true, control_log_std: null}}
   mlp: {algo: mappo, policy: mlp, preset: quick, label: "mlp (w/o graph)"}
   # one model for all three (issue 28): trained once on congested-mix (3 lanes, each
-  # episode one variant) at the same budget, evaluated in every scenario's columns; on
-  # congested-2emv (2 lanes) it runs on a road narrower than the one it trained on
+  # episode one variant), evaluated in every scenario's columns; on congested-2emv
+  # (2 lanes) it runs on a road narrower than the one it trained on. Its budget is the
+  # three per-variant models' together: it replaces them, and at 8e5 it saw a third of
+  # each variant's episodes (90 agent slots a step, not 51-60: 8e5 agent-steps are 57 %
+  # of the env-steps of a per-variant run, spread over three variants)
   mix-hier-gat:
     algo: mappo
     policy: hier-gat
     preset: quick
     train_on: congested-mix
+    budgets: [2.4e+6]
     label: "hier-gat, one model on the mixture (congested-mix)"
 evaluation:
   cv_rates: [0.33, 0.67, 1.0]
