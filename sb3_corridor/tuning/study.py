@@ -202,8 +202,8 @@ def run_workers(
     try:
         while any(p.is_alive() for p in procs):
             time.sleep(2.0)
-            bar.n = min(finished(study), n_trials)
-            bar.refresh()
+            # update, not refresh: a log file gets a line every LOG_INTERVAL, not every poll
+            bar.update(min(finished(study), n_trials) - bar.n)
         bar.n = min(finished(study), n_trials)
         bar.refresh()
     finally:
