@@ -68,6 +68,12 @@ def build_parser() -> argparse.ArgumentParser:
         help="keep runs finished with an older version of the training code (same "
         "settings) instead of training them again; their reports say so",
     )
+    p.add_argument(
+        "--train-only",
+        action="store_true",
+        help="train the runs without a finished model and stop: no cells, no reports (a "
+        "later command without it evaluates, e.g. from another checkout)",
+    )
     add_allow_pickle(p)
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     return p
@@ -408,16 +414,19 @@ def run(argv: list[str]) -> int:
     signal.signal(signal.SIGTERM, _interrupt)
     try:
         failures = train_missing(jobs, backend, args, spec.evaluation.model)
-        results, failed_cells = evaluate_missing(spec, jobs, backend, args, seeds, cols)
+        failed_cells: list[str] = []
+        if not args.train_only:
+            results, failed_cells = evaluate_missing(spec, jobs, backend, args, seeds, cols)
     except KeyboardInterrupt:
         backend.close()
         print("interrupted: rerun the same command to resume", file=sys.stderr)
         return 130
     from sb3_corridor.experiments.grid_report import write
 
-    for table in build_tables(spec, jobs, results, cols, ["grid", *argv]):
-        md, _ = write(table, spec.reports)
-        print(f"wrote {md}")
+    if not args.train_only:
+        for table in build_tables(spec, jobs, results, cols, ["grid", *argv]):
+            md, _ = write(table, spec.reports)
+            print(f"wrote {md}")
     failures += failed_cells
     if failures:
         print(f"{len(failures)} failure(s):", *failures, sep="\n  ")

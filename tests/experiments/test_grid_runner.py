@@ -324,6 +324,31 @@ def test_a_failed_run_is_reported_with_its_log_and_the_rest_goes_on(tmp_path, ca
     assert "1 done, 1 failed" in out and "measured: 1 runs took 0.02 core-hours" in out
 
 
+def test_train_only_trains_and_leaves_the_cells_and_reports_to_a_later_command(
+    tmp_path, capsys, monkeypatch
+):
+    from sb3_corridor.experiments import backends, report
+
+    fake = FakeBackend()
+    evaluated = []
+    evaluate = fake.evaluate
+    fake.evaluate = lambda cells, *a, **k: (evaluated.extend(cells), evaluate(cells, *a, **k))[1]
+    monkeypatch.setattr(backends, "LocalBackend", lambda jobs: fake)
+    meta = {"date": "today", "commit": "abc", "dirty": False, "machine": "here", "python": "3"}
+    monkeypatch.setattr(report, "provenance", lambda argv: {**meta, "command": " ".join(argv)})
+    spec = _spec(tmp_path, TINY)
+    assert _grid(str(spec), "--no-progress", "--train-only") == 1  # seed 1's run fails
+    assert fake.submitted == ["mlp_small_3e2_s0", "mlp_small_3e2_s1"]
+    assert evaluated == []
+    assert not list((tmp_path / "out" / "cells").glob("*.json"))
+    assert not list((tmp_path / "out" / "reports").glob("*"))
+    assert "wrote" not in capsys.readouterr().out
+    # the same command without it evaluates every cell and writes the report
+    assert _grid(str(spec), "--no-progress") == 1
+    assert len(evaluated) == 4  # 3 baselines + the finished run's model
+    assert _report(tmp_path / "out")["runs"] == {"mlp": 1}
+
+
 def test_a_method_trained_on_its_own_scenario_trains_once_and_joins_every_table(
     tmp_path, capsys, monkeypatch
 ):
