@@ -249,6 +249,26 @@ def test_the_agent_slots_hold_the_cvs_of_the_upstream_queue(tmp_path):
     assert training.config.scenario.upstream_vehicles_max > 0
 
 
+@pytest.mark.parametrize(("scenario", "keys"), [
+    ("congested-mix", ("t_emv", "collided", "variant")),
+    ("congested-incident", ("t_emv", "collided")),
+])  # fmt: skip
+def test_a_mixture_s_monitor_names_each_episode_s_variant(tmp_path, monkeypatch, scenario, keys):
+    """monitor.csv of a congested-mix run has a ``variant`` column (its learning read per
+    variant); other runs' files keep their columns."""
+    from sb3_corridor.training import run as run_module
+    from sb3_corridor.training.hyperparams import run_settings
+
+    seen = {}
+    monkeypatch.setattr(run_module, "make_vec_env", lambda config, **kw: "vec")
+    monkeypatch.setattr(
+        run_module, "VecMonitor", lambda vec, filename, info_keywords: seen.update(k=info_keywords)
+    )
+    run, algo_kwargs = run_settings("mappo", "quick", None, scenario)
+    run_module.TrainingRun("mappo", run, algo_kwargs, tmp_path)._make_env()
+    assert seen["k"] == keys
+
+
 def test_the_envs_action_mode_wins_over_the_presets_policy_mode(tmp_path):
     """--env-kwargs action_mode on a preset whose policy_kwargs name another mode: the
     policy follows the env; a control_log_std of the wrong length is one ConfigError."""
