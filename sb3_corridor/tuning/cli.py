@@ -29,6 +29,7 @@ from __future__ import annotations
 import argparse
 import sys
 from pathlib import Path
+from typing import Any
 
 from sb3_corridor.algos import ALGORITHM_NAMES
 from sb3_corridor.cli_args import positive_number, seed, size_threads
@@ -72,6 +73,13 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--storage", help="RDB URL (postgresql://..., sqlite:///...) or journal file")
     p.add_argument("--sampler", choices=("tpe", "random"), default="tpe")
     p.add_argument("--pruner", choices=("median", "halving", "none"), default="median")
+    p.add_argument(
+        "--pruner-warmup",
+        type=int,
+        metavar="K",
+        help="median pruner: prune no trial before its K-th evaluation (default: a third "
+        "of the evaluations -n allows, rl-zoo's choice; 0 prunes at the first)",
+    )
     p.add_argument("--seed", type=seed, default=0)
     p.add_argument("-f", "--log-folder", default="logs")
     p.add_argument("--export", metavar="YML", help="write the best trial as a 'tuned' block")
@@ -101,6 +109,20 @@ def build_parser() -> argparse.ArgumentParser:
     return p
 
 
+def pruner_warmup(evaluations: int | None, settings: Any) -> int:
+    """The median pruner's warm-up in agent-steps (the unit trials report in): the
+    first ``evaluations`` periodic evaluations prune nothing; ``None``: a third of the
+    evaluations the budget allows (rl-zoo's ``n_evaluations // 3``). Pruning from the
+    first evaluation on (50k agent-steps, about a minute on ``congested``) stopped most
+    trials of the first ``congested`` study there, on 10 noisy episodes, where the preset
+    itself would have been stopped (``reports/findings.md``, "The Optuna study")."""
+    if evaluations is None:
+        evaluations = settings.n_timesteps // settings.eval_freq // 3
+    if evaluations < 0:
+        raise ConfigError(f"--pruner-warmup must be >= 0, got {evaluations}")
+    return evaluations * settings.eval_freq
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
@@ -113,7 +135,7 @@ def main(argv: list[str] | None = None) -> int:
     from sb3_corridor.training.hyperparams import load_hyperparams, preset_block
     from sb3_corridor.tuning.export import best_block, export_block
     from sb3_corridor.tuning.objective import TuneSettings, baseline_trial, trial_run
-    from sb3_corridor.tuning.report import PRESET_ATTR
+    from sb3_corridor.tuning.report import PRESET_ATTR, SETTINGS_ATTR, settings_line
     from sb3_corridor.tuning.study import (
         StorageError,
         config_errors,
@@ -152,7 +174,8 @@ def main(argv: list[str] | None = None) -> int:
             time_budget=None if args.time_budget is None else 60.0 * args.time_budget,
         )
         trial_run(settings, 0)  # the fixed settings, before any worker or SUMO starts
-        study_args = (name, args.storage, study_dir, args.sampler, args.pruner, args.seed)
+        warmup = pruner_warmup(args.pruner_warmup, settings)
+        study_args = (name, args.storage, study_dir, args.sampler, args.pruner, args.seed, warmup)
         study = open_study(*study_args)  # the storage answers
         start = len(study.get_trials(deepcopy=False))
     except (ConfigError, StorageError) as err:
@@ -165,6 +188,7 @@ def main(argv: list[str] | None = None) -> int:
         else:  # trial 0: the preset itself, scored like every other trial
             study.enqueue_trial(params, user_attrs={PRESET_ATTR: True})
     if args.n_trials:
+        study.set_user_attr(SETTINGS_ATTR, settings_line(settings, args, warmup))
         study = run_workers(settings, study_args, args.n_trials, args.n_jobs, not args.no_progress)
     else:
         study = open_study(*study_args)

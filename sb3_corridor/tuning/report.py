@@ -33,6 +33,9 @@ from sb3_corridor.experiments.report import fmt_paired
 HELDOUT_RATES = (0.33, 0.67, 1.0)
 HELDOUT_BASELINES = ("empty", "nocontrol", "throttle", "heuristic")
 PRESET_ATTR = "preset"  # user attribute of the enqueued baseline trial
+# study user attribute: the settings line of the last command that ran trials (a report
+# command's own -n, --eval-freq... need not be the trials')
+SETTINGS_ATTR = "settings"
 
 
 def trial_rows(study: optuna.Study) -> list[dict[str, Any]]:
@@ -249,7 +252,9 @@ def write(data: dict[str, Any], md: Path) -> tuple[Path, Path]:
     return md, out
 
 
-def _settings_line(settings: Any, args: Any) -> str:
+def settings_line(settings: Any, args: Any, pruner_warmup: int = 0) -> str:
+    """What the trials ran: budget, evaluation, sampler and pruner (stored in the study
+    as ``SETTINGS_ATTR`` by the command that runs them)."""
     budget = (f"{settings.time_budget / 60:g} wall-clock minutes (at most "
               f"{settings.n_timesteps:.3g} agent-steps)" if settings.time_budget
               else f"{settings.n_timesteps:.3g} agent-steps")  # fmt: skip
@@ -259,6 +264,7 @@ def _settings_line(settings: Any, args: Any) -> str:
         f"trial, evaluated every {settings.eval_freq:.3g} agent-steps on "
         f"{settings.eval_episodes} validation episodes (seed root {settings.seed}); sampler "
         f"{args.sampler}, pruner {args.pruner}"
+        + (f" (from {pruner_warmup:.3g} agent-steps on)" if args.pruner == "median" else "")
     )
 
 
@@ -299,7 +305,7 @@ def build(study: optuna.Study, settings: Any, args: Any, argv: list[str], md: Pa
     data: dict[str, Any] = {
         "study": study.study_name,
         "meta": meta,
-        "settings": _settings_line(settings, args),
+        "settings": study.user_attrs.get(SETTINGS_ATTR) or settings_line(settings, args),
         "trials": rows,
         "importances": imp,
         "figure": None,

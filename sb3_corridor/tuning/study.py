@@ -81,23 +81,26 @@ def make_sampler(name: str, seed: int) -> optuna.samplers.BaseSampler:
     return optuna.samplers.TPESampler(seed=seed, n_startup_trials=5, multivariate=True)
 
 
-def make_pruner(name: str) -> optuna.pruners.BasePruner:
+def make_pruner(name: str, warmup_steps: int = 0) -> optuna.pruners.BasePruner:
+    """``warmup_steps``: the median pruner stops no trial before it has reported at
+    this many agent-steps (the steps of ``trial.report``)."""
     if name == "median":
-        return optuna.pruners.MedianPruner(n_startup_trials=3, n_warmup_steps=0)
+        return optuna.pruners.MedianPruner(n_startup_trials=3, n_warmup_steps=warmup_steps)
     if name == "halving":
         return optuna.pruners.SuccessiveHalvingPruner()
     return optuna.pruners.NopPruner()
 
 
 def open_study(study_name: str, storage_spec: str | None, study_dir: str, sampler: str,
-               pruner: str, seed: int) -> optuna.Study:  # fmt: skip
-    """Create the study, or load it to continue (same name and storage)."""
+               pruner: str, seed: int, pruner_warmup: int = 0) -> optuna.Study:  # fmt: skip
+    """Create the study, or load it to continue (same name and storage); the sampler and
+    the pruner (``pruner_warmup``: :func:`make_pruner`'s) are this process's, not stored."""
     return optuna.create_study(
         study_name=study_name,
         storage=make_storage(storage_spec, study_dir),
         direction="minimize",
         sampler=make_sampler(sampler, seed),
-        pruner=make_pruner(pruner),
+        pruner=make_pruner(pruner, pruner_warmup),
         load_if_exists=True,
     )
 
@@ -122,9 +125,9 @@ def _worker(
     replaced, at most ``MAX_FAILURES_IN_A_ROW`` in a row). ``share``: the workers on
     this machine, which split its cores (:func:`sb3_corridor.threads.configure`)."""
     configure_threads(share=share)
-    name, storage, study_dir, sampler, pruner, seed = study_args
+    name, storage, study_dir, sampler, pruner, seed, warmup = study_args
     optuna.logging.set_verbosity(optuna.logging.WARNING)
-    study = open_study(name, storage, study_dir, sampler, pruner, worker_seed(seed, index))
+    study = open_study(name, storage, study_dir, sampler, pruner, worker_seed(seed, index), warmup)
     me = f"{socket.gethostname()}:{os.getpid()}"
 
     def run(trial: optuna.Trial) -> float:

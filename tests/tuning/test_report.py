@@ -103,3 +103,21 @@ def test_the_report_names_the_best_trial_the_preset_and_why_no_check_ran(tmp_pat
     data = build(_study([20.0, 25.0, 28.0]), _settings(tmp_path), args, [], md)
     assert "the best trial is the preset itself" in data["heldout"]
     assert "too few" not in render(data)
+
+
+def test_the_report_states_the_settings_the_trials_ran_with_not_its_own(tmp_path, monkeypatch):
+    """A report command's -n or --eval-freq need not be the trials': the line stored in
+    the study by the command that ran them is the one reported."""
+    from sb3_corridor.experiments import report
+    from sb3_corridor.tuning.report import SETTINGS_ATTR, settings_line
+
+    monkeypatch.setattr(report, "provenance", lambda argv: {"date": "today"})
+    args = argparse.Namespace(sampler="tpe", pruner="median", heldout_episodes=100,
+                              heldout_seed=1, n_jobs=2)  # fmt: skip
+    study = _study([30.0, 25.0])
+    ran = settings_line(_settings(tmp_path), args, 150_000)
+    assert "pruner median (from 1.5e+05 agent-steps on)" in ran
+    study.set_user_attr(SETTINGS_ATTR, ran)
+    other = TuneSettings("mappo", str(tmp_path), 1000, 500, 1, preset="quick")
+    data = build(study, other, args, [], tmp_path / "t.md")
+    assert data["settings"] == ran

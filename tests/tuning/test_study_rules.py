@@ -19,7 +19,7 @@ def _settings(tmp_path, **kw) -> TuneSettings:
 
 def test_a_worker_counts_other_workers_running_trials(tmp_path, monkeypatch):
     """Two trials finished and one running elsewhere: a worker for 4 runs exactly one."""
-    args = ("s", None, str(tmp_path), "random", "none", 0)
+    args = ("s", None, str(tmp_path), "random", "none", 0, 0)
     study = study_module.open_study(*args)
     for _ in range(2):
         study.tell(study.ask(), 1.0)
@@ -31,7 +31,7 @@ def test_a_worker_counts_other_workers_running_trials(tmp_path, monkeypatch):
 
 
 def test_a_worker_replaces_failed_trials_but_stops_on_a_configuration_error(tmp_path, monkeypatch):
-    args = ("s", None, str(tmp_path), "random", "none", 0)
+    args = ("s", None, str(tmp_path), "random", "none", 0, 0)
     calls = []
 
     def flaky(trial, settings):
@@ -137,3 +137,25 @@ def test_a_time_budget_stops_the_trial_at_its_first_evaluation_after_it(tmp_path
     trial = optuna.create_study(pruner=optuna.pruners.NopPruner()).ask()
     score = objective_module.objective(trial, _settings(tmp_path, time_budget=120.0))
     assert seen == [50.0, 110.0, 130.0] and score == 30.0
+
+
+def test_the_median_pruner_waits_a_third_of_the_evaluations_by_default(tmp_path):
+    from sb3_corridor.tuning.cli import pruner_warmup
+
+    settings = TuneSettings("mappo", str(tmp_path), 800_000, 50_000, 1, preset="quick")
+    assert pruner_warmup(None, settings) == 5 * 50_000  # 16 evaluations // 3
+    assert pruner_warmup(0, settings) == 0 and pruner_warmup(2, settings) == 100_000
+    with pytest.raises(ConfigError, match="--pruner-warmup must be >= 0"):
+        pruner_warmup(-1, settings)
+    pruner = study_module.make_pruner("median", 250_000)
+    study = optuna.create_study(pruner=pruner)
+    for value in (1.0, 1.0, 1.0):  # three finished trials: the pruner's startup
+        trial = study.ask()
+        trial.report(value, 50_000)
+        trial.report(value, 250_000)
+        study.tell(trial, value)
+    worse = study.ask()
+    worse.report(9.0, 50_000)
+    assert not worse.should_prune()  # before the warm-up's end
+    worse.report(9.0, 250_000)
+    assert worse.should_prune()
