@@ -168,7 +168,9 @@ def render(data: dict[str, Any]) -> str:
         score = _fmt(preset["score"]) if preset else "-"
         lines += [f"| **score** | {score} | {_fmt(best['score'])} |", ""]
     imp = data["importances"]
-    lines += ["## Parameter importances (PED-ANOVA, finished trials)", ""]
+    complete = sum(r["state"] == "complete" for r in data["trials"])
+    lines += [f"## Parameter importances (PED-ANOVA over the {complete} complete trials; "
+              "pruned ones do not count)", ""]  # fmt: skip
     if isinstance(imp, str):
         lines += [imp + ".", ""]
     else:

@@ -95,6 +95,7 @@ def test_the_report_names_the_best_trial_the_preset_and_why_no_check_ran(tmp_pat
     assert "| parameter | preset (trial 0) | best (trial 1) |" in text
     assert "| **score** | 30.00 | 25.00 |" in text
     assert "5 complete" in text and "10 wall-clock minutes" in text
+    assert "PED-ANOVA over the 5 complete trials" in text
     # the models of the trials are not there: the held-out check says so, nothing is claimed
     assert "model(s) not on this machine" in data["heldout"] and "adopted" not in text
     assert set(data["importances"]) == {"learning_rate", "ent_coef"}
