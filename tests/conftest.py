@@ -134,14 +134,11 @@ def make_snapshot(
     )
 
 
-def rescue_lane_laterals(
-    scenario, informed: bool, field: str, values, column: int | None = 2
-) -> np.ndarray:
-    """Lateral commands (``column`` 2; ``None``: the whole [accel, lane, lateral] rows) of
-    the rescue-lane rule for one CV per lane of a 3-lane ``scenario`` (the EMV 40 m
-    behind them, V2X fresh), with the observation's variant field ``field`` (an
-    ``ObservationLayout`` slice, e.g. ``"incident_info"``) set to ``values`` in every
-    slot."""
+def rescue_lane_laterals(scenario, informed: bool, field: str, values) -> np.ndarray:
+    """Lateral commands of the rescue-lane rule for one CV per lane of a 3-lane
+    ``scenario`` (the EMV 40 m behind them, V2X fresh), with the observation's variant
+    field ``field`` (an ``ObservationLayout`` slice, e.g. ``"incident_info"``) set to
+    ``values`` in every slot."""
     from sb3_corridor.envs.maneuvers import RescueLanePolicy
     from sb3_corridor.envs.observation import ObservationEncoder
 
@@ -150,5 +147,4 @@ def rescue_lane_laterals(
     obs, _ = enc.encode(snap, np.arange(1, 4), np.ones(3, dtype=bool), 3)
     obs[:, enc.layout.v2x_age] = 0.05
     obs[:, getattr(enc.layout, field)] = values
-    out = RescueLanePolicy(informed=informed).act(obs, enc.layout, scenario)
-    return out if column is None else out[:, column]
+    return RescueLanePolicy(informed=informed).act(obs, enc.layout, scenario)[:, 2]

@@ -194,12 +194,9 @@ class RescueLanePolicy:
         reach = np.inf if self.informed and layout.follower else self.reaction_distance
         react = view.active & not_passed & (behind <= reach)
         boundary = np.full(len(obs), scenario.lanes - 1)
-        merge = np.zeros(len(obs))  # lane commands (the informed rule's merges only)
         if self.informed and layout.incident:
-            incident = obs[:, layout.incident_info]
-            blocked = np.rint(incident[:, 0] * scenario.lanes).astype(int)
+            blocked = np.rint(obs[:, layout.incident_info][:, 0] * scenario.lanes).astype(int)
             boundary = np.array([corridor_boundary(scenario.lanes, b) for b in blocked])
-            merge = merge_out(view, incident, scenario)
         if self.informed and layout.junction:  # a right turn: beside the rightmost lane
             right = obs[:, layout.junction_info][:, 0] > 0.5
             boundary = np.where(right, turn_boundary(scenario.lanes, -1), boundary)
@@ -210,29 +207,9 @@ class RescueLanePolicy:
         boxed = react & (behind > 0) & off_target
         slow = boxed & (behind <= self.slow_distance) & (view.speed > self.hold_speed)
         accel = np.where(slow, self.slow_accel, scenario.cv_accel)
-        lateral = np.where(merge != 0, 0.0, lateral)  # a lane change this step, no shift
-        out = np.stack([accel, merge, lateral], axis=1).astype(np.float32)
+        out = np.stack([accel, np.zeros(len(obs)), lateral], axis=1).astype(np.float32)
         out[~view.active] = 0.0
         return out
-
-
-def merge_out(view: LocalView, incident: np.ndarray, scenario: ScenarioConfig) -> np.ndarray:
-    """The informed rule's lane commands where no corridor has two open lanes (the middle
-    lane of three closed, :func:`corridor_boundary`): a CV in the closed lane, upstream of
-    the incident, changes to the lane on its right (SUMO makes the change when it is
-    safe), so that it does not queue behind the stopped vehicles and the left lane, where
-    the EMV passes them, takes no merging traffic. With the rule's lateral moves alone
-    the CVs of that lane stood behind the incident, and SUMO's own drivers (`nocontrol`)
-    were faster than both rules (``reports/findings.md``). 0 elsewhere."""
-    lanes = scenario.lanes
-    german = max(lanes - 1, 0)
-    blocked = np.rint(incident[:, 0] * lanes).astype(int)
-    front = incident[:, 1] * scenario.road_length  # 0: no incident in this episode
-    no_open = np.isin(blocked, (german - 1, german)) & (lanes > 2)
-    no_open &= np.array([corridor_boundary(lanes, b) == german for b in blocked], dtype=bool)
-    x = view.local[:, X] * scenario.road_length
-    closed_ahead = view.active & (front > 0) & (view.lane == blocked) & (x < front)
-    return np.where(no_open & closed_ahead & (blocked > 0), -1.0, 0.0)
 
 
 def turn_boundary(lanes: int, turn: int) -> int:

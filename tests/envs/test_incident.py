@@ -114,23 +114,7 @@ def test_the_informed_rule_moves_the_corridor_only_off_a_closed_leftmost_lane():
     np.testing.assert_array_equal(_lateral(False, 2), [-1, -1, 1])  # the German rule
     np.testing.assert_array_equal(_lateral(True, 2), [-1, 1, 1])  # between lanes 0 and 1
     np.testing.assert_array_equal(_lateral(True, 0), [-1, -1, 1])
-    np.testing.assert_array_equal(_lateral(True, 1), [-1, 0, 1])  # lane 1 merges (below)
-
-
-def _actions(informed: bool, blocked_lane: int, front: float) -> np.ndarray:
-    cfg = incident().scenario
-    values = [blocked_lane / cfg.lanes, front / cfg.road_length]
-    return rescue_lane_laterals(cfg, informed, "incident_info", values, column=None)
-
-
-def test_with_the_middle_lane_closed_the_informed_rule_merges_its_cvs_out_to_the_right():
-    """No corridor has two open lanes there: the closed lane's CVs upstream of the
-    incident change lane to the right instead of moving over inside it; nobody else does,
-    nor with another lane closed, nor past the incident, nor under the plain rule."""
-    np.testing.assert_array_equal(_actions(True, 1, 150.0)[:, 1], [0, -1, 0])
-    for informed, lane, front in [(False, 1, 150.0), (True, 0, 150.0), (True, 2, 150.0),
-                                  (True, 1, 30.0)]:  # fmt: skip
-        np.testing.assert_array_equal(_actions(informed, lane, front)[:, 1], [0, 0, 0])
+    np.testing.assert_array_equal(_lateral(True, 1), [-1, -1, 1])
 
 
 def test_headroom_is_points_of_the_avoidable_delay_paired_per_lane():
