@@ -251,6 +251,9 @@ def write(data: dict[str, Any], md: Path) -> tuple[Path, Path]:
         tmp = path.with_name(f".{path.name}.tmp")
         tmp.write_text(text)
         tmp.replace(path)
+    from sb3_corridor.experiments.report import write_index
+
+    write_index(md.parent)  # <folder>/README.md lists it with the other reports
     return md, out
 
 
@@ -306,6 +309,8 @@ def build(study: optuna.Study, settings: Any, args: Any, argv: list[str], md: Pa
     imp = importances(study)
     data: dict[str, Any] = {
         "study": study.study_name,
+        "title": f"Tuning: study {study.study_name}",  # the reports index's columns
+        "paper": "-",
         "meta": meta,
         "settings": study.user_attrs.get(SETTINGS_ATTR) or settings_line(settings, args),
         "trials": rows,

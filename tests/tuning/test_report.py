@@ -96,6 +96,11 @@ def test_the_report_names_the_best_trial_the_preset_and_why_no_check_ran(tmp_pat
     assert "| **score** | 30.00 | 25.00 |" in text
     assert "5 complete" in text and "10 wall-clock minutes" in text
     assert "PED-ANOVA over the 5 complete trials" in text
+    from sb3_corridor.tuning.report import write
+
+    write(data, md)  # and the folder's index lists it beside the other reports
+    index = (tmp_path / "README.md").read_text()
+    assert "[Tuning: study " in index and "(tuning.md)" in index
     # the models of the trials are not there: the held-out check says so, nothing is claimed
     assert "model(s) not on this machine" in data["heldout"] and "adopted" not in text
     assert set(data["importances"]) == {"learning_rate", "ent_coef"}
