@@ -95,6 +95,25 @@ def evaluate_cell(
     return result, False
 
 
+# what a variant draws per episode, read from the episodes' records: the grid reports
+# break T_EMV down by it (a policy that ties the rule overall may lose where it matters)
+EPISODE_GROUPS = {"incident_lane": "closed lane", "emv_turn": "EMV turn"}
+
+
+def by_group(episodes: list[dict[str, Any]]) -> dict[str, dict[str, dict[str, float]]]:
+    """Mean T_EMV and count of ``episodes`` per value of each ``EPISODE_GROUPS`` key
+    that every episode records (``{}`` on a scenario without such draws)."""
+    out: dict[str, dict[str, dict[str, float]]] = {}
+    for key in EPISODE_GROUPS:
+        if not episodes or any(ep.get(key) is None for ep in episodes):
+            continue
+        groups: dict[str, list[float]] = {}
+        for ep in episodes:
+            groups.setdefault(str(ep[key]), []).append(float(ep["t_emv"]))
+        out[key] = {v: {"mean": sum(t) / len(t), "n": len(t)} for v, t in sorted(groups.items())}
+    return out
+
+
 def pooled(results: list[dict[str, Any]]) -> dict[str, Any]:
     """Summary of several runs of one method (seeds) on the same episodes, pooled."""
     episodes = [ep for r in results for ep in r["per_episode"]]
@@ -105,6 +124,7 @@ def pooled(results: list[dict[str, Any]]) -> dict[str, Any]:
     out["episodes"] = len(episodes)
     out["runs"] = len(results)
     out["run_means"] = [r["t_emv"]["mean"] for r in results]
+    out["by"] = by_group(episodes)
     out["per_run"] = [
         {
             "policy": r.get("policy"),

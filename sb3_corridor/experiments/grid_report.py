@@ -16,6 +16,7 @@ from pathlib import Path
 from typing import Any
 
 from sb3_corridor.evaluation.stats import delay_removed
+from sb3_corridor.experiments.grid import EPISODE_GROUPS
 from sb3_corridor.experiments.methods import METHODS, format_budget
 from sb3_corridor.experiments.report import fmt, fmt_paired
 from sb3_corridor.experiments.report import write as write_report
@@ -91,6 +92,7 @@ def render(table: dict[str, Any]) -> str:
             cells += [fmt((row.get(c["key"]) or {}).get(metric), metric) for c in cols]
             lines.append("| " + " | ".join(cells) + " |")
     lines += _vs_rule(table, header, sep)
+    lines += _by_group(table)
     if table.get("older_code"):
         lines += [
             "",
@@ -122,6 +124,36 @@ def _vs_rule(table: dict[str, Any], header: list[str], sep: str) -> list[str]:
                 text += " (" + ", ".join(f"{m:+.2f}" for m in diff["run_means"]) + ")"
             cells.append(text)
         lines.append("| " + " | ".join(cells) + " |")
+    return lines
+
+
+GROUP_VALUES = {"emv_turn": {"-1": "right", "0": "straight", "1": "left"}}
+
+
+def _by_group(table: dict[str, Any]) -> list[str]:
+    """T_EMV per value of what the scenario draws per episode (the closed lane, the EMV's
+    turn): one column per CV rate and value, the episodes' count in the header."""
+    lines: list[str] = []
+    cells = [c for row in table["rows"].values() for c in row.values() if isinstance(c, dict)]
+    for key, name in EPISODE_GROUPS.items():
+        values = sorted({v for c in cells for v in (c.get("by") or {}).get(key, {})}, key=float)
+        if not values:
+            continue
+        ref = next(c["by"][key] for c in cells if key in (c.get("by") or {}))
+        named = GROUP_VALUES.get(key, {})
+        head = [f"{c['label']}, {named.get(v, v)} (n={ref[v]['n'] if v in ref else '?'})"
+                for c in table["columns"] for v in values]  # fmt: skip
+        lines += ["", f"## T_EMV [s] by {name}", "", "Mean over the episodes of each value.",
+                  "", "| method | " + " | ".join(head) + " |",
+                  "|" + "---|" * (len(head) + 1)]  # fmt: skip
+        for row_key_, row in table["rows"].items():
+            out = []
+            for c in table["columns"]:
+                group = ((row.get(c["key"]) or {}).get("by") or {}).get(key, {})
+                out += [f"{group[v]['mean']:.1f}" if v in group else "-" for v in values]
+            lines.append(
+                f"| {_label(row_key_, table.get('labels', {}))} | " + " | ".join(out) + " |"
+            )
     return lines
 
 

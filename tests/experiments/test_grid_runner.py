@@ -506,3 +506,32 @@ def test_runs_are_paired_with_the_rule_episode_by_episode():
     assert diff["run_means"] == pytest.approx([-1.0, 3.0])
     assert diff["mean"] == pytest.approx(1.0) and diff["n"] == 6
     assert (diff["lower"], diff["higher"]) == (3, 3)
+
+
+def test_a_report_breaks_t_emv_down_by_what_the_variant_draws():
+    """Rows that tie overall can differ per closed lane: the report shows each lane's mean
+    (incident_lane in the episodes' records), and nothing on a scenario without draws."""
+    from sb3_corridor.experiments.grid import pooled
+    from sb3_corridor.experiments.grid_report import render
+
+    def cell(times, lanes=(0, 1, 1, 2)):
+        drawn = lanes or [None] * len(times)
+        eps = [{"seed": s, "t_emv": t, "t_corridor": t, "emv_blocked_time": 0.0,
+                "traffic_efficiency": 1.0, "background_delay": 0.0, "collided": False,
+                "emv_finished": True, **({} if lanes is None else {"incident_lane": ln})}
+               for s, (t, ln) in enumerate(zip(times, drawn, strict=True))]  # fmt: skip
+        return pooled([{"per_episode": eps, "t_emv": {"mean": sum(times) / len(times)}}])
+
+    meta = {"command": "grid x", "date": "today", "commit": "abc", "dirty": False,
+            "machine": "here"}  # fmt: skip
+    table = {"title": "t", "meta": meta, "episodes": 4, "seed": 1, "env": {},
+             "columns": [{"key": "cv1", "label": "100% CV"}],
+             "rows": {"heuristic": {"cv1": cell([20.0, 30.0, 30.0, 40.0])},
+                      "mlp": {"cv1": cell([40.0, 30.0, 30.0, 20.0])}}}  # fmt: skip
+    text = render(table)
+    assert "## T_EMV [s] by closed lane" in text
+    assert "100% CV, 0 (n=1) | 100% CV, 1 (n=2) | 100% CV, 2 (n=1)" in text
+    assert "| rule heuristic | 20.0 | 30.0 | 40.0 |" in text
+    assert "| w/o graph (MLP) | 40.0 | 30.0 | 20.0 |" in text
+    table["rows"] = {"heuristic": {"cv1": cell([20.0, 30.0], lanes=None)}}
+    assert "by closed lane" not in render(table)
