@@ -179,7 +179,8 @@ class ScenarioConfig:
     emv_headway: tuple[float, float] = (5.0, 25.0)
     # --- an incident: stopped vehicles that block one lane (congested-incident) ---
     incident_vehicles: int = 0  # stopped vehicles, nose to tail; 0: no incident
-    incident_lane: int | None = None  # None: a uniformly random lane per episode
+    # None: a uniformly random lane per episode; a list of lanes: uniform over them
+    incident_lane: int | tuple[int, ...] | None = None
     # [m] front of the first stopped vehicle from the segment start, uniform per episode
     incident_position: tuple[float, float] = (120.0, 170.0)
     # --- a signalised junction at the segment's end (congested-junction) ---
@@ -416,9 +417,18 @@ class ScenarioConfig:
         n = self.incident_vehicles
         _check(isinstance(n, int) and not isinstance(n, bool) and 0 <= n <= MAX_INCIDENT_VEHICLES,
                "incident_vehicles", f"an int in [0, {MAX_INCIDENT_VEHICLES}]", n)  # fmt: skip
-        if self.incident_lane is not None:
-            _check(0 <= self.incident_lane < self.lanes, "incident_lane",
-                   f"None or an int in [0, {self.lanes - 1}]", self.incident_lane)  # fmt: skip
+        lane = self.incident_lane
+        if lane is not None:
+            many = isinstance(lane, (list, tuple))
+            lanes = tuple(lane) if many else (lane,)
+            ok = bool(lanes) and all(
+                isinstance(x, int) and not isinstance(x, bool) and 0 <= x < self.lanes
+                for x in lanes
+            )
+            _check(ok, "incident_lane",
+                   f"None, an int in [0, {self.lanes - 1}] or a list of them", lane)  # fmt: skip
+            if many:  # a list from YAML / JSON: one hashable, sorted, duplicate-free tuple
+                object.__setattr__(self, "incident_lane", tuple(sorted(set(lanes))))
         lo, hi = self.incident_position
         first = INCIDENT_VEHICLE_LENGTH * n + INCIDENT_GAP * max(n - 1, 0)
         _check(lo >= first and hi <= self.road_length, "incident_position",

@@ -243,7 +243,12 @@ def draw_incident(cfg: ScenarioConfig, rng: np.random.Generator) -> tuple[int, n
     n = cfg.incident_vehicles
     if n == 0:
         return None
-    lane = int(rng.integers(cfg.lanes)) if cfg.incident_lane is None else cfg.incident_lane
+    if cfg.incident_lane is None:
+        lane = int(rng.integers(cfg.lanes))
+    elif isinstance(cfg.incident_lane, tuple):  # one of the lanes listed, uniformly
+        lane = cfg.incident_lane[int(rng.integers(len(cfg.incident_lane)))]
+    else:
+        lane = cfg.incident_lane
     first = float(rng.uniform(*cfg.incident_position))
     return lane, first - (INCIDENT_VEHICLE_LENGTH + INCIDENT_GAP) * np.arange(n)
 

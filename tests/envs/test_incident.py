@@ -38,6 +38,9 @@ def test_the_preset_is_congested_on_three_lanes_with_two_stopped_vehicles():
         ("incident_vehicles", -1, "incident_vehicles"),
         ("incident_lane", 3, "incident_lane"),
         ("incident_lane", "left", "incident_lane"),
+        ("incident_lane", [], "incident_lane"),
+        ("incident_lane", [0, 3], "incident_lane"),
+        ("incident_lane", [True], "incident_lane"),
         ("incident_position", "300-320", "incident_position"),
         ("incident_position", "2-50", "incident_position"),  # the vehicles would start behind
         ("incident_position", "abc", "incident_position"),
@@ -54,6 +57,18 @@ def test_no_incident_draws_nothing():
     rng = np.random.default_rng(0)
     assert draw_incident(cfg, rng) is None
     assert rng.integers(1 << 30) == np.random.default_rng(0).integers(1 << 30)
+
+
+def test_a_list_of_lanes_draws_the_closed_lane_among_them_only():
+    """incident_lane [2, 0]: the episodes close lane 0 or lane 2, both, never the middle
+    (the cases where the informed corridor's side differs)."""
+    cfg = incident(incident_lane=[2, 0, 2]).scenario
+    assert cfg.incident_lane == (0, 2)
+    lanes = {draw_incident(cfg, np.random.default_rng(seed))[0] for seed in range(40)}
+    assert lanes == {0, 2}
+    assert EnvConfig.from_kwargs(**incident(incident_lane=[0, 2]).to_dict()) == incident(
+        incident_lane=(0, 2)
+    )  # the run's saved config reads back
 
 
 def test_the_incident_is_placed_nose_to_tail_and_overlapping_vehicles_leave():
