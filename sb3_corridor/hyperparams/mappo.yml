@@ -77,6 +77,16 @@ congested:
 congested-mix:
   env_kwargs:
     max_vehicles: 96
+  policy_kwargs: {corridor_context: true}
+
+# the variants: the corridor head also reads the variant's fields (which lane is closed,
+# where the EMV turns), so that the corridor's side can follow them (CorridorPolicy)
+congested-incident:
+  policy_kwargs: {corridor_context: true}
+congested-2emv:
+  policy_kwargs: {corridor_context: true}
+congested-junction:
+  policy_kwargs: {corridor_context: true}
 
 congested-paper:
   n_timesteps: 7.2e6

@@ -394,13 +394,14 @@ def build_components(
     graph_config: GraphConfig,
     deduplicate: bool,
     local_context: bool = False,
+    corridor_context: bool = False,
 ) -> Components:
     """Planner, Controller and Critic of an encoder ``kind`` (``gat``, ``gcn``, ``mlp``);
     ``n_lanes`` 0 builds a flat policy (no plan); ``control_scale``: half range of each
     command (one controller output each); ``local_context``: the strategy and control
     heads also read the 19-d local observation (``CorridorPolicy``); they and the value
     head always read the scenario variant's fields (``ObservationLayout.variant``, none on
-    the plain scenarios).
+    the plain scenarios); ``corridor_context``: the corridor head reads them too.
 
     The modules are created in one fixed order (planner encoder, critic encoder, value
     head, plan heads, plan embedding, controller encoder, control head): the order of
@@ -432,7 +433,8 @@ def build_components(
     extra = (LOCAL_FEATURES if local_context else 0) + layout.variant_size
     head_in = plan_out + extra
     if n_lanes:
-        heads = (nn.Linear(plan_out + extra, len(STRATEGIES)), nn.Linear(plan_out, n_lanes))
+        corridor_in = plan_out + (layout.variant_size if corridor_context else 0)
+        heads = (nn.Linear(plan_out + extra, len(STRATEGIES)), nn.Linear(corridor_in, n_lanes))
         plan_embed = nn.Linear(len(STRATEGIES) + n_lanes, arch["plan_embedding"])
         if graph:
             ctrl_enc = encoder(arch["controller_dims"], arch["controller_heads"])

@@ -139,6 +139,12 @@ class CorridorPolicy(ActorCriticPolicy):
         vehicles within 30 m and the planner's strategy head only the ego node's
         embedding, so neither is told where an EMV farther away is (``False``: as models
         saved before this option)
+    :param corridor_context: the corridor head also reads the scenario variant's fields
+        (the closed lane, the EMV's turn...). Without it the corridor head sees only the
+        global graph's mean pool, so the side of the corridor cannot follow the variant:
+        trained on closures of lanes 0 and 2, hier-gat kept one side for both
+        (``reports/findings.md``). ``False``: as models saved before this option; the
+        ``congested`` variants' presets turn it on
     :param control_log_std: initial log standard deviation of each control dimension
         (overrides SB3's scalar ``log_std_init``); e.g. a small one on a refinement whose
         noise would undo the manoeuvre it refines
@@ -173,6 +179,7 @@ class CorridorPolicy(ActorCriticPolicy):
         action_mode: str | None = None,
         local_context: bool = False,
         control_log_std: tuple[float, ...] | None = None,
+        corridor_context: bool = False,
         **kwargs: Any,
     ) -> None:
         variant = variant or self.default_variant
@@ -228,6 +235,7 @@ class CorridorPolicy(ActorCriticPolicy):
                 )
         self.action_mode = action_mode
         self.local_context = bool(local_context)
+        self.corridor_context = bool(corridor_context)
         if control_log_std is not None:
             control_log_std = tuple(float(v) for v in control_log_std)
             if len(control_log_std) != self.control_dim:
@@ -256,6 +264,7 @@ class CorridorPolicy(ActorCriticPolicy):
             graph_config=self.graph_config,
             deduplicate=self.deduplicate,
             local_context=self.local_context,
+            corridor_context=self.corridor_context,
         )
         self.planner, self.critic, self.controller = parts.planner, parts.critic, parts.controller
         self.uses_graphs = self.encoder_kind != "mlp"
@@ -347,6 +356,7 @@ class CorridorPolicy(ActorCriticPolicy):
             action_mode=self.action_mode,
             local_context=self.local_context,
             control_log_std=self.control_log_std,
+            corridor_context=self.corridor_context,
             **self.arch,
         )
         return data
@@ -400,6 +410,8 @@ class CorridorPolicy(ActorCriticPolicy):
         if extra is not None:
             z = torch.cat([z, extra], dim=1)
             emb = torch.cat([emb, extra], dim=1)
+        if self.corridor_context and lay.variant_size:
+            corridor_in = torch.cat([corridor_in, obs[:, lay.variant]], dim=1)
         dist = HybridDistribution(
             *self.planner.plan_logits(emb, corridor_in),
             obs[:, lay.decision][:, 0] > 0.5,

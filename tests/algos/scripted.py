@@ -75,9 +75,11 @@ class ScriptedVecEnv(VecEnv):
         max_vehicles: int = 4,
         seed: int = 0,
         exited: np.ndarray | None = None,
+        **layout_fields: bool,
     ) -> None:
         self.render_mode = None
-        self.layout = ObservationLayout(max_vehicles)
+        # layout_fields: a variant's observation fields (incident=True...), left at 0
+        self.layout = ObservationLayout(max_vehicles, **layout_fields)
         self.active, self.rewards, self.dones = active, rewards, dones
         rng = np.random.default_rng(seed)
         exited = np.zeros_like(active) if exited is None else exited

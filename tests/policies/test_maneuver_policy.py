@@ -83,6 +83,38 @@ def test_the_local_context_reaches_the_plan_and_the_control(tmp_path):
     torch.testing.assert_close(c.strategy.logits, a.strategy.logits)
 
 
+@pytest.mark.parametrize("variant", ["hier-gat", "mlp"])
+def test_the_corridor_head_reads_the_variant_s_fields_with_corridor_context(variant, tmp_path):
+    """Which lane is closed reaches the corridor choice only with ``corridor_context``
+    (the variants' presets); without it (models saved before) the corridor head sees the
+    graph's pool or the local MLP alone. Saved and loaded back, the option stays."""
+    active = np.ones((T + 1, SLOTS), bool)
+    env = ScriptedVecEnv(active, np.zeros((T, SLOTS)), np.zeros(T, bool),
+                         action_mode="maneuver", incident=True)  # fmt: skip
+    lay = env.layout
+    obs = torch.as_tensor(env.reset())
+    closed = obs.clone()
+    closed[:, lay.incident_info] = torch.tensor([2 / 3, 0.75])  # lane 2 of 3, 150 m in
+    logits = {}
+    for on in (False, True):
+        model = MAPPO(variant, env, n_steps=T, batch_size=T * SLOTS, seed=0,
+                      policy_kwargs={**KWARGS, "corridor_context": on})  # fmt: skip
+        with torch.no_grad():
+            torch.nn.init.normal_(model.policy.planner.corridor_head.weight)
+            a, _ = model.policy._actor(obs)
+            b, _ = model.policy._actor(closed)
+        logits[on] = (a.corridor.logits, b.corridor.logits)
+    torch.testing.assert_close(*logits[False])
+    assert not torch.allclose(*logits[True])
+    path = tmp_path / "m.zip"
+    model.save(path)
+    loaded = MAPPO.load(path, env=env)
+    assert loaded.policy.corridor_context
+    with torch.no_grad():
+        c, _ = loaded.policy._actor(closed)
+    torch.testing.assert_close(c.corridor.logits, logits[True][1])
+
+
 def test_control_log_std_must_match_the_control_dimensions():
     with pytest.raises(ValueError, match="control_log_std"):
         MAPPO(
