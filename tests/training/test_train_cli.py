@@ -203,9 +203,14 @@ def test_congested_blocks_replace_the_paper_presets():
         parse_stages([{"start": 0.0, "cv_rate": 0.5}])
     with pytest.raises(ConfigError, match="not a block"):
         load_hyperparams("mappo", "tiny", scenario="congested")
-    # a variant of the family trains on the family's blocks (it has none of its own)
+    # a variant of the family trains on the family's blocks, then its own: a density
+    # level has none; the variants turn the corridor head's context on
+    assert load_hyperparams("mappo", "maneuver", scenario="congested-heavy") == maneuver
+    incident = load_hyperparams("mappo", "maneuver", scenario="congested-incident")
+    pk = incident.pop("policy_kwargs")
+    assert pk == {**maneuver.pop("policy_kwargs"), "corridor_context": True}
+    assert incident == maneuver
     for variant in ("congested-incident", "congested-heavy"):
-        assert load_hyperparams("mappo", "maneuver", scenario=variant) == maneuver
         with pytest.raises(ConfigError, match="not a block"):
             load_hyperparams("mappo", "tiny", scenario=variant)
 
