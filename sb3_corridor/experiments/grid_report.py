@@ -146,13 +146,13 @@ def _by_group(table: dict[str, Any]) -> list[str]:
         lines += ["", f"## T_EMV [s] by {name}", "", "Mean over the episodes of each value.",
                   "", "| method | " + " | ".join(head) + " |",
                   "|" + "---|" * (len(head) + 1)]  # fmt: skip
-        for row_key_, row in table["rows"].items():
+        for key_of_row, row in table["rows"].items():
             out = []
             for c in table["columns"]:
                 group = ((row.get(c["key"]) or {}).get("by") or {}).get(key, {})
                 out += [f"{group[v]['mean']:.1f}" if v in group else "-" for v in values]
             lines.append(
-                f"| {_label(row_key_, table.get('labels', {}))} | " + " | ".join(out) + " |"
+                f"| {_label(key_of_row, table.get('labels', {}))} | " + " | ".join(out) + " |"
             )
     return lines
 

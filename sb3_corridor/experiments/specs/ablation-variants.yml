@@ -7,8 +7,8 @@
 #   python -m sb3_corridor.experiments grid sb3_corridor/experiments/specs/ablation-variants.yml --jobs 2
 #
 # Cost (docs/grids.md): 9 runs of the congested-quick preset (8e5 agent-steps, 10-37 min
-# each on a shared core) and the mixture's run (2.4e6), then 3 scenarios x 3 columns x (5 baselines + 3 models) x 100
-# episodes (+ the mixture's model in every column). One training seed: adding seeds 1
+# each on a shared core) and the mixture's run (2.4e6), then 3 scenarios x 3 columns x
+# (5 baselines + 3 models) x 100 episodes (+ the mixture's model in every column). One training seed: adding seeds 1
 # and 2 to `seeds` later trains only their runs (every finished run and cell is kept). `preempt` is not a row here (it needs a
 # junction and the baselines are the same for every scenario): the benchmark has it.
 name: ablation-variants
