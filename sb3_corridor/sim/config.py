@@ -127,6 +127,12 @@ class ScenarioConfig:
     length_range: tuple[float, float] = (2.0, 8.0)  # [m] truncation
     min_gap: float = 2.5  # [m] minimum bumper-to-bumper gap at insertion (SUMO minGap)
     hv_sigma: float = 0.5  # Krauss driver imperfection of human-driven vehicles
+    # SUMO's lcSpeedGain of the human drivers (sublane model); None: SUMO's default (1).
+    # SUMO 1.28's SL2015 lets a speed-gain move pass a vehicle standing at the other edge
+    # of the same lane with 0.1 m of overlap (2 x 1.8 m > 3.5 m), a collision SUMO reports
+    # against whoever stands there; 0 turns those moves off (reports/findings.md, "The
+    # collisions beside the closed lane")
+    hv_speed_gain: float | None = None
     cv_accel: float = 4.0  # [m/s^2] CV max acceleration (the command range is [-4, 4])
     cv_decel: float = 4.5  # [m/s^2] CV comfortable deceleration (SUMO decel)
     # [m/s] top speed a controlled CV may be commanded to; None: the speed limit. With the
@@ -354,6 +360,9 @@ class ScenarioConfig:
             "a number in [0, 1]",
             self.hv_sigma,
         )
+        if self.hv_speed_gain is not None:
+            _check(self.hv_speed_gain >= 0, "hv_speed_gain", "null or a number >= 0",
+                   self.hv_speed_gain)  # fmt: skip
         if self.cv_max_speed is not None:
             _check(
                 isinstance(self.cv_max_speed, (int, float)) and 0 < self.cv_max_speed

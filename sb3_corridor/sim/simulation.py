@@ -296,6 +296,8 @@ class CorridorSimulation:
                 departSpeed=f"{spec.speed[k]:.3f}",
             )
             veh.setLength(vid, float(spec.length[k]))
+            if not spec.is_cv[k]:
+                self._human_driver(vid)
             # desired speed = sampled initial speed (see ScenarioConfig docstring); in a
             # jam everyone wants the limit and the queue ahead slows them down
             veh.setSpeedFactor(vid, 1.0 if jam else float(spec.speed[k]) / cfg.speed_limit)
@@ -313,6 +315,7 @@ class CorridorSimulation:
             )
             veh.setLength(fid, float(spec.filler_length[k]))
             veh.setSpeedFactor(fid, 1.0)
+            self._human_driver(fid)
         n_bg = len(ids)  # the EMV and the background vehicles
         if spec.emv2_lane >= 0:
             veh.add(EMV2_ID, "r_emv", typeID="emv", depart="now",
@@ -518,6 +521,14 @@ class CorridorSimulation:
         self._ids[0], self._ids[r] = self._ids[r], self._ids[0]
         self._emv_rows = [r, 0]  # the drivers stay in EMV order, as emv_rows
         self._swapped = self.swapped_now = True
+
+    def _human_driver(self, vid: str) -> None:
+        """Per-vehicle lane-change parameters of a human driver just added (TraCI sets
+        SL2015's parameters per vehicle, not per type)."""
+        if self.config.hv_speed_gain is not None:
+            self.api.vehicle.setParameter(
+                vid, "laneChangeModel.lcSpeedGain", str(self.config.hv_speed_gain)
+            )
 
     def _apply(
         self,

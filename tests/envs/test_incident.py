@@ -44,6 +44,8 @@ def test_the_preset_is_congested_on_three_lanes_with_two_stopped_vehicles():
         ("incident_position", "300-320", "incident_position"),
         ("incident_position", "2-50", "incident_position"),  # the vehicles would start behind
         ("incident_position", "abc", "incident_position"),
+        ("hv_speed_gain", -1, "hv_speed_gain"),
+        ("hv_speed_gain", "off", "hv_speed_gain"),
     ],
 )
 def test_bad_incident_options_name_the_field(option, value, field):
@@ -206,3 +208,19 @@ def test_the_informed_rule_passes_where_the_rules_corridor_runs_into_the_inciden
     rule, informed = evaluate_policies(["heuristic", "informed"], cfg, [1, 2, 3], n_jobs=1,
                                        progress=False)  # fmt: skip
     assert informed["t_emv"]["mean"] < rule["t_emv"]["mean"] - 5.0
+
+
+@pytest.mark.slow
+def test_human_drivers_without_speed_gain_moves_do_not_brush_the_rules_cvs():
+    """Two episodes (middle lane closed, 33 % CV) where SL2015 lets a human driver pass a CV
+    standing at the other edge of its lane with 0.1 m of overlap; ``hv_speed_gain: 0``
+    removes those moves and the collisions (reports/findings.md)."""
+    from sb3_corridor.evaluation.runner import evaluate_policies
+
+    seeds = [1189033389, 3549136632]
+    rates = []
+    for gain in (None, 0.0):
+        cfg = incident(incident_lane=1, cv_rate=0.33, hv_speed_gain=gain)
+        (rule,) = evaluate_policies(["heuristic"], cfg, seeds, n_jobs=1, progress=False)
+        rates.append(rule["collision_rate"])
+    assert rates == [1.0, 0.0]
