@@ -25,6 +25,7 @@ from sb3_corridor.envs.options import load_preset, parse_env_kwargs
 from sb3_corridor.envs.scenarios import SCENARIOS
 from sb3_corridor.evaluation.stats import delay_removed, paired_difference
 from sb3_corridor.sim.backend import BACKENDS
+from sb3_corridor.sim.collisions import summarize_collisions
 from sb3_corridor.sim.config import ConfigError
 
 DEFAULT_POLICIES = ("nocontrol", "siren", "bluelight", "throttle", "heuristic", "empty")
@@ -163,6 +164,18 @@ def format_table(results: list[dict[str, Any]]) -> str:
     return "\n".join(lines)
 
 
+def format_collisions(results: list[dict[str, Any]]) -> str:
+    """One line per policy with collisions: who hit whom (``sim.collisions.pattern``)."""
+    labels = policy_labels([r["policy"] for r in results])
+    lines = []
+    for r in results:
+        counts = summarize_collisions(r.get("per_episode", []))
+        if counts:
+            parts = ", ".join(f"{name} {n}" for name, n in counts.items())
+            lines.append(f"- {labels[r['policy']]}: {parts}")
+    return "\n".join(lines)
+
+
 # not compared against: the floor, and no control (the delay-removed share is that)
 UNPAIRED = ("empty", "nocontrol")
 
@@ -264,6 +277,13 @@ def main(argv: list[str] | None = None) -> int:
         "\nmean ± std [95% CI]; delay removed = (T_nocontrol - T) / (T_nocontrol - T_empty); "
         "unfinished = episodes truncated before the EMV left the segment"
     )
+    collisions = format_collisions(results)
+    if collisions:
+        print(
+            "\nCollisions, first contact of each pair (collider -> victim; the episodes' "
+            "records in --json have each one's lanes, lateral offsets and SUMO's "
+            "lane-change reasons):\n" + collisions
+        )
     paired = format_paired(results)
     if paired:
         print(

@@ -116,6 +116,9 @@ def run_episode(env: CorridorParallelEnv, runner: _PolicyRunner, seed: int) -> d
     facts = {"incident_lane": spec.incident_lane} if spec.incident_lane >= 0 else {}
     if env.config.scenario.junction:
         facts.update(emv_turn=spec.emv_turn, red_remaining=spec.red_remaining)
+    log = env.simulation.collision_log  # who hit whom (sim.collisions), when any
+    if log:
+        facts["collisions"] = list(log)
     return {
         "seed": seed,
         "vehicles": spec.n_vehicles,

@@ -51,6 +51,7 @@ from sb3_corridor.sim.backend import (
     traci_constants,
     traci_errors,
 )
+from sb3_corridor.sim.collisions import collision_record
 from sb3_corridor.sim.config import INCIDENT_VEHICLE_LENGTH, ScenarioConfig
 from sb3_corridor.sim.emv_driver import GapSeekingDriver
 from sb3_corridor.sim.network import UPSTREAM_EDGE, build_network, emv_route_edges, route_edges
@@ -149,6 +150,9 @@ class CorridorSimulation:
         self._ids: list[str] = []
         self._cv_rows: np.ndarray = np.zeros(0, dtype=int)
         self._t0 = 0.0
+        # this episode's collisions, the first report of each pair (``sim.collisions``)
+        self.collision_log: list[dict] = []
+        self._logged_pairs: set[tuple[str, str]] = set()
         self._snap: Snapshot | None = None
 
     # ------------------------------------------------------------------ lifecycle
@@ -230,6 +234,7 @@ class CorridorSimulation:
     def _insert(self, spec: EpisodeSpec) -> None:
         cfg, api = self.config, self.api
         self._spec = spec
+        self.collision_log, self._logged_pairs = [], set()
         edges = route_edges(cfg)
         api.route.add("r_bg", edges)
         api.route.add("r_emv", emv_route_edges(cfg, spec.emv_turn))
@@ -443,6 +448,10 @@ class CorridorSimulation:
             snap.preempted = self._signal.preempted
         collisions = self.api.simulation.getCollisions()
         snap.collisions = [(c.collider, c.victim) for c in collisions]
+        for c in collisions:
+            if (c.collider, c.victim) not in self._logged_pairs:
+                self._logged_pairs.add((c.collider, c.victim))
+                self.collision_log.append(collision_record(self.api, c, snap.time))
         for collider, victim in snap.collisions:
             warnings.warn(
                 f"collision at t={snap.time:.1f}s: {collider} hit {victim}",

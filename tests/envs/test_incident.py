@@ -216,11 +216,14 @@ def test_human_drivers_without_speed_gain_moves_do_not_brush_the_rules_cvs():
     standing at the other edge of its lane with 0.1 m of overlap; ``hv_speed_gain: 0``
     removes those moves and the collisions (reports/findings.md)."""
     from sb3_corridor.evaluation.runner import evaluate_policies
+    from sb3_corridor.sim.collisions import summarize_collisions
 
     seeds = [1189033389, 3549136632]
-    rates = []
+    rates, patterns = [], []
     for gain in (None, 0.0):
         cfg = incident(incident_lane=1, cv_rate=0.33, hv_speed_gain=gain)
         (rule,) = evaluate_policies(["heuristic"], cfg, seeds, n_jobs=1, progress=False)
         rates.append(rule["collision_rate"])
+        patterns.append(set(summarize_collisions(rule["per_episode"])))
     assert rates == [1.0, 0.0]
+    assert patterns == [{"hv -> cv, same lane", "cv -> hv, same lane"}, set()]
