@@ -88,8 +88,11 @@ class PeriodicEvaluation(BaseCallback):
             [str(path)], self.config, self.seeds, n_jobs=self.n_jobs, progress=False, isolate=True
         )[0]
         t_emv = result["t_emv"]["mean"]
-        score = t_emv + self.config.scenario.time_limit * result["collision_rate"]
-        self.logger.record("eval/t_emv", t_emv)
+        limit = self.config.scenario.time_limit
+        # no measured T_EMV at all (no EMV entered the segment in any episode): the worst
+        score = (limit if t_emv is None else t_emv) + limit * result["collision_rate"]
+        if t_emv is not None:
+            self.logger.record("eval/t_emv", t_emv)
         self.logger.record("eval/t_corridor", result["t_corridor"]["mean"])
         self.logger.record("eval/collision_rate", result["collision_rate"])
         self.logger.record("eval/score", score)

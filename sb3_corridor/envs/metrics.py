@@ -5,7 +5,10 @@ Definitions (all times in seconds):
 * ``t_emv``: time between the EMV's front bumper crossing the segment start (x = 0) and
   crossing its end (x = L), both linearly interpolated within the step. If the episode is
   truncated first, ``t_emv`` is the censored value (truncation time - entry time) and
-  ``emv_finished`` is False.
+  ``emv_finished`` is False. An EMV still upstream of the segment at truncation (a second
+  EMV held up behind a jam at the segment's start) is censored from the time it would
+  have reached x = 0 at its target speed: dropping it instead would make a policy that
+  blocks the segment's entrance look faster than one that lets the EMV in.
 * ``t_corridor``: time from the EMV's segment entry until the corridor zone (its lane,
   50 m ahead of its front, cut at the segment end; see ``envs.reward``) becomes clear *for
   good*, i.e. the first step after the last step at which a vehicle was inside the zone
@@ -50,10 +53,13 @@ class EmvTrack:
     blocked_time: float = 0.0
     _prev_t: float = 0.0
     _prev_x: float = field(default=float("nan"))
+    # when the EMV would reach x = 0 at its target speed (the censored entry, ``times``)
+    _free_entry: float = 0.0
 
     def start(self, t: float, x: float) -> None:
         """Record the EMV's position after insertion."""
         self._prev_t, self._prev_x = t, x
+        self._free_entry = t + max(0.0, -x) / self.emv_speed
         if x >= 0.0:  # EMV configured to start on the segment
             self.entry_time = t
 
@@ -81,10 +87,12 @@ class EmvTrack:
         return self.exit_time is not None
 
     def times(self, end_time: float) -> tuple[float | None, float | None]:
-        """(t_emv, t_corridor); censored at ``end_time`` when the EMV has not left."""
+        """(t_emv, t_corridor); censored at ``end_time`` when the EMV has not left, from
+        its free-flow arrival at x = 0 when it has not even entered (module doc)."""
         entry = self.entry_time
         if entry is None:
-            return None, None
+            censored = max(0.0, end_time - self._free_entry)
+            return censored, censored  # the corridor was never clear for it either
         exit_ = self.exit_time if self.exit_time is not None else end_time
         if self.last_blocked_time is None:
             return exit_ - entry, 0.0

@@ -47,3 +47,13 @@ def test_censored_when_truncated():
     assert not s["emv_finished"]
     assert s["t_emv"] == pytest.approx(39 * 0.5 - (50 / 3.0) * 0.5)
     assert s["emv_blocked_time"] > 0
+
+
+def test_an_emv_that_never_entered_is_censored_from_its_free_flow_arrival():
+    """A second EMV held up behind a jam at the segment's start counts as slow, not as
+    missing: dropped, it would make blocking the entrance look fast."""
+    xs = [-60.0] * 40  # 60 m upstream, never moves: free-flow arrival at 60 / 12 = 5 s
+    s = _drive(xs, [False] * 40, speed=0.0)
+    assert not s["emv_finished"]
+    assert s["t_emv"] == pytest.approx(39 * 0.5 - 5.0)
+    assert s["t_corridor"] == s["t_emv"]
