@@ -59,8 +59,14 @@ def main(argv: list[str] | None = None) -> int:
     )
     p.add_argument("--episodes", type=int, default=50, help="traffic: episodes each (50)")
     p.add_argument("--rollouts", type=int, default=50, help="rollouts collected (default 50)")
-    p.add_argument("--vehicles", default="9-12", help="background vehicles, N or LO-HI (9-12)")
-    p.add_argument("--cv-rate", default="0.67-1.0", help="CV penetration, value or LO-HI")
+    p.add_argument(
+        "--vehicles",
+        help="background vehicles, N or LO-HI (yield-signal: default 9-12; returns: the run's)",
+    )
+    p.add_argument(
+        "--cv-rate",
+        help="CV penetration, value or LO-HI (yield-signal: default 0.67-1.0; returns: the run's)",
+    )
     p.add_argument("--n-envs", type=int, default=2, help="simulations, one process each (2)")
     p.add_argument("--seed", type=seed, default=0, help="env seed (default 0)")
     p.add_argument("--json", type=output_file, metavar="FILE", help="also write the result as JSON")
@@ -85,7 +91,9 @@ def main(argv: list[str] | None = None) -> int:
         p.error("yield-signal: one model (.zip) is required")
     args.model = args.model[0]
     try:
-        config = EnvConfig.from_kwargs(vehicles=args.vehicles, cv_rate=args.cv_rate)
+        config = EnvConfig.from_kwargs(
+            vehicles=args.vehicles or "9-12", cv_rate=args.cv_rate or "0.67-1.0"
+        )
         summary = yield_signal.measure(
             args.model,
             config,
@@ -134,7 +142,8 @@ def _returns(p: argparse.ArgumentParser, args: argparse.Namespace) -> int:
     if (run / "best_model.zip").exists():
         policies.append(str(run / "best_model.zip"))
     try:
-        config = returns.run_env_config(run, vehicles=args.vehicles, cv_rate=args.cv_rate)
+        given = {"vehicles": args.vehicles, "cv_rate": args.cv_rate}
+        config = returns.run_env_config(run, **{k: v for k, v in given.items() if v is not None})
         rows = returns.episode_returns(
             policies,
             config,

@@ -37,3 +37,22 @@ def test_a_run_without_config_is_one_line(tmp_path, capsys):
     with pytest.raises(SystemExit):
         diagnose.main(["returns", str(tmp_path)])
     assert "has no config.yml" in capsys.readouterr().err
+
+
+def test_without_flags_the_run_s_own_traffic_is_kept(tmp_path, monkeypatch):
+    """A congested run's density and CV rate stay its own unless --vehicles / --cv-rate
+    are given (they were replaced by the yield-signal defaults, 9-12 vehicles)."""
+    from sb3_corridor.evaluation import returns
+
+    run = tmp_path / "run"
+    run.mkdir()
+    env = EnvConfig.from_kwargs(scenario="congested", cv_rate=0.33).to_dict()
+    (run / "config.yml").write_text(yaml.safe_dump({"algo": "mappo", "env": env}))
+    seen = []
+    monkeypatch.setattr(returns, "episode_returns", lambda p, config, *a: seen.append(config) or [])
+    monkeypatch.setattr(returns, "format_rows", lambda rows: "")
+    assert diagnose.main(["returns", str(run), "--episodes", "1", "--no-progress"]) == 0
+    assert diagnose.main(["returns", str(run), "--episodes", "1", "--vehicles", "8"]) == 0
+    own, given = (c.scenario for c in seen)
+    assert own.density == EnvConfig.from_kwargs(scenario="congested").scenario.density
+    assert own.cv_rate == (0.33, 0.33) == given.cv_rate and given.vehicles == (8, 8)
