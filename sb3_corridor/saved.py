@@ -113,8 +113,13 @@ class SavedModel:
                 mode = action_mode_of_space(spaces["action_space"])
             except ValueError:
                 raise ValueError("policy: the model was not trained on the corridor env") from None
+        given = (data.get("policy_kwargs") or {}).get("observation_layout")
         try:
-            layout = ObservationLayout.from_size(int(spaces["observation_space"].shape[-1]))
+            size = int(spaces["observation_space"].shape[-1])
+            if given is not None:  # what training gave the policy; older models: the size
+                layout = ObservationLayout.from_dict(given, size)
+            else:
+                layout = ObservationLayout.from_size(size)
         except (ValueError, TypeError, IndexError):
             raise ValueError("policy: the model was not trained on corridor observations") from None
         variant = variant_fields(layout)

@@ -100,6 +100,7 @@ def measure(
     from sb3_corridor.algos import MAPPO
     from sb3_corridor.envs.config import EnvConfig
     from sb3_corridor.envs.vec import make_vec_env
+    from sb3_corridor.policies import POLICY_ALIASES
     from sb3_corridor.training.hyperparams import load_hyperparams, split_params
 
     if preset is None:
@@ -116,6 +117,12 @@ def measure(
         stage = {k: v for k, v in (run_cfg.get("curriculum") or [{}])[0].items() if k != "start"}
         env = {"scenario": scenario, **(run_cfg.get("env_kwargs") or {}), **stage}
         config = EnvConfig.from_kwargs(**env)
+    if run_cfg["policy"] in POLICY_ALIASES:  # as training gives it (a mixture's size misreads)
+        kwargs = {
+            **(algo_kwargs.get("policy_kwargs") or {}),
+            "observation_layout": config.layout.to_dict(),
+        }
+        algo_kwargs = {**algo_kwargs, "policy_kwargs": kwargs}
     n_envs = int(run_cfg.get("n_envs", 2))
     slots = config.agent_slots
     vec = _TimedVecEnv(make_vec_env(config, n_envs=n_envs, n_cpus=n_envs), slots)

@@ -3,13 +3,16 @@
 from __future__ import annotations
 
 from dataclasses import dataclass, field, fields
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from sb3_corridor.envs.actions import ACTION_MODES, action_type
 from sb3_corridor.envs.reward import RewardConstants, RewardWeights
 from sb3_corridor.sim.backend import BACKENDS
 from sb3_corridor.sim.config import ConfigError, ScenarioConfig
 from sb3_corridor.sim.simulation import CV_MODES
+
+if TYPE_CHECKING:
+    from sb3_corridor.envs.observation import ObservationLayout
 
 EXITED_SLOTS = ("stop", "team")  # an exited CV's slot: paid nothing / the team reward
 
@@ -166,6 +169,13 @@ class EnvConfig:
     def variants(self) -> dict[str, ScenarioConfig]:
         """The mixture's scenarios by name (empty without a mixture)."""
         return self._variants
+
+    @property
+    def layout(self) -> ObservationLayout:
+        """The layout of this env's observations (every variant's, in a mixture)."""
+        from sb3_corridor.envs.observation import ObservationLayout
+
+        return ObservationLayout.for_scenario(self.scenario, self.max_vehicles)
 
     def variant_config(self, name: str) -> EnvConfig:
         """This config for the mixture's variant ``name``: its scenario, no mixture."""

@@ -59,8 +59,9 @@ row 0, the EMV-distance node feature, raw row 0, ``mask[0]``) is what that CV re
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import asdict, dataclass, fields
 from functools import cached_property
+from typing import Any
 
 import numpy as np
 
@@ -102,15 +103,65 @@ class ObservationLayout:
     junction: bool = False
 
     @classmethod
+    def for_scenario(cls, scenario: ScenarioConfig, max_vehicles: int) -> ObservationLayout:
+        """The layout of the env's observation on ``scenario`` (a mixture's variant also
+        carries the fields of the other variants, zero, so all its variants share one)."""
+        extra = scenario.observe_variants
+        return cls(
+            max_vehicles,
+            v2x=scenario.v2x,
+            incident=scenario.incident_vehicles > 0 or "incident" in extra,
+            follower=scenario.second_emv or "follower" in extra,
+            junction=scenario.junction or "junction" in extra,
+        )
+
+    @classmethod
     def from_size(cls, size: int) -> ObservationLayout:
         """The layout whose observation has ``size`` entries (``ValueError`` if none).
 
-        The optional fields have 1, 2, 4 and 8 entries, so their total names them."""
+        The optional fields have 1, 2, 4 and 8 entries, so their total names them, as long
+        as it is below one vehicle row's 14 entries: with all four (15, the ``v2x``
+        mixture's observation) the size reads as one more vehicle row and ``v2x`` alone.
+        Such a layout must be given explicitly (:meth:`from_dict`, the policies'
+        ``observation_layout``); :attr:`size_is_ambiguous` says which ones."""
         m, rest = divmod(size - _HEADER, _PER_VEHICLE)
         if rest > 1 + INCIDENT_FEATURES + FOLLOWER_FEATURES + JUNCTION_FEATURES or m < 1:
             raise ValueError(f"observation of size {size} is not a corridor observation")
         return cls(m, v2x=bool(rest & 1), incident=bool(rest & 2), follower=bool(rest & 4),
                    junction=bool(rest & 8))  # fmt: skip
+
+    @classmethod
+    def from_dict(cls, data: Any, size: int | None = None) -> ObservationLayout:
+        """The layout :meth:`to_dict` wrote (a model's ``observation_layout``); with
+        ``size``, a ``ValueError`` unless its observation has that many entries."""
+        names = {f.name for f in fields(cls)}
+        if not isinstance(data, dict) or not set(data) <= names or "max_vehicles" not in data:
+            raise ValueError(
+                f"observation_layout must be a mapping with max_vehicles and any of "
+                f"{sorted(names - {'max_vehicles'})}, got {data!r}"
+            )
+        m = data["max_vehicles"]
+        if isinstance(m, bool) or not isinstance(m, int) or m < 1:
+            raise ValueError(f"observation_layout: max_vehicles must be an integer >= 1, got {m!r}")
+        flags = {k: v for k, v in data.items() if k != "max_vehicles"}
+        bad = {k: v for k, v in flags.items() if not isinstance(v, bool)}
+        if bad:
+            raise ValueError(f"observation_layout: {', '.join(bad)} must be true or false")
+        layout = cls(m, **flags)
+        if size is not None and layout.size != size:
+            raise ValueError(
+                f"observation_layout {data} has {layout.size} entries, the observation {size}"
+            )
+        return layout
+
+    def to_dict(self) -> dict[str, Any]:
+        """The layout as plain JSON values (what a saved model keeps)."""
+        return asdict(self)
+
+    @property
+    def size_is_ambiguous(self) -> bool:
+        """:meth:`from_size` does not give this layout back from its size."""
+        return ObservationLayout.from_size(self.size) != self
 
     @cached_property
     def active(self) -> slice:
@@ -232,14 +283,7 @@ class ObservationEncoder:
         neighbour_range: float = 50.0,
     ) -> None:
         self.scenario = scenario
-        extra = scenario.observe_variants  # a mixture's fields this variant lacks (zeros)
-        self.layout = ObservationLayout(
-            max_vehicles,
-            v2x=scenario.v2x,
-            incident=scenario.incident_vehicles > 0 or "incident" in extra,
-            follower=scenario.second_emv or "follower" in extra,
-            junction=scenario.junction or "junction" in extra,
-        )
+        self.layout = ObservationLayout.for_scenario(scenario, max_vehicles)
         self.accel_scale = accel_scale
         self.neighbour_range = neighbour_range
 

@@ -80,9 +80,16 @@ VARIANTS: dict[str, dict[str, Any]] = {
 ACTION_OUTPUT_GAIN = 0.01  # SB3 ActorCriticPolicy: orthogonal gain of the action net
 
 
-def layout_from_space(space: gymnasium.spaces.Space) -> ObservationLayout:
-    """Recover the observation layout (``max_vehicles``) from the flat Box's size."""
-    return ObservationLayout.from_size(int(np.prod(space.shape)))
+def layout_from_space(
+    space: gymnasium.spaces.Space, layout: dict[str, Any] | None = None
+) -> ObservationLayout:
+    """The observation layout of the flat Box: ``layout`` (``ObservationLayout.to_dict``,
+    checked against the Box's size) where given, else read from the size alone, which
+    holds for every layout but the ones ``ObservationLayout.size_is_ambiguous`` names."""
+    size = int(np.prod(space.shape))
+    if layout is not None:
+        return ObservationLayout.from_dict(layout, size)
+    return ObservationLayout.from_size(size)
 
 
 def _keep_lr_scales(optimizer: torch.optim.Optimizer, *_: Any) -> None:
@@ -148,6 +155,9 @@ class CorridorPolicy(ActorCriticPolicy):
     :param control_log_std: initial log standard deviation of each control dimension
         (overrides SB3's scalar ``log_std_init``); e.g. a small one on a refinement whose
         noise would undo the manoeuvre it refines
+    :param observation_layout: the env's ``ObservationLayout.to_dict()`` (training sets
+        it; a saved model keeps it). ``None``: read from the observation's size, which
+        misreads the layouts with all four optional fields (``congested-mix``)
     """
 
     default_variant = "hier-gat"
@@ -180,6 +190,7 @@ class CorridorPolicy(ActorCriticPolicy):
         local_context: bool = False,
         control_log_std: tuple[float, ...] | None = None,
         corridor_context: bool = False,
+        observation_layout: dict[str, Any] | None = None,
         **kwargs: Any,
     ) -> None:
         variant = variant or self.default_variant
@@ -210,7 +221,7 @@ class CorridorPolicy(ActorCriticPolicy):
             raise ValueError(f"action_output_gain must be > 0 or None, got {action_output_gain!r}")
         self.action_output_gain = action_output_gain
         self.agent_aware_critic = bool(agent_aware_critic)
-        self.layout = layout_from_space(observation_space)
+        self.layout = layout_from_space(observation_space, observation_layout)
         plan = 2 if self.hierarchical else 0
         # [accel, lane] or, with the lateral action modes, [accel, lane, lateral offset]
         self.control_dim = int(action_space.shape[0]) - plan if action_space.shape else 0
@@ -357,6 +368,7 @@ class CorridorPolicy(ActorCriticPolicy):
             local_context=self.local_context,
             control_log_std=self.control_log_std,
             corridor_context=self.corridor_context,
+            observation_layout=self.layout.to_dict(),
             **self.arch,
         )
         return data
