@@ -51,8 +51,6 @@ HEADROOM_SCENARIOS = {
 }
 # policies only some headroom scenarios have (signal pre-emption needs a junction)
 HEADROOM_EXTRA = {"congested-junction": ("preempt",)}
-# where each headroom scenario's own report is (`experiments headroom --out`)
-HEADROOM_REPORTS = {"congested-junction": "reports/headroom-junction/headroom.md"}
 
 
 def headroom_policies(scenario: str) -> tuple[str, ...]:
@@ -77,8 +75,7 @@ def _grid(
     for name, what in HEADROOM_SCENARIOS.items():  # the cells of experiments headroom
         for rate in RATES[1:]:
             env = {"scenario": name, "cv_rate": rate}
-            room = HEADROOM_REPORTS.get(name, "reports/headroom.md")
-            cols.append((f"{name} ({what}; headroom: {room})", f"{rate:.0%} CV",
+            cols.append((f"{name} ({what}; headroom: reports/headroom.md)", f"{rate:.0%} CV",
                          env, (*headroom_policies(name), *models)))  # fmt: skip
     for comp in (0.0, 0.5, 1.0):
         env = {"scenario": "congested", "cv_rate": 0.67, "hv_compliance": comp}
