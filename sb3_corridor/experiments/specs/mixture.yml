@@ -5,7 +5,8 @@
 #
 #   python -m sb3_corridor.experiments grid sb3_corridor/experiments/specs/mixture.yml --jobs 1
 #
-# Cost: one run of 1.2e6 agent-steps (1-1.5 h on 2 free cores; 90 agent slots a step), then
+# Cost: two runs of 1.2e6 agent-steps (about 1 h each beside one other job on 2 cores, with
+# the observation layout given since 3dcabf3; 90 agent slots a step), then
 # 3 scenarios x 3 columns x (5 baselines + the model) x 100 episodes. The budget is 1.5x a
 # per-variant model's (ablation-variants.yml: 8e5 each), half of the three together; the
 # variants ablation's own mixture row (2.4e6) is that spec's. The baselines' cells are the
@@ -13,7 +14,7 @@
 name: mixture
 out: logs/grids/mixture
 reports: reports/grids
-seeds: [0]
+seeds: [0, 1]
 budgets: [1.2e+6]
 scenarios:
   - congested-incident
