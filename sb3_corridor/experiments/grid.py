@@ -125,6 +125,8 @@ def pooled(results: list[dict[str, Any]]) -> dict[str, Any]:
     out["runs"] = len(results)
     out["run_means"] = [r["t_emv"]["mean"] for r in results]
     out["by"] = by_group(episodes)
+    # each run's own: seeds that learn opposite corridors pool to a mean that neither has
+    out["by_run"] = [by_group(r["per_episode"]) for r in results] if len(results) > 1 else []
     out["per_run"] = [
         {
             "policy": r.get("policy"),

@@ -143,14 +143,25 @@ def _by_group(table: dict[str, Any]) -> list[str]:
         named = GROUP_VALUES.get(key, {})
         head = [f"{c['label']}, {named.get(v, v)} (n={ref[v]['n'] if v in ref else '?'})"
                 for c in table["columns"] for v in values]  # fmt: skip
-        lines += ["", f"## T_EMV [s] by {name}", "", "Mean over the episodes of each value.",
-                  "", "| method | " + " | ".join(head) + " |",
+        lines += ["", f"## T_EMV [s] by {name}", "",
+                  "Mean over the episodes of each value; a trained row pools its runs "
+                  "(each run's own mean).", "", "| method | " + " | ".join(head) + " |",
                   "|" + "---|" * (len(head) + 1)]  # fmt: skip
         for key_of_row, row in table["rows"].items():
             out = []
             for c in table["columns"]:
-                group = ((row.get(c["key"]) or {}).get("by") or {}).get(key, {})
-                out += [f"{group[v]['mean']:.1f}" if v in group else "-" for v in values]
+                cell = row.get(c["key"]) or {}
+                group = (cell.get("by") or {}).get(key, {})
+                runs = [r.get(key, {}) for r in cell.get("by_run") or []]
+                for v in values:
+                    text = f"{group[v]['mean']:.1f}" if v in group else "-"
+                    if v in group and runs:
+                        text += (
+                            " ("
+                            + ", ".join(f"{r[v]['mean']:.1f}" if v in r else "-" for r in runs)
+                            + ")"
+                        )
+                    out.append(text)
             lines.append(
                 f"| {_label(key_of_row, table.get('labels', {}))} | " + " | ".join(out) + " |"
             )

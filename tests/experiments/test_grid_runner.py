@@ -539,13 +539,16 @@ def test_a_report_breaks_t_emv_down_by_what_the_variant_draws():
     from sb3_corridor.experiments.grid import pooled
     from sb3_corridor.experiments.grid_report import render
 
-    def cell(times, lanes=(0, 1, 1, 2)):
+    def run(times, lanes):
         drawn = lanes or [None] * len(times)
         eps = [{"seed": s, "t_emv": t, "t_corridor": t, "emv_blocked_time": 0.0,
                 "traffic_efficiency": 1.0, "background_delay": 0.0, "collided": False,
                 "emv_finished": True, **({} if lanes is None else {"incident_lane": ln})}
                for s, (t, ln) in enumerate(zip(times, drawn, strict=True))]  # fmt: skip
-        return pooled([{"per_episode": eps, "t_emv": {"mean": sum(times) / len(times)}}])
+        return {"per_episode": eps, "t_emv": {"mean": sum(times) / len(times)}}
+
+    def cell(times, lanes=(0, 1, 1, 2), *more):
+        return pooled([run(times, lanes), *(run(t, lanes) for t in more)])
 
     meta = {"command": "grid x", "date": "today", "commit": "abc", "dirty": False,
             "machine": "here"}  # fmt: skip
@@ -558,5 +561,11 @@ def test_a_report_breaks_t_emv_down_by_what_the_variant_draws():
     assert "100% CV, 0 (n=1) | 100% CV, 1 (n=2) | 100% CV, 2 (n=1)" in text
     assert "| rule heuristic | 20.0 | 30.0 | 40.0 |" in text
     assert "| w/o graph (MLP) | 40.0 | 30.0 | 20.0 |" in text
+    # two seeds with opposite sides pool to one mean that neither has: each run's shown
+    table["rows"]["mlp"]["cv1"] = cell([40.0, 30.0, 30.0, 20.0], (0, 1, 1, 2),
+                                       [20.0, 30.0, 30.0, 40.0])  # fmt: skip
+    assert "| w/o graph (MLP) | 30.0 (40.0, 20.0) | 30.0 (30.0, 30.0) | 30.0 (20.0, 40.0) |" in (
+        render(table)
+    )
     table["rows"] = {"heuristic": {"cv1": cell([20.0, 30.0], lanes=None)}}
     assert "by closed lane" not in render(table)
