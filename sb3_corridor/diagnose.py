@@ -6,9 +6,9 @@ signal? See :mod:`sb3_corridor.evaluation.yield_signal`.
 ``traffic``: the density, speed and flow each scenario produces on the segment
 (:mod:`sb3_corridor.evaluation.traffic_state`), i.e. its point on the fundamental diagram.
 
-``returns RUN``: the return of the baselines and the run's best model under the run's own
-training reward, with each reward term (:mod:`sb3_corridor.evaluation.returns`): does the
-reward rank the policies as T_EMV does?
+``returns RUN``: the return of the baselines (on a variant also the informed rule) and the
+run's best model under the run's own training reward, with each reward term
+(:mod:`sb3_corridor.evaluation.returns`): does the reward rank the policies as T_EMV does?
 
 ``training RUN [RUN ...]``: the update statistics a run logged (explained variance of the
 critic, approx. KL, clip fraction, entropy, actor / critic gradient norms), mean over the
@@ -144,6 +144,8 @@ def _returns(p: argparse.ArgumentParser, args: argparse.Namespace) -> int:
     try:
         given = {"vehicles": args.vehicles, "cv_rate": args.cv_rate}
         config = returns.run_env_config(run, **{k: v for k, v in given.items() if v is not None})
+        if config.layout.variant_size:  # a variant (or the mixture): the rule that knows it
+            policies.insert(3, "informed")
         rows = returns.episode_returns(
             policies,
             config,

@@ -56,3 +56,22 @@ def test_without_flags_the_run_s_own_traffic_is_kept(tmp_path, monkeypatch):
     own, given = (c.scenario for c in seen)
     assert own.density == EnvConfig.from_kwargs(scenario="congested").scenario.density
     assert own.cv_rate == (0.33, 0.33) == given.cv_rate and given.vehicles == (8, 8)
+
+
+@pytest.mark.parametrize("scenario, informed", [("congested", False), ("congested-incident", True)])
+def test_a_variant_run_s_returns_include_the_informed_rule(
+    tmp_path, monkeypatch, scenario, informed
+):
+    """The rule that knows the variant is the one to rank against on a variant (or the
+    mixture); on a plain scenario it is the rule itself and is left out."""
+    from sb3_corridor.evaluation import returns
+
+    run = tmp_path / "run"
+    run.mkdir()
+    env = EnvConfig.from_kwargs(scenario=scenario).to_dict()
+    (run / "config.yml").write_text(yaml.safe_dump({"algo": "mappo", "env": env}))
+    seen = []
+    monkeypatch.setattr(returns, "episode_returns", lambda p, *a: seen.append(p) or [])
+    monkeypatch.setattr(returns, "format_rows", lambda rows: "")
+    assert diagnose.main(["returns", str(run), "--episodes", "1", "--no-progress"]) == 0
+    assert ("informed" in seen[0]) == informed
