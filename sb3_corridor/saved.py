@@ -115,11 +115,8 @@ class SavedModel:
                 raise ValueError("policy: the model was not trained on the corridor env") from None
         given = (data.get("policy_kwargs") or {}).get("observation_layout")
         try:
-            size = int(spaces["observation_space"].shape[-1])
-            if given is not None:  # what training gave the policy; older models: the size
-                layout = ObservationLayout.from_dict(given, size)
-            else:
-                layout = ObservationLayout.from_size(size)
+            # what training gave the policy; older models: read from the size
+            layout = ObservationLayout.read(int(spaces["observation_space"].shape[-1]), given)
         except (ValueError, TypeError, IndexError):
             raise ValueError("policy: the model was not trained on corridor observations") from None
         variant = variant_fields(layout)

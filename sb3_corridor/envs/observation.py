@@ -120,9 +120,9 @@ class ObservationLayout:
         """The layout whose observation has ``size`` entries (``ValueError`` if none).
 
         The optional fields have 1, 2, 4 and 8 entries, so their total names them, as long
-        as it is below one vehicle row's 14 entries: with all four (15, the ``v2x``
-        mixture's observation) the size reads as one more vehicle row and ``v2x`` alone.
-        Such a layout must be given explicitly (:meth:`from_dict`, the policies'
+        as it is below one vehicle row's 14 entries: with the three variant fields (14) or
+        all four (15: ``congested-mix``) the size reads as one more vehicle row. Such a
+        layout must be given explicitly (:meth:`read`, the policies'
         ``observation_layout``); :attr:`size_is_ambiguous` says which ones."""
         m, rest = divmod(size - _HEADER, _PER_VEHICLE)
         if rest > 1 + INCIDENT_FEATURES + FOLLOWER_FEATURES + JUNCTION_FEATURES or m < 1:
@@ -153,6 +153,12 @@ class ObservationLayout:
                 f"observation_layout {data} has {layout.size} entries, the observation {size}"
             )
         return layout
+
+    @classmethod
+    def read(cls, size: int, given: Any = None) -> ObservationLayout:
+        """The layout of an observation of ``size`` entries: ``given`` (a :meth:`to_dict`,
+        checked against ``size``) where there is one, else :meth:`from_size`."""
+        return cls.from_size(size) if given is None else cls.from_dict(given, size)
 
     def to_dict(self) -> dict[str, Any]:
         """The layout as plain JSON values (what a saved model keeps)."""

@@ -86,10 +86,7 @@ def layout_from_space(
     """The observation layout of the flat Box: ``layout`` (``ObservationLayout.to_dict``,
     checked against the Box's size) where given, else read from the size alone, which
     holds for every layout but the ones ``ObservationLayout.size_is_ambiguous`` names."""
-    size = int(np.prod(space.shape))
-    if layout is not None:
-        return ObservationLayout.from_dict(layout, size)
-    return ObservationLayout.from_size(size)
+    return ObservationLayout.read(int(np.prod(space.shape)), layout)
 
 
 def _keep_lr_scales(optimizer: torch.optim.Optimizer, *_: Any) -> None:
@@ -157,7 +154,7 @@ class CorridorPolicy(ActorCriticPolicy):
         noise would undo the manoeuvre it refines
     :param observation_layout: the env's ``ObservationLayout.to_dict()`` (training sets
         it; a saved model keeps it). ``None``: read from the observation's size, which
-        misreads the layouts with all four optional fields (``congested-mix``)
+        misreads a mixture's (``ObservationLayout.size_is_ambiguous``)
     """
 
     default_variant = "hier-gat"

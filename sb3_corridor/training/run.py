@@ -163,11 +163,10 @@ class TrainingRun:
                 )
         if algo in ("maac", "qmix") and self.config.layout.size_is_ambiguous:
             # their networks read the layout from the observation's size (a CorridorPolicy
-            # is given it), which misreads an observation with all four optional fields
+            # is given it), which misreads a mixture's (ObservationLayout.from_size)
             raise ConfigError(
-                f"scenario: {algo} cannot read this observation (v2x with the incident, the "
-                "second EMV and the junction fields: a v2x mixture); use mappo, or "
-                "--env-kwargs v2x:false"
+                f"scenario: {algo} cannot read this observation (a mixture's: the incident, "
+                "second-EMV and junction fields together); train it with mappo or trpo"
             )
         self.pretrain = PretrainSettings.from_any(run.get("pretrain"))
         if self.pretrain is not None and action_type(self.config.action_mode).residual:
@@ -221,7 +220,7 @@ class TrainingRun:
                 f"{dims} control commands; pass -params 'policy_kwargs:{{control_log_std: "
                 "null}' (or one value per command)"
             )
-        # the env's layout, given: its size alone misreads a mixture's (all four fields)
+        # the env's layout, given: its size alone misreads a mixture's
         kwargs["observation_layout"] = self.config.layout.to_dict()
         self.algo_kwargs = {**self.algo_kwargs, "policy_kwargs": kwargs}
 

@@ -32,6 +32,10 @@ def test_the_mixtures_size_reads_as_one_more_vehicle_row_and_only_v2x():
     misread = ObservationLayout.from_size(layout.size)
     assert misread == ObservationLayout(layout.max_vehicles + 1, v2x=True)
     assert layout.size_is_ambiguous
+    # without v2x the three variant fields are 14 entries: one vehicle row exactly
+    plain = EnvConfig.from_kwargs(scenario="congested-mix", v2x=False).layout
+    assert ObservationLayout.from_size(plain.size) == ObservationLayout(plain.max_vehicles + 1)
+    assert ObservationLayout.read(plain.size, plain.to_dict()) == plain
     # every other preset's size names its layout
     for name in SCENARIOS:
         other = EnvConfig.from_kwargs(scenario=name).layout
