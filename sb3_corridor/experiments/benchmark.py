@@ -10,7 +10,9 @@ resumes. Delay removed = (T_nocontrol - T) / (T_nocontrol - T_empty) on the same
 
 ``--models M [M ...]`` adds learned rows (saved ``.zip`` files or ``pretrained:<name>``)
 to every ``congested`` column, on the same seeds as the baselines; the ``paper`` columns
-take theirs from ``reports/penetration.json``.
+take theirs from ``reports/penetration.json``. ``--grids J [J ...]`` adds the learned rows
+of grid reports (``experiments grid``: the models trained on a variant, or on the
+mixture) to the columns of their scenario, when they ran on the same episodes.
 """
 
 from __future__ import annotations
@@ -142,8 +144,28 @@ def render(results: list[dict[str, Any]], args: argparse.Namespace, prov: dict[s
             lines += ["", *headroom_table(col)]
         by = {r["policy"]: r for r in col["rows"]}
         t_nc, t_fl = by["nocontrol"]["t_emv"]["mean"], by["empty"]["t_emv"]["mean"]
-        lines += [*_learned_paper_rows(col, args, t_nc, t_fl), ""]
+        lines += [*_learned_paper_rows(col, args, t_nc, t_fl)]
+        for path in getattr(args, "grids", None) or ():  # read again now, like the ablation
+            try:
+                grid = _read_grid(path)
+            except (OSError, ValueError, KeyError, TypeError) as err:
+                lines += [f"\n(The grid report {path} could not be read: {err}.)"]
+                continue
+            lines += report_rows(col, path, grid, grid["scenario"], args, t_nc, t_fl)
+        lines += [""]
     return "\n".join(lines)
+
+
+def _read_grid(path: str | Path) -> dict[str, Any]:
+    """A grid's report (``experiments grid``'s JSON), checked for what ``report_rows``
+    reads; ``ValueError`` / ``KeyError`` / ``OSError`` if it is not one."""
+    table = json.loads(Path(path).read_text())
+    if not isinstance(table, dict) or not isinstance(table.get("rows"), dict):
+        raise ValueError("not a grid report (no rows)")
+    for field in ("scenario", "columns", "episodes", "seed"):
+        if field not in table:
+            raise ValueError(f"not a grid report (no {field!r})")
+    return table
 
 
 def ablation_section(path: str | Path | None) -> list[str]:
@@ -326,35 +348,68 @@ def _learned_paper_rows(
     """The learned rows of ``reports/penetration.json`` beside a ``paper`` column, when that
     report ran on the same episodes (same seed root, episodes and vehicles): the
     ``throttle`` sentinel next to every learned row."""
+    path = Path(args.out) / "penetration.json"
+    if not path.exists():
+        return []
+    return report_rows(col, path, json.loads(path.read_text()), "paper", args, t_nc, t_fl)
+
+
+def report_rows(
+    col: dict[str, Any],
+    path: str | Path,
+    report: dict[str, Any],
+    scenario: str,
+    args: argparse.Namespace,
+    t_nc: float,
+    t_fl: float,
+) -> list[str]:
+    """The learned rows of another report (``reports/penetration.json``, a grid's
+    ``<reports>/grids/<name>-<scenario>.json``) for the column of ``scenario`` at the same
+    CV rate, when that report ran on the same episodes (episodes and seed root), as rows of
+    the column's table: delay removed against this column's ``nocontrol`` and ``empty``
+    (each run's own in brackets) and the report's own T_EMV minus the rule's, paired on its
+    episodes. A note says so when the report measured another ``nocontrol`` or rule on
+    these seeds (other code): its rows are then not on the same footing."""
     from sb3_corridor.experiments.methods import row_label
 
-    path = Path(args.out) / "penetration.json"
     env = col["env"]
-    if env.get("scenario") != "paper" or not path.exists():
+    if env.get("scenario") != scenario:
         return []
-    report = json.loads(path.read_text())
     key = {c["env"].get("cv_rate"): c["key"] for c in report["columns"]}.get(env["cv_rate"])
     same = report.get("episodes") == args.episodes and report.get("seed") == args.seed
     if key is None or not same:
         return []
-    ours = report["rows"].get("nocontrol", {}).get(key, {}).get("t_emv", {}).get("mean")
+    by = {r["policy"]: r["t_emv"]["mean"] for r in col.get("rows", [])}
+    by.setdefault("nocontrol", t_nc)
+    where = f"`{path}`" + (f", commit {report['meta']['commit']}" if "meta" in report else "")
+    labels = report.get("labels", {})
     out = []
     for name, row in report["rows"].items():
-        if name in POLICIES or key not in row:
+        if is_baseline(name) or key not in row:
             continue
-        share = delay_removed(row[key]["t_emv"]["mean"], t_nc, t_fl)
-        runs = f"{row[key].get('runs', 1)} x {report.get('budgets', {}).get(name, 0):.2g}"
-        out.append(
-            f"| {row_label(name)} ({runs} agent-steps; `reports/penetration.md`) | "
-            f"{_fmt(row[key]['t_emv'])} | {'n/a' if share is None else f'{100 * share:.0f} %'} | "
-            f"{row[key]['t_corridor']['mean']:.2f} | {100 * _collisions(row[key]):.0f} % | "
-            f"n/a | {row[key]['unfinished']} |"
+        cell = row[key]
+        share = delay_removed(cell["t_emv"]["mean"], t_nc, t_fl)
+        rem = "n/a" if share is None else f"{100 * share:.0f} %"
+        if len(cell.get("run_delay_removed") or ()) > 1:
+            rem += " (" + ", ".join(f"{100 * v:.0f}" for v in cell["run_delay_removed"]) + ")"
+        runs = f"{cell.get('runs', 1)} x {report.get('budgets', {}).get(name, 0):.2g}"
+        line = (
+            f"| {labels.get(name, row_label(name))} ({runs} agent-steps; {where}) | "
+            f"{_fmt(cell['t_emv'])} | {rem} | {cell['t_corridor']['mean']:.2f} | "
+            f"{100 * _collisions(cell):.0f} % | n/a | {cell['unfinished']} |"
         )
-    if out and ours is not None and abs(ours - t_nc) > 1e-6:
-        out.append(
-            f"\n(`reports/penetration.md` measured no control at {ours:.2f} s on these seeds, "
-            f"this report {t_nc:.2f} s: its rows are not on the same footing.)"
-        )
+        if RULE in by:
+            line += f" {fmt_paired(cell.get('vs_rule'))} |"
+        out.append(line)
+    if not out:
+        return []
+    for base in ("nocontrol", RULE):
+        theirs = report["rows"].get(base, {}).get(key, {}).get("t_emv", {}).get("mean")
+        if theirs is not None and base in by and abs(theirs - by[base]) > 1e-6:
+            out.append(
+                f"\n({where} measured `{base}` at {theirs:.2f} s on these seeds, this report "
+                f"{by[base]:.2f} s: its rows are not on the same footing.)"
+            )
     return out
 
 
@@ -383,6 +438,15 @@ def main(argv: list[str] | None = None) -> int:
         help="a grid's report to include as the ablation section (e.g. the ablation spec's "
         "reports/grids/ablation-congested.json)",
     )
+    p.add_argument(
+        "--grids",
+        nargs="+",
+        default=[],
+        metavar="JSON",
+        help="grid reports whose learned rows join the columns of their scenario, when they "
+        "ran on the same episodes (e.g. reports/grids/mixture-congested-incident.json: the "
+        "models trained on a variant or on the mixture beside both rules)",
+    )
     add_allow_pickle(p)
     p.add_argument(
         "--cached-only",
@@ -398,6 +462,11 @@ def main(argv: list[str] | None = None) -> int:
             ablation_section(args.ablation)
         except (OSError, ValueError, KeyError, TypeError, IndexError) as err:
             p.error(f"--ablation: cannot read a grid report from {args.ablation}: {err}")
+    for path in args.grids:
+        try:
+            _read_grid(path)
+        except (OSError, ValueError, KeyError, TypeError) as err:
+            p.error(f"--grids: cannot read a grid report from {path}: {err}")
     try:  # every model before the first cell: a bad one fails in one line, not an hour in
         for model in args.models:
             check_policy(model, args.allow_pickle)

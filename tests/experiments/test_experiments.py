@@ -457,3 +457,48 @@ def test_benchmark_leaves_a_model_out_of_the_columns_it_cannot_run_on(monkeypatc
                          "heuristic": [20.0, 22.0], "m.zip": [19.0, 21.0]})  # fmt: skip
     lines = benchmark.learned_vs_rule([col], ("m.zip", "junction.zip"))
     assert lines[-1].endswith("| 67 %; -1.00 [-1.00, -1.00] | - |")
+
+
+def test_benchmark_puts_a_grids_learned_rows_in_the_columns_of_its_scenario(tmp_path, capsys):
+    import argparse
+
+    from sb3_corridor.experiments.benchmark import main, report_rows
+
+    stat = {"mean": 20.0, "std": 1.0, "ci95": [19.0, 21.0], "n": 200}
+    cell = {"t_emv": stat, "t_corridor": {"mean": 3.0}, "collision_rate": 0.0, "unfinished": 0,
+            "runs": 2, "run_delay_removed": [0.5, 1.0],
+            "vs_rule": {"mean": -1.0, "ci95": [-1.5, -0.5]}}  # fmt: skip
+    base = {"t_emv": {"mean": 30.0}, "t_corridor": {"mean": 0.0}, "collision_rate": 0.0,
+            "unfinished": 0}  # fmt: skip
+    grid = {
+        "scenario": "congested-incident", "episodes": 100, "seed": 1,
+        "columns": [{"key": "cv0.67", "env": {"cv_rate": 0.67}}],
+        "rows": {"nocontrol": {"cv0.67": base}, "heuristic": {"cv0.67": base},
+                 "mix": {"cv0.67": cell}},
+        "labels": {"mix": "hier-gat on the mixture"}, "budgets": {"mix": 1.2e6},
+        "meta": {"commit": "abc"},
+    }  # fmt: skip
+    col = {"env": {"scenario": "congested-incident", "cv_rate": 0.67},
+           "rows": [{"policy": "nocontrol", "t_emv": {"mean": 30.0}},
+                    {"policy": "heuristic", "t_emv": {"mean": 30.0}}]}  # fmt: skip
+    args = argparse.Namespace(episodes=100, seed=1)
+    rows = report_rows(col, "g.json", grid, "congested-incident", args, 30.0, 16.67)
+    assert len(rows) == 1, rows  # same nocontrol and rule: no footing note
+    assert rows[0].startswith("| hier-gat on the mixture (2 x 1.2e+06 agent-steps; `g.json`, "
+                              "commit abc) | 20.00 [19.00, 21.00] | 75 % (50, 100) |")  # fmt: skip
+    assert rows[0].endswith("| -1.00 [-1.50, -0.50] |")
+    col["rows"][1]["t_emv"] = {"mean": 28.0}  # this report's rule differs from the grid's
+    rows = report_rows(col, "g.json", grid, "congested-incident", args, 30.0, 16.67)
+    assert len(rows) == 2 and "measured `heuristic` at 30.00 s" in rows[1]
+    # another scenario, CV rate or episode count: no rows
+    other = {**col, "env": {"scenario": "congested-2emv", "cv_rate": 0.67}}
+    assert report_rows(other, "g.json", grid, "congested-incident", args, 30.0, 16.67) == []
+    other = {**col, "env": {"scenario": "congested-incident", "cv_rate": 1.0}}
+    assert report_rows(other, "g.json", grid, "congested-incident", args, 30.0, 16.67) == []
+    assert report_rows(col, "g.json", grid, "congested-incident",
+                       argparse.Namespace(episodes=50, seed=1), 30.0, 16.67) == []  # fmt: skip
+    (tmp_path / "bad.json").write_text('{"rows": {}}')
+    with pytest.raises(SystemExit):
+        main(["--grids", str(tmp_path / "bad.json"), "--cached-only"])
+    err = capsys.readouterr().err.strip().splitlines()[-1]
+    assert "--grids: cannot read a grid report from" in err and "'scenario'" in err
