@@ -64,6 +64,7 @@ from sb3_corridor.policies.components import (
     plan_onehot,
     take_rows,
 )
+from sb3_corridor.policies.dedup import unique_rows
 from sb3_corridor.policies.distributions import (
     IMPOSSIBLE,
     HybridDistribution,
@@ -155,6 +156,15 @@ class CorridorPolicy(ActorCriticPolicy):
     :param observation_layout: the env's ``ObservationLayout.to_dict()`` (training sets
         it; a saved model keeps it). ``None``: read from the observation's size, which
         misreads a mixture's (``ObservationLayout.size_is_ambiguous``)
+    :param shared_corridor: the CVs of one env step draw their corridor lane together
+        (one uniform number per global state, ``HybridDistribution``): the corridor is
+        one choice of the platoon, as the head that makes it (the global graph's pool)
+        is. ``False`` (as models saved before it): each CV draws its own, so a new side
+        is tried by one CV at a time and costs the CVs that stay, which rewards the side
+        the others hold whatever the variant (``reports/findings.md``). Only sampling
+        changes: log-probabilities and the deterministic choice are the same. The mlp
+        planner's corridor logits are each CV's own (its local observation): there the
+        draws are tied (one number), not equal
     """
 
     default_variant = "hier-gat"
@@ -188,6 +198,7 @@ class CorridorPolicy(ActorCriticPolicy):
         control_log_std: tuple[float, ...] | None = None,
         corridor_context: bool = False,
         observation_layout: dict[str, Any] | None = None,
+        shared_corridor: bool = False,
         **kwargs: Any,
     ) -> None:
         variant = variant or self.default_variant
@@ -244,6 +255,7 @@ class CorridorPolicy(ActorCriticPolicy):
         self.action_mode = action_mode
         self.local_context = bool(local_context)
         self.corridor_context = bool(corridor_context)
+        self.shared_corridor = bool(shared_corridor)
         if control_log_std is not None:
             control_log_std = tuple(float(v) for v in control_log_std)
             if len(control_log_std) != self.control_dim:
@@ -366,6 +378,7 @@ class CorridorPolicy(ActorCriticPolicy):
             control_log_std=self.control_log_std,
             corridor_context=self.corridor_context,
             observation_layout=self.layout.to_dict(),
+            shared_corridor=self.shared_corridor,
             **self.arch,
         )
         return data
@@ -402,6 +415,13 @@ class CorridorPolicy(ActorCriticPolicy):
             parts.append(obs[:, lay.variant])
         return torch.cat(parts, dim=1) if parts else None
 
+    def _corridor_groups(self, obs: torch.Tensor, graphs: GlobalGraphs | None) -> torch.Tensor:
+        """(B,) index of each row's env step (its global state): the rows that draw one
+        corridor together (``shared_corridor``)."""
+        if graphs is not None and self.deduplicate:
+            return graphs.inverse
+        return unique_rows(obs[:, self.layout.shared])[1]
+
     def _actor(self, obs: torch.Tensor, graphs: GlobalGraphs | None = None):
         """Build the distribution; returns (dist, controller_fn(plan) -> mean), the
         function ``None`` for a flat policy (its control mean is already set)."""
@@ -425,6 +445,7 @@ class CorridorPolicy(ActorCriticPolicy):
             *self.planner.plan_logits(emb, corridor_in),
             obs[:, lay.decision][:, 0] > 0.5,
             torch.cat([obs[:, lay.strategy], obs[:, lay.corridor]], dim=1),
+            self._corridor_groups(obs, graphs) if self.shared_corridor else None,
         )
 
         def controller(plan: torch.Tensor, rows: torch.Tensor | None = None) -> torch.Tensor:

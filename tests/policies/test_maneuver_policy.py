@@ -124,3 +124,37 @@ def test_control_log_std_must_match_the_control_dimensions():
             batch_size=T * SLOTS,
             policy_kwargs={**KWARGS, "control_log_std": [0.0]},
         )
+
+
+@pytest.mark.parametrize("variant", ["hier-gat", "gcn"])
+def test_shared_corridor_draws_one_corridor_per_env_step(variant, tmp_path):
+    """With ``shared_corridor`` the CVs of one step (one global state) draw the same
+    corridor lane on a decision step, their log-probabilities unchanged; without it each
+    draws its own. Saved and loaded back, the option stays. (The mlp planner's corridor
+    logits are each CV's own: its draws are tied, not equal.)"""
+    env = _env()
+    obs = torch.as_tensor(env.reset())
+    lay = env.layout
+    obs[:, lay.decision] = 1.0
+    other = obs.clone()
+    other[1:, lay.shared] += 0.01  # slots 1, 2: another env's step
+    agree = {}
+    for on in (False, True):
+        model = MAPPO(variant, env, n_steps=T, batch_size=T * SLOTS, seed=0,
+                      policy_kwargs={**KWARGS, "shared_corridor": on})  # fmt: skip
+        policy = model.policy
+        with torch.no_grad():
+            acts = torch.stack([policy(obs)[0] for _ in range(64)])
+            actions, _, logp = policy(obs)
+            _, logp_eval, _ = policy.evaluate_actions(obs, actions)
+            apart = torch.stack([policy(other)[0] for _ in range(64)])
+        torch.testing.assert_close(logp_eval, logp)
+        corridor = acts[:, :, 1]
+        agree[on] = bool((corridor == corridor[:, :1]).all())
+        assert 0 < corridor[:, 0].mean() < 1  # both lanes drawn (near-uniform head)
+        if on:  # slots of different steps are not tied
+            assert not (apart[:, 1:, 1] == apart[:, :1, 1]).all()
+    assert agree == {False: False, True: True}
+    path = tmp_path / "m.zip"
+    model.save(path)
+    assert MAPPO.load(path, env=env).policy.shared_corridor
