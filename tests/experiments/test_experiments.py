@@ -419,8 +419,9 @@ def test_benchmark_embeds_a_grid_report_and_refuses_a_bad_one_in_one_line(tmp_pa
     assert "--ablation: cannot read a grid report from" in err
 
 
-def test_benchmark_states_the_headroom_in_the_columns_of_the_variants_only():
+def test_benchmark_states_the_headroom_in_the_columns_of_the_variants_only(tmp_path):
     import argparse
+    import json
 
     from sb3_corridor.experiments.benchmark import render
 
@@ -431,12 +432,22 @@ def test_benchmark_states_the_headroom_in_the_columns_of_the_variants_only():
     plain = {**_bench_column(times), "section": "congested",
              "env": {"scenario": "congested", "cv_rate": 0.67}}  # fmt: skip
     prov = {"argv": [], "machine": "m", "commit": "c", "dirty": False, "date": "d"}
-    args = argparse.Namespace(episodes=2, seed=1, models=[], out="nowhere")
+    cell = {"t_emv": {"mean": 19.0}, "t_corridor": {"mean": 1.0}, "collision_rate": 0.0,
+            "unfinished": 0, "vs_rule": {"mean": -2.0, "ci95": [-3.0, -1.0]}}  # fmt: skip
+    grid = {"scenario": "congested-incident", "episodes": 2, "seed": 1,
+            "columns": [{"key": "cv0.67", "env": {"cv_rate": 0.67}}],
+            "rows": {"mix": {"cv0.67": cell}}, "labels": {"mix": "the mixture model"}}  # fmt: skip
+    (tmp_path / "g.json").write_text(json.dumps(grid))
+    args = argparse.Namespace(episodes=2, seed=1, models=[], out="nowhere",
+                              grids=[str(tmp_path / "g.json")])  # fmt: skip
     text = render([plain, variant], args, prov)
     head, tail = text.split("## congested-incident")
     assert "headroom over the rule" not in head
     # informed is 2 s faster than the rule on both episodes: 2 / 12 s of avoidable delay
     assert "| all (T_EMV) | +17 [+17, +17] (n=2) |" in tail
+    # the grid's learned row: in its scenario's column only
+    assert "the mixture model" not in head
+    assert "| -2.00 [-3.00, -1.00] |" in tail.split("the mixture model", 1)[1].splitlines()[0]
 
 
 def test_benchmark_leaves_a_model_out_of_the_columns_it_cannot_run_on(monkeypatch):
