@@ -139,19 +139,22 @@ def render(results: list[dict[str, Any]], args: argparse.Namespace, prov: dict[s
             lines += [f"## {section}", ""]
             if room:
                 lines += small_note([c for c in results if c["section"] == section])
-        lines += [f"### {col['label']}", "", *column_table(col)]
-        if room:
-            lines += ["", *headroom_table(col)]
         by = {r["policy"]: r for r in col["rows"]}
         t_nc, t_fl = by["nocontrol"]["t_emv"]["mean"], by["empty"]["t_emv"]["mean"]
-        lines += [*_learned_paper_rows(col, args, t_nc, t_fl)]
+        extra = _learned_paper_rows(col, args, t_nc, t_fl)
         for path in getattr(args, "grids", None) or ():  # read again now, like the ablation
             try:
                 grid = _read_grid(path)
             except (OSError, ValueError, KeyError, TypeError) as err:
-                lines += [f"\n(The grid report {path} could not be read: {err}.)"]
+                extra.append(f"\n(The grid report {path} could not be read: {err}.)")
                 continue
-            lines += report_rows(col, path, grid, grid["scenario"], args, t_nc, t_fl)
+            extra += report_rows(col, path, grid, grid["scenario"], args, t_nc, t_fl)
+        # the other reports' rows join the column's table; their notes follow it
+        notes = [line for line in extra if line.startswith("\n")]
+        rows = [line for line in extra if not line.startswith("\n")]
+        lines += [f"### {col['label']}", "", *column_table(col), *rows, *notes]
+        if room:
+            lines += ["", *headroom_table(col)]
         lines += [""]
     return "\n".join(lines)
 

@@ -445,9 +445,11 @@ def test_benchmark_states_the_headroom_in_the_columns_of_the_variants_only(tmp_p
     assert "headroom over the rule" not in head
     # informed is 2 s faster than the rule on both episodes: 2 / 12 s of avoidable delay
     assert "| all (T_EMV) | +17 [+17, +17] (n=2) |" in tail
-    # the grid's learned row: in its scenario's column only
+    # the grid's learned row: in its scenario's column only, a row of the column's table
     assert "the mixture model" not in head
     assert "| -2.00 [-3.00, -1.00] |" in tail.split("the mixture model", 1)[1].splitlines()[0]
+    table = tail.split("the mixture model", 1)[0].rsplit("\n\n", 1)[1]
+    assert table.startswith("| policy | T_EMV [s] |")
 
 
 def test_benchmark_leaves_a_model_out_of_the_columns_it_cannot_run_on(monkeypatch):
