@@ -12,11 +12,13 @@ chance that independent draws of all CVs of a step pick the same lane,
 ``sum_c prod_i p_i(c)`` (what a joint try of another side needs under independent
 draws). Used by ``reports/findings.md`` ("One corridor for the platoon"). Run from the
 repository root: ``python reports/scripts/corridor_draws.py RUN_DIR [RUN_DIR ...]``
-(each a run folder with ``best_model.zip``; a few minutes per model).
+(each a run folder with ``best_model.zip`` and its ``config.yml``; a few minutes per model;
+``EPISODES=3`` plays 3 episodes per variant instead of 6, as the findings' table did).
 """
 
 from __future__ import annotations
 
+import os
 import sys
 from collections import defaultdict
 from pathlib import Path
@@ -28,8 +30,9 @@ from sb3_corridor.envs import CorridorParallelEnv
 from sb3_corridor.evaluation.runner import _PolicyRunner
 from sb3_corridor.saved import SavedModel
 
-TURNS = {-1: "right turn", 0: "straight on", 1: "left turn"}  # EpisodeSpec.emv_turn (ScenarioConfig.turn)
-EPISODES = int(__import__("os").environ.get("EPISODES", 6))  # per variant: seeds 1..EPISODES
+# EpisodeSpec.emv_turn (ScenarioConfig.turn): -1 right, 0 straight, +1 left
+TURNS = {-1: "right turn", 0: "straight on", 1: "left turn"}
+EPISODES = int(os.environ.get("EPISODES", 6))  # per variant: seeds 1..EPISODES
 
 
 def case(env: CorridorParallelEnv, variant: str) -> str:
