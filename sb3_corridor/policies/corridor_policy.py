@@ -159,9 +159,10 @@ class CorridorPolicy(ActorCriticPolicy):
     :param shared_corridor: the CVs of one env step draw their corridor lane together
         (one uniform number per global state, ``HybridDistribution``): the corridor is
         one choice of the platoon, as the head that makes it (the global graph's pool)
-        is. ``False`` (as models saved before it): each CV draws its own, so a new side
-        is tried by one CV at a time and costs the CVs that stay, which rewards the side
-        the others hold whatever the variant (``reports/findings.md``). Only sampling
+        is. ``False`` (as models saved before it): each CV draws its own, so the CVs of
+        a step almost never share a side while the head is undecided, and no draw shows
+        what a whole corridor on one side returns: trained so, the mixture's corridor
+        head stayed near uniform (``reports/findings.md``). Only sampling
         changes: log-probabilities and the deterministic choice are the same. The mlp
         planner's corridor logits are each CV's own (its local observation): there the
         draws are tied (one number), not equal
@@ -445,7 +446,6 @@ class CorridorPolicy(ActorCriticPolicy):
             *self.planner.plan_logits(emb, corridor_in),
             obs[:, lay.decision][:, 0] > 0.5,
             torch.cat([obs[:, lay.strategy], obs[:, lay.corridor]], dim=1),
-            self._corridor_groups(obs, graphs) if self.shared_corridor else None,
         )
 
         def controller(plan: torch.Tensor, rows: torch.Tensor | None = None) -> torch.Tensor:
@@ -508,7 +508,8 @@ class CorridorPolicy(ActorCriticPolicy):
         if controller is None:
             actions = dist.control(deterministic)
         else:
-            plan = dist.plan(deterministic)
+            tied = self.shared_corridor and not deterministic  # groups only where drawn
+            plan = dist.plan(deterministic, self._corridor_groups(obs, graphs) if tied else None)
             dist.set_control(controller(plan), self.log_std)
             actions = torch.cat([plan.to(obs.dtype), dist.control(deterministic)], dim=1)
         return actions, (dist.log_prob(actions) if log_prob else None)

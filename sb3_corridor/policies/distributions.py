@@ -33,12 +33,6 @@ class HybridDistribution:
     :param corridor_logits: (B, L) or ``None``
     :param decision: (B,) bool, True where the planner decides this step
     :param held: (B, 2) held [strategy, corridor] used where ``decision`` is False
-    :param corridor_group: (B,) long or ``None``: rows of one group draw their corridor
-        lane with one shared uniform number (inverse-CDF sampling), so rows whose corridor
-        logits are equal (the CVs of one env step: the corridor head reads the global
-        graph) choose the same lane: one corridor for the platoon, explored jointly. Each
-        row's marginal is still its own categorical, so log-probabilities, entropy and
-        the deterministic choice are unchanged. ``None``: independent draws per row.
     """
 
     def __init__(
@@ -47,10 +41,8 @@ class HybridDistribution:
         corridor_logits: torch.Tensor | None = None,
         decision: torch.Tensor | None = None,
         held: torch.Tensor | None = None,
-        corridor_group: torch.Tensor | None = None,
     ) -> None:
         self.discrete = strategy_logits is not None
-        self.corridor_group = corridor_group
         if self.discrete:
             # argument validation off: on small batches it costs more than the sampling
             self.strategy = Categorical(logits=strategy_logits, validate_args=False)
@@ -60,17 +52,23 @@ class HybridDistribution:
         self.gaussian: Normal | None = None
 
     # -- stage 1: the plan (before the controller runs) ---------------------------------
-    def plan(self, deterministic: bool) -> torch.Tensor:
-        """(B, 2) long [strategy, corridor]: sampled / argmax where deciding, else held."""
+    def plan(self, deterministic: bool, corridor_group: torch.Tensor | None = None) -> torch.Tensor:
+        """(B, 2) long [strategy, corridor]: sampled / argmax where deciding, else held.
+
+        ``corridor_group`` (B,) long: rows of one group draw their corridor lane with one
+        shared uniform number (inverse-CDF sampling), so rows whose corridor logits are
+        equal (the CVs of one env step: the corridor head reads the global graph) choose
+        the same lane. Each row's marginal is still its own categorical, so
+        log-probabilities, entropy and the argmax are unchanged. ``None``: independent
+        draws per row."""
         if deterministic:
             new = torch.stack([self.strategy.logits.argmax(-1), self.corridor.logits.argmax(-1)], 1)
         else:
-            new = torch.stack([self.strategy.sample(), self._sample_corridor()], 1)
+            new = torch.stack([self.strategy.sample(), self._sample_corridor(corridor_group)], 1)
         return torch.where(self.decision[:, None], new, self.held)
 
-    def _sample_corridor(self) -> torch.Tensor:
-        """(B,) corridor lanes, one uniform number per ``corridor_group`` (see the class)."""
-        group = self.corridor_group
+    def _sample_corridor(self, group: torch.Tensor | None) -> torch.Tensor:
+        """(B,) corridor lanes, one uniform number per ``group`` (see :meth:`plan`)."""
         if group is None:
             return self.corridor.sample()
         probs = self.corridor.probs
