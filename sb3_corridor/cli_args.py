@@ -47,6 +47,30 @@ def add_allow_pickle(parser: argparse.ArgumentParser) -> None:
     )
 
 
+def device(text: str) -> str:
+    """``--device``: ``auto``, ``cpu``, ``cuda`` or ``cuda:<index>`` (whether the GPU is
+    there is checked when the run starts, after the thread sizing: ``sb3_corridor.device``)."""
+    from sb3_corridor.device import check_device_name
+    from sb3_corridor.sim.config import ConfigError
+
+    try:
+        return check_device_name(text)
+    except ConfigError as err:
+        raise argparse.ArgumentTypeError(str(err).removeprefix("device: ")) from None
+
+
+def add_device(parser: argparse.ArgumentParser) -> None:
+    """``--device``: the torch device of the training, as SB3's ``device`` argument."""
+    parser.add_argument(
+        "--device",
+        type=device,
+        metavar="{auto,cpu,cuda}",
+        help="torch device of the policy and its updates, as SB3: auto (CUDA when torch "
+        "sees a GPU, else cpu), cpu, cuda or cuda:N (default: the yml's device, else cpu; "
+        "the simulations always run on the CPU: docs/performance.md, 'GPU')",
+    )
+
+
 def positive_int(text: str) -> int:
     """An integer >= 1 (``--episodes``, ``--jobs``)."""
     try:
@@ -87,12 +111,16 @@ def output_folder(text: str) -> str:
     return text
 
 
-def size_threads(parser: argparse.ArgumentParser, requested: int | None = None) -> None:
+def size_threads(
+    parser: argparse.ArgumentParser, requested: int | None = None, tool: bool = True
+) -> None:
     """Size this tool's threads for the cores it may use (:mod:`sb3_corridor.threads`),
-    before it imports torch; a bad ``SB3_CORRIDOR_THREADS`` is one argparse error line."""
+    before it imports torch, and count it among the live tools (``tool=False``: a tool
+    that only waits for the processes it starts, e.g. a benchmark's); a bad
+    ``SB3_CORRIDOR_THREADS`` is one argparse error line."""
     from sb3_corridor.threads import ThreadConfigError, configure
 
     try:
-        configure(requested)
+        configure(requested, tool=tool)
     except ThreadConfigError as err:
         parser.error(str(err))

@@ -18,7 +18,7 @@ from sb3_corridor import threads
 # runs beside trainings on 2 cores), also for the tools' main() it calls and the processes
 # it starts; a user's SB3_CORRIDOR_THREADS wins ("off": the libraries' defaults)
 os.environ.setdefault(threads.ENV_VAR, "1")
-threads.configure()
+threads.configure(tool=True)  # counted among the live tools: a training beside takes 1 thread
 
 import numpy as np  # noqa: E402
 import pytest  # noqa: E402

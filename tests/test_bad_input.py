@@ -44,7 +44,7 @@ CASES = [
     # (tool, argv, needle); <name> is a path of the ``files`` fixture
     (evaluate.main, [*EVAL, "<text>"], "is not a saved SB3 model"),
     (evaluate.main, [*EVAL, "<truncated>"], "is not a saved SB3 model"),
-    (evaluate.main, [*EVAL, "<model>"], "max_vehicles"),  # 9-12 vehicles > 4 rows
+    (evaluate.main, ["--scenario", "paper", *EVAL, "<model>"], "max_vehicles"),  # 9-12 > 4 rows
     (evaluate.main, [*EVAL, "pretrained:nope"], "no pretrained model 'nope'"),
     (evaluate.main, [*EVAL, "heuristic{foo: 1}"], "no option 'foo'"),
     (

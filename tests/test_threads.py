@@ -15,19 +15,57 @@ VARS = (threads.ENV_VAR, "OMP_NUM_THREADS", "MKL_NUM_THREADS", "OPENBLAS_NUM_THR
 
 
 @pytest.fixture
-def clean(monkeypatch):
-    """No override set; torch's thread count and the environment restored afterwards."""
+def clean(monkeypatch, tmp_path):
+    """No override set, an empty registry of live tools; torch's thread count, the
+    environment and this process's shared state restored afterwards."""
     for var in VARS:
         monkeypatch.delenv(var, raising=False)
+    monkeypatch.setattr(threads, "registry_dir", lambda: tmp_path / "tools")
+    monkeypatch.setitem(threads._STATE, "shared", False)
     before = torch.get_num_threads()
     yield monkeypatch
     torch.set_num_threads(before)
 
 
-def test_the_default_is_one_thread_whatever_the_cores(clean):
+def _live(tmp_path, *pids):
+    folder = tmp_path / "tools"
+    folder.mkdir(exist_ok=True)
+    for pid in pids:
+        (folder / str(pid)).touch()
+
+
+DEAD_PID = 4_194_303  # above Linux's default pid_max (2**22): never a live process here
+
+
+def test_the_default_splits_the_cores_between_the_live_tools(clean, tmp_path):
     clean.setattr(threads, "usable_cores", lambda: 8)
-    assert threads.decide() == threads.DEFAULT_THREADS == 1
-    assert threads.decide(share=3) == 1
+    assert threads.decide() == 8  # alone (nothing registered: this one counts as 1)
+    _live(tmp_path, os.getpid(), os.getppid())
+    assert threads.decide() == 4
+    _live(tmp_path, 1, DEAD_PID)  # the dead one is not counted, and its entry goes
+    assert threads.decide() == 2
+    assert not (tmp_path / "tools" / str(DEAD_PID)).exists()
+    assert threads.decide(share=3) == threads.DEFAULT_THREADS == 1  # a tool's worker
+
+
+def test_a_tool_registers_and_follows_the_others(clean, tmp_path):
+    clean.setattr(threads, "usable_cores", lambda: 2)
+    assert threads.configure(tool=True) == 2 and torch.get_num_threads() == 2
+    assert (tmp_path / "tools" / str(os.getpid())).exists()
+    _live(tmp_path, os.getppid())  # a second tool starts
+    assert threads.adapt() == 1 and torch.get_num_threads() == 1
+    assert os.environ["OMP_NUM_THREADS"] == "1"
+    (tmp_path / "tools" / str(os.getppid())).unlink()  # and ends
+    assert threads.adapt() == 2 and torch.get_num_threads() == 2
+
+
+def test_a_fixed_count_does_not_follow(clean, tmp_path):
+    clean.setattr(threads, "usable_cores", lambda: 2)
+    assert threads.configure(2, tool=True) == 2
+    _live(tmp_path, os.getppid())
+    assert threads.adapt() is None and torch.get_num_threads() == 2
+    clean.setenv(threads.ENV_VAR, "auto")
+    assert threads.configure(tool=True) == 2 and threads.adapt() is None
 
 
 def test_auto_is_the_usable_cores_divided_by_the_share(clean):
@@ -99,3 +137,35 @@ def test_a_fresh_process_on_one_core_sizes_itself_before_torch(tmp_path):
         env=env, cwd=tmp_path, capture_output=True, text=True, check=True,
     )  # fmt: skip
     assert out.stdout.split() == ["1", "1", "1"]
+
+
+@pytest.mark.slow
+def test_a_second_tool_process_halves_the_first(tmp_path):
+    """Two real processes: a tool registers at start, the first one sees it and drops to
+    half the cores, and sees it gone once it exits."""
+    env = {k: v for k, v in os.environ.items() if k not in VARS}
+    env["TMPDIR"] = str(tmp_path)  # a registry of these two alone
+    code = (
+        "import sys, time\n"
+        "from sb3_corridor import threads\n"
+        "threads.usable_cores = lambda: 2\n"
+        "print(threads.configure(tool=True), flush=True)\n"
+        "sys.stdin.readline()\n"  # until told to count again
+        "import torch\n"
+        "print(threads.adapt(), torch.get_num_threads(), flush=True)\n"
+        "sys.stdin.readline()\n"
+        "print(threads.adapt(), flush=True)\n"
+    )
+    run = dict(env=env, cwd=tmp_path, text=True, stdin=subprocess.PIPE, stdout=subprocess.PIPE)
+    first = subprocess.Popen([sys.executable, "-c", code], **run)
+    assert first.stdout.readline().split() == ["2"]
+    second = subprocess.Popen([sys.executable, "-c", code], **run)
+    assert second.stdout.readline().split() == ["1"]
+    first.stdin.write("\n")
+    first.stdin.flush()
+    assert first.stdout.readline().split() == ["1", "1"]
+    second.communicate("\n\n", timeout=60)
+    first.stdin.write("\n")
+    first.stdin.flush()
+    assert first.stdout.readline().split() == ["2"]
+    first.communicate(timeout=60)

@@ -114,7 +114,9 @@ def main(argv: list[str] | None = None) -> int:
         help="threads: agent-steps trained per measurement (default 30000)",
     )  # fmt: skip
     args = parser.parse_args(argv)
-    size_threads(parser)
+    # not counted among the live tools: the measurements run in processes of their own,
+    # which are (a benchmark of the layers or the env in this process is not a training)
+    size_threads(parser, tool=False)
     if args.min_steps < 1:
         parser.error(f"--min-steps must be >= 1, got {args.min_steps}")
     if args.min_time <= 0:

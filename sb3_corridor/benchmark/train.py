@@ -144,7 +144,11 @@ def measure(
         update["s"] = 0.0
         start_steps = model.num_timesteps
         t0 = time.perf_counter()
-        model.learn(total_timesteps=iterations * per_iteration, reset_num_timesteps=False)
+        model.learn(
+            total_timesteps=iterations * per_iteration,
+            reset_num_timesteps=False,
+            callback=_thread_share(),
+        )
         total = time.perf_counter() - t0
     finally:
         vec.close()
@@ -197,6 +201,16 @@ def start_measurement(
         stderr=subprocess.PIPE,
         text=True,
     )
+
+
+def _thread_share():
+    """The training's :class:`~sb3_corridor.callbacks.ThreadShare` (``None`` in a
+    revision without it: ``benchmark --compare`` measures old trees with this module)."""
+    try:
+        from sb3_corridor.callbacks.threads import ThreadShare
+    except ImportError:
+        return None
+    return ThreadShare()
 
 
 def measurement_result(proc: subprocess.Popen, code_root: Path) -> dict[str, Any]:
@@ -365,6 +379,9 @@ if __name__ == "__main__":  # the worker of --compare: one measurement, as JSON
 
             torch.set_num_threads(int(count))
     else:
-        configure()
+        try:
+            configure(tool=True)  # a training: counted by the others, as the tools are
+        except TypeError:  # a revision before the shared default
+            configure()
     preset_arg = {"preset": sys.argv[2]} if len(sys.argv) > 2 else {}  # not in old revisions
     print(_MARK + json.dumps(measure(int(sys.argv[1]), **preset_arg)), flush=True)

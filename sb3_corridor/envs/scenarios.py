@@ -151,7 +151,12 @@ SCENARIOS: dict[str, dict[str, Any]] = {
     "congested-junction": {**_CONGESTED, **DENSITY_LEVELS["medium"], **JUNCTION},
     "congested-mix": {**_CONGESTED, **DENSITY_LEVELS["medium"], **MIXTURE},
 }
-DEFAULT_SCENARIO = "paper"
+# the scenario a tool uses when none is named (train, tune, evaluate, plot episode): the
+# benchmark, where a learned policy has to form a rescue lane (a constant throttle does not
+# do it); `paper` is kept for the paper's tables and named where it is meant
+DEFAULT_SCENARIO = "congested"
+# the scenario whose options are the env's own defaults (EnvConfig()): no preset applies
+BASE_SCENARIO = "paper"
 
 
 def scenario_options(name: str) -> dict[str, Any]:

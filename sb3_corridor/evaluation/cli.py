@@ -2,10 +2,15 @@
 
 Examples::
 
-    python -m sb3_corridor.evaluate                      # the baselines, defaults
-    python -m sb3_corridor.evaluate --policy heuristic --episodes 100 --vehicles 9-12 \\
-        --cv-rate 0.67 --seed 0 --json heuristic.json
+    python -m sb3_corridor.evaluate                      # the baselines on congested
+    python -m sb3_corridor.evaluate --policy heuristic --episodes 100 --cv-rate 0.67 \\
+        --json heuristic.json
     python -m sb3_corridor.evaluate --policy logs/mappo/.../best_model.zip nocontrol empty
+    python -m sb3_corridor.evaluate --scenario paper --vehicles 9-12 --cv-rate 0.67
+
+The scenario is ``congested`` (the benchmark) unless ``--scenario`` or a ``--config``
+file names another; episodes are the held-out seed list of ``--seed`` (default 1, as every
+figure of the reports; training's periodic evaluation validates on other seeds).
 """
 
 from __future__ import annotations
@@ -22,7 +27,7 @@ from sb3_corridor.baselines.registry import split_options
 from sb3_corridor.cli_args import add_allow_pickle, output_file, seed, size_threads
 from sb3_corridor.envs.config import EnvConfig
 from sb3_corridor.envs.options import load_preset, parse_env_kwargs
-from sb3_corridor.envs.scenarios import SCENARIOS
+from sb3_corridor.envs.scenarios import DEFAULT_SCENARIO, SCENARIOS
 from sb3_corridor.evaluation.stats import delay_removed, paired_difference
 from sb3_corridor.sim.backend import BACKENDS
 from sb3_corridor.sim.collisions import summarize_collisions
@@ -51,10 +56,16 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--episodes", type=int, default=100, help="episodes per policy (default 100)")
     p.add_argument(
         "--vehicles",
-        help="background vehicles per episode, N or LO-HI (default: the scenario's, 9-12 on paper)",
+        help="background vehicles per episode, N or LO-HI (default: the scenario's: its "
+        "density on congested, 9-12 on paper)",
     )
     p.add_argument("--cv-rate", help="CV penetration rho in [0, 1], a value or LO-HI (default 1.0)")
-    p.add_argument("--seed", type=seed, default=0, help="root of the seed list (default 0)")
+    p.add_argument(
+        "--seed",
+        type=seed,
+        default=1,
+        help="root of the seed list (default 1: the held-out episodes of every report)",
+    )
     p.add_argument("--road-length", type=float, help="segment length L [m] (default 200)")
     p.add_argument("--emv-speed", type=float, help="EMV target speed [m/s] (default 12)")
     p.add_argument("--lanes", type=int, help="number of lanes (default 2)")
@@ -67,8 +78,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument(
         "--scenario",
         choices=tuple(SCENARIOS),
-        help="named scenario preset (default paper; see sb3_corridor.envs.scenarios); "
-        "--config, --env-kwargs and the flags override it",
+        help=f"named scenario preset (default {DEFAULT_SCENARIO}, the benchmark, unless "
+        "--config names one; see sb3_corridor.envs.scenarios); --env-kwargs and the flags "
+        "override it",
     )
     p.add_argument(
         "--config",
@@ -104,8 +116,10 @@ def build_parser() -> argparse.ArgumentParser:
 
 def config_from_args(args: argparse.Namespace) -> EnvConfig:
     """Validated env config from CLI arguments (raises ``ConfigError``)."""
-    kwargs: dict[str, Any] = {"scenario": args.scenario} if args.scenario else {}
-    kwargs.update(load_preset(args.config) if args.config else {})
+    kwargs: dict[str, Any] = {"scenario": DEFAULT_SCENARIO}
+    kwargs.update(load_preset(args.config) if args.config else {})  # may name its scenario
+    if args.scenario:
+        kwargs["scenario"] = args.scenario
     kwargs.update(parse_env_kwargs(args.env_kwargs))
     if args.backend is not None:
         if kwargs.get("backend", args.backend) != args.backend:

@@ -6,7 +6,13 @@ Examples::
     python -m sb3_corridor.experiments all --models logs/compare --jobs 2
     python -m sb3_corridor.experiments compute --models logs
     python -m sb3_corridor.experiments benchmark --episodes 100      # reports/benchmark.md
+    python -m sb3_corridor.experiments headroom --episodes 100       # reports/headroom.md
     python -m sb3_corridor.experiments grid SPEC.yml [--dry-run]     # train + evaluate a grid
+
+The tables run on the ``paper`` scenario (their columns are the paper's vehicle counts);
+``benchmark`` (the congested family beside paper), ``headroom`` (the variants) and ``grid``
+are their own tools with their own options (``experiments benchmark --help``...), and
+take them before or after their name.
 
 ``--models`` is searched for run folders (``config.yml`` + ``best_model.zip``, as
 ``python -m sb3_corridor.train`` writes them); each is recognised as a table row
@@ -43,18 +49,12 @@ def build_parser() -> argparse.ArgumentParser:
     )
     p.add_argument(
         "experiment",
-        choices=[*EXPERIMENTS, "all", "benchmark", "grid"],
+        choices=[*EXPERIMENTS, "all", *SUBTOOLS],
         help="which table(s) of the paper (on the paper scenario, with the runs trained on "
-        "it); benchmark: the baselines on congested and paper "
-        "(python -m sb3_corridor.experiments benchmark --help); grid: train, evaluate and "
-        "report an experiment grid from a YAML spec (python -m sb3_corridor.experiments grid "
-        "--help)",
-    )
-    p.add_argument(
-        "--scenario",
-        default="paper",
-        help="paper (the tables' scenario); the congested benchmark is "
-        "'python -m sb3_corridor.experiments benchmark'",
+        "it); benchmark: the baselines and learned rows on the congested family and paper; "
+        "headroom: the rules on the variants (closed lane, junction, two EMVs); grid: "
+        "train, evaluate and report an experiment grid from a YAML spec (each: "
+        "python -m sb3_corridor.experiments NAME --help)",
     )
     p.add_argument("--models", default="logs", help="folder searched for trained runs")
     p.add_argument("--episodes", type=int, default=100, help="episodes per cell (default 100)")
@@ -172,32 +172,50 @@ def run_compute(
     }
 
 
+# the experiments that are tools of their own: name -> (module, its ``main``)
+SUBTOOLS = {
+    "benchmark": "sb3_corridor.experiments.benchmark",
+    "headroom": "sb3_corridor.experiments.headroom",
+    "grid": "sb3_corridor.experiments.scheduler",
+}
+# options of this parser that take a value: a subtool's name right after one is that value
+_VALUED = {"--models", "--episodes", "--seed", "--jobs", "--out"}
+
+
+def split_subtool(argv: list[str]) -> tuple[str, list[str]] | None:
+    """(subtool, its arguments) when ``argv`` names one of :data:`SUBTOOLS` as the
+    experiment, wherever it stands (``--episodes 10 benchmark`` as ``benchmark --episodes
+    10``); ``None`` for the paper's tables."""
+    for i, token in enumerate(argv):
+        if token.startswith("-"):
+            continue
+        if i > 0 and argv[i - 1] in _VALUED:
+            continue  # the value of an option (a folder named 'grid', say)
+        if token in SUBTOOLS:
+            return token, argv[:i] + argv[i + 1 :]
+        return None  # the first positional is a table name (or a bad one: the parser says)
+    return None
+
+
 def main(argv: list[str] | None = None) -> int:
+    import importlib
+
     argv = sys.argv[1:] if argv is None else argv
-    if argv[:1] == ["benchmark"]:
-        from sb3_corridor.experiments.benchmark import main as benchmark
-
-        return benchmark(argv[1:])
-    if argv[:1] == ["headroom"]:
-        from sb3_corridor.experiments.headroom import main as headroom
-
-        return headroom(argv[1:])
-    if argv[:1] == ["grid"]:
-        from sb3_corridor.experiments.scheduler import main as grid
-
-        return grid(argv[1:])
+    sub = split_subtool(argv)
+    if sub is not None:
+        return importlib.import_module(SUBTOOLS[sub[0]]).main(sub[1])
     parser = build_parser()
+    if "--scenario" in argv or any(a.startswith("--scenario=") for a in argv):
+        parser.error(
+            "scenario: the paper's tables run on 'paper' only (their columns are the paper's "
+            "vehicle counts); congested and its variants: python -m "
+            "sb3_corridor.experiments benchmark, or headroom --scenario NAME"
+        )
     args = parser.parse_args(argv)
     size_threads(parser)
     for name in ("episodes", "jobs"):
         if getattr(args, name) < 1:
             parser.error(f"--{name} must be >= 1, got {getattr(args, name)}")
-    if args.scenario != "paper":
-        parser.error(
-            f"scenario: the paper's tables are defined on 'paper' (their columns are the "
-            f"paper's vehicle counts); for {args.scenario!r} run "
-            "python -m sb3_corridor.experiments benchmark"
-        )
     try:
         found = discover(args.models)
     except FileNotFoundError as err:

@@ -31,6 +31,7 @@ import numpy as np
 from sb3_corridor.cli_args import add_allow_pickle, output_folder, seed, size_threads
 from sb3_corridor.envs.config import EnvConfig
 from sb3_corridor.envs.observation import NODE_FEATURES
+from sb3_corridor.envs.scenarios import DEFAULT_SCENARIO, SCENARIOS
 from sb3_corridor.sim.config import ConfigError
 
 KINDS = ("curves", "quality", "sweeps", "episode", "all")
@@ -53,8 +54,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--policy", help="baseline name, model zip or pretrained:<name> (episode)")
     p.add_argument(
         "--scenario",
-        default="paper",
-        help="episode: named scenario preset (paper, congested...; default paper)",
+        default=DEFAULT_SCENARIO,
+        choices=tuple(SCENARIOS),
+        help=f"episode: named scenario preset (default {DEFAULT_SCENARIO}; paper, ...)",
     )
     p.add_argument(
         "--vehicles", help="episode: background vehicles (default: the scenario's; 9-12 on paper)"

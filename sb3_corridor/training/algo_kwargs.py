@@ -76,7 +76,7 @@ def constructor_arguments(cls: type) -> set[str]:
 # constructor arguments the run sets itself (flags, or fixed by the algorithm class)
 RESERVED = {
     "_init_setup_model": None,
-    "device": None,
+    "device": "--device",
     "seed": "--seed",
     "tensorboard_log": "-f",
     "verbose": "-v",

@@ -2,7 +2,8 @@
 
 Examples::
 
-    python -m sb3_corridor.train --algo mappo --preset quick
+    python -m sb3_corridor.train --algo mappo --preset quick      # congested, ~13 min
+    python -m sb3_corridor.train --algo mappo --scenario paper --preset quick
     python -m sb3_corridor.train --algo mappo --policy flat-gat -n 200000 --seed 1 \\
         --env-kwargs hv_sigma:0.3 --no-curriculum
     python -m sb3_corridor.train --algo mappo --preset quick --resume     # after a crash
@@ -11,8 +12,10 @@ Examples::
     python -m sb3_corridor.train --algo trpo --preset quick               #   curriculum
     python -m sb3_corridor.train --algo mappo --preset quick -params gae_lambda:0  # w/o GAE
 
-Outputs go to ``<log-folder>/<algo>/<preset>_<N>/`` (``<scenario>-<preset>_<N>`` for a
-scenario other than paper): ``final_model.zip``,
+The scenario is ``congested`` (the benchmark) unless ``--scenario`` names another
+(``paper`` for the paper's tables). Outputs go to
+``<log-folder>/<algo>/<scenario>-<preset>_<N>/`` (``<preset>_<N>`` on paper, as before):
+``final_model.zip``,
 ``best_model.zip`` (periodic evaluation on fixed seeds, in its own process),
 ``checkpoints/``, ``run_state.json``, ``config.yml``, ``monitor.csv``, ``evaluations.json``
 and tensorboard logs (``tb/``).
@@ -27,7 +30,13 @@ from pathlib import Path
 from typing import Any
 
 from sb3_corridor.algos import ALGORITHM_NAMES
-from sb3_corridor.cli_args import add_allow_pickle, positive_number, seed, size_threads
+from sb3_corridor.cli_args import (
+    add_allow_pickle,
+    add_device,
+    positive_number,
+    seed,
+    size_threads,
+)
 from sb3_corridor.sim.config import ConfigError
 
 # policies each algorithm can train (CorridorPolicy short names, or its own network)
@@ -36,7 +45,7 @@ ALGO_POLICIES = {"mappo": None, "trpo": None, "maac": ("maac",), "qmix": ("qmix"
 
 def build_parser() -> argparse.ArgumentParser:
     """The argument parser (rl-zoo3 flag names where they exist)."""
-    from sb3_corridor.envs.scenarios import SCENARIOS
+    from sb3_corridor.envs.scenarios import DEFAULT_SCENARIO, SCENARIOS
     from sb3_corridor.policies import POLICY_ALIASES
 
     p = argparse.ArgumentParser(
@@ -61,8 +70,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument(
         "--scenario",
         choices=tuple(SCENARIOS),
-        help="named scenario preset (default paper); other than paper, the yml's "
-        "'<scenario>' and '<scenario>-<preset>' blocks apply (e.g. congested-quick)",
+        help=f"named scenario preset (default {DEFAULT_SCENARIO}, the benchmark; paper: the "
+        "paper's scenario, for its tables); other than paper, the yml's '<scenario>' and "
+        "'<scenario>-<preset>' blocks apply (e.g. congested-quick)",
     )
     p.add_argument(
         "--env-kwargs",
@@ -89,6 +99,7 @@ def build_parser() -> argparse.ArgumentParser:
         "SB3_CORRIDOR_THREADS, else 1: more only pays on cores nothing else uses; "
         "docs/performance.md, 'Shared cores')",
     )
+    add_device(p)
     p.add_argument(
         "--pretrain",
         metavar="RULE",
@@ -131,7 +142,6 @@ def check_policy(parser: argparse.ArgumentParser, algo: str, policy: str) -> Non
 
 # flags that shape a run; a resumed run keeps what its config.yml says (-n may extend it)
 RUN_FLAGS = {
-    "scenario": "--scenario",
     "policy": "--policy",
     "seed": "--seed",
     "n_envs": "--n-envs",
@@ -142,6 +152,7 @@ RUN_FLAGS = {
     "eval_episodes": "--eval-episodes",
     "save_freq": "--save-freq",
     "num_threads": "--num-threads",
+    "device": "--device",
     "no_curriculum": "--no-curriculum",
     "pretrain": "--pretrain",
 }
@@ -165,7 +176,7 @@ def settings_from_args(
     from sb3_corridor.envs.options import parse_env_kwargs
     from sb3_corridor.training.hyperparams import run_settings
 
-    keys = ("policy", "n_timesteps", "n_envs", "save_freq", "num_threads")
+    keys = ("policy", "n_timesteps", "n_envs", "save_freq", "num_threads", "device")
     overrides = {key: getattr(args, key) for key in keys}
     if args.pretrain is not None:
         overrides["pretrain"] = parse_env_kwargs([f"pretrain:{args.pretrain}"], "pretrain")[
@@ -175,7 +186,7 @@ def settings_from_args(
         args.algo,
         args.preset,
         args.conf_file,
-        args.scenario or "paper",
+        scenario_of(args),
         algo_overrides=parse_env_kwargs(args.hyperparams, "hyperparams"),
         run_overrides=overrides,
         eval_overrides={"freq": args.eval_freq, "episodes": args.eval_episodes},
@@ -185,6 +196,21 @@ def settings_from_args(
     if args.no_curriculum:
         run["curriculum"] = {"uniform": run.get("curriculum", "paper")}
     return run, algo_kwargs
+
+
+def scenario_of(args: argparse.Namespace) -> str:
+    """The scenario a new run trains on: ``--scenario``, else the benchmark."""
+    from sb3_corridor.envs.scenarios import DEFAULT_SCENARIO
+
+    return args.scenario or DEFAULT_SCENARIO
+
+
+def run_name(args: argparse.Namespace) -> str:
+    """The run folder's name before ``_<N>``: ``<scenario>-<preset>`` (``<preset>`` on
+    paper, as the paper's runs have always been named), ``default`` for no preset."""
+    name = args.preset or "default"
+    scenario = scenario_of(args)
+    return name if scenario == "paper" else f"{scenario}-{name}"
 
 
 def writable_folder(parser: argparse.ArgumentParser, folder: Path) -> None:
@@ -210,10 +236,9 @@ def main(argv: list[str] | None = None) -> int:
     for name in ("n_envs", "eval_freq", "eval_episodes", "save_freq", "num_threads"):
         _positive(parser, name.replace("_", "-"), getattr(args, name))
     try:
-        name = args.preset or "default"
-        if args.scenario not in (None, "paper"):
-            name = f"{args.scenario}-{name}"  # never mixed with the paper runs
-        run_dir, resuming = run_folder(args.log_folder, args.algo, name, args.resume)
+        # --scenario picks the run `--resume` continues (its latest of that name); the run
+        # itself keeps its config.yml's scenario
+        run_dir, resuming = run_folder(args.log_folder, args.algo, run_name(args), args.resume)
         if not resuming:
             writable_folder(parser, run_dir.parent)
         if resuming and (run_dir / "config.yml").exists():
@@ -225,6 +250,11 @@ def main(argv: list[str] | None = None) -> int:
                 algo=explicit_algo,
                 allow_pickle=args.allow_pickle,
             )
+            saved = training.run.get("scenario", "paper")
+            if args.scenario is not None and args.scenario != saved:
+                parser.error(
+                    f"resume: {run_dir} trains on {saved!r}, not --scenario {args.scenario}"
+                )
         else:
             run, algo_kwargs = settings_from_args(parser, args)
             seed = 0 if args.seed is None else args.seed

@@ -19,13 +19,15 @@ from sb3_corridor.callbacks import (
     CurriculumCallback,
     PeriodicEvaluation,
     ResumableCheckpoint,
+    ThreadShare,
     read_state,
 )
 from sb3_corridor.callbacks.checkpoint import REPLAY_FILE
 from sb3_corridor.callbacks.curriculum import parse_stages, uniform_stage
+from sb3_corridor.device import resolve_device
 from sb3_corridor.envs.actions import action_type
 from sb3_corridor.envs.config import EnvConfig
-from sb3_corridor.envs.scenarios import DEFAULT_SCENARIO
+from sb3_corridor.envs.scenarios import BASE_SCENARIO
 from sb3_corridor.envs.vec import make_vec_env
 from sb3_corridor.evaluation.stats import episode_seeds
 from sb3_corridor.policies import POLICY_ALIASES, action_mode_for
@@ -128,12 +130,15 @@ class TrainingRun:
         self.allow_pickle = allow_pickle
         self.run_dir, self.seed, self.verbose = Path(run_dir), seed, verbose
         self.total = int(float(run["n_timesteps"]))
+        # the policy's device (SB3's argument; the simulations are CPU processes). Runs
+        # saved before the setting trained on the CPU, and resume there by default
+        self.device = resolve_device(str(run.get("device", "cpu")))
         self.state = read_state(self.run_dir) if resume else None
         if resume and self.state is None:
             raise ConfigError(f"resume: {self.run_dir} has no checkpoint to resume from")
         env_kwargs = dict(run.get("env_kwargs") or {})
-        scenario = run.get("scenario", DEFAULT_SCENARIO)
-        if scenario != DEFAULT_SCENARIO:  # the preset first, the run's env options over it
+        scenario = run.get("scenario", BASE_SCENARIO)  # runs saved before the field: paper
+        if scenario != BASE_SCENARIO:  # the preset first, the run's env options over it
             env_kwargs = {"scenario": scenario, **env_kwargs}
         base = EnvConfig.from_kwargs(**env_kwargs).scenario
         self.stages = resolve_curriculum(run.get("curriculum", "paper"), base)
@@ -248,7 +253,7 @@ class TrainingRun:
                     seed=self.seed,
                     tensorboard_log=tb,
                     verbose=self.verbose,
-                    device="cpu",
+                    device=self.device,
                     **self.algo_kwargs,
                 )
             except TypeError as err:  # an unknown or ill-typed hyperparameter
@@ -309,6 +314,7 @@ class TrainingRun:
                     algo_class=cls,
                     env=env,
                     tensorboard_log=tb,
+                    device=self.device,
                 )
             except UnsafeModelError as err:
                 raise ConfigError(f"resume: {err}") from None
@@ -396,7 +402,7 @@ class TrainingRun:
                 shutil.rmtree(self.run_dir, ignore_errors=True)
             raise
         state = self.state or {}
-        callbacks = []
+        callbacks: list[Any] = [ThreadShare(verbose=self.verbose)]  # no-op for a fixed count
         curriculum = None
         if self.stages:
             curriculum = CurriculumCallback(

@@ -32,8 +32,8 @@ from pathlib import Path
 from typing import Any
 
 from sb3_corridor.algos import ALGORITHM_NAMES
-from sb3_corridor.cli_args import positive_number, seed, size_threads
-from sb3_corridor.envs.scenarios import SCENARIOS
+from sb3_corridor.cli_args import add_device, positive_number, seed, size_threads
+from sb3_corridor.envs.scenarios import DEFAULT_SCENARIO, SCENARIOS
 from sb3_corridor.sim.config import ConfigError
 
 
@@ -65,10 +65,12 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--env-kwargs", nargs="+", default=[], metavar="KEY:VALUE")
     p.add_argument(
         "--scenario",
-        default="paper",
+        default=DEFAULT_SCENARIO,
         choices=tuple(SCENARIOS),
-        help="named scenario preset trials train on (default paper)",
+        help=f"named scenario preset trials train on (default {DEFAULT_SCENARIO}, the "
+        "benchmark; paper: the paper's scenario)",
     )
+    add_device(p)
     p.add_argument("--study-name", help="default: <algo>_<preset>")
     p.add_argument("--storage", help="RDB URL (postgresql://..., sqlite:///...) or journal file")
     p.add_argument("--sampler", choices=("tpe", "random"), default="tpe")
@@ -169,6 +171,7 @@ def main(argv: list[str] | None = None) -> int:
             conf_file=args.conf_file,
             scenario=args.scenario,
             n_envs=args.n_envs,
+            device=args.device,
             env_kwargs=parse_env_kwargs(args.env_kwargs),
             seed=args.seed,
             time_budget=None if args.time_budget is None else 60.0 * args.time_budget,

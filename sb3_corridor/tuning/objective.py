@@ -17,6 +17,7 @@ from typing import Any
 import optuna
 
 from sb3_corridor.envs.reward import RewardWeights
+from sb3_corridor.envs.scenarios import DEFAULT_SCENARIO
 from sb3_corridor.sim.config import ConfigError
 from sb3_corridor.training.hyperparams import run_settings
 from sb3_corridor.training.run import TrainingRun
@@ -34,8 +35,9 @@ class TuneSettings:
     eval_episodes: int
     preset: str | None = None
     conf_file: str | None = None
-    scenario: str = "paper"
+    scenario: str = DEFAULT_SCENARIO
     n_envs: int | None = None
+    device: str | None = None  # torch device of each trial (None: the yml's, else cpu)
     env_kwargs: dict[str, Any] = field(default_factory=dict)
     seed: int = 0
     time_budget: float | None = None  # [s] of wall clock per trial; None: n_timesteps only
@@ -65,6 +67,7 @@ def trial_run(
             "n_timesteps": settings.n_timesteps,
             "save_freq": settings.eval_freq,
             "n_envs": settings.n_envs or None,
+            "device": settings.device,
         },
         # every trial is scored on the same validation episodes (the study's seed's)
         eval_overrides={

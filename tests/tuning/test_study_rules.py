@@ -106,7 +106,7 @@ def test_a_preset_with_path_shaping_keeps_it_sampled_and_exported(tmp_path):
 
     congested = _settings(tmp_path, scenario="congested")
     assert preset_shaping(congested) == pytest.approx(2.0)  # the maneuver design's weight
-    assert preset_shaping(_settings(tmp_path)) == 0.0  # paper's quick preset: none
+    assert preset_shaping(_settings(tmp_path, scenario="paper")) == 0.0  # paper's quick: none
     trial = optuna.create_study(sampler=optuna.samplers.RandomSampler(0)).ask()
     env = with_shaping(trial, SAMPLERS["mappo"](trial)[1], 2.0)
     weights = env["reward_weights"]
