@@ -114,6 +114,8 @@ CASES = [
     (tune.main, ["--n-trials", "0", "--report", "tuning.txt"], "--report: expected a .md file"),
     (tune.main, ["--storage", "postgresql://u@127.0.0.1:9/db", "--n-trials", "1"], "cannot open"),
     (experiments.main, ["penetration", "--out", "<file>"], "is a file, expected a folder"),
+    (experiments.main, ["penetration", "--scenario", "congested"], "tables run on 'paper' only"),
+    (experiments.main, ["--episodes", "0", "penetration"], "--episodes must be >= 1"),
     (diagnose.main, ["traffic", "--json", "/nonexistent/x.json"], "argument --json"),
     (benchmark, ["env", "--json", "/nonexistent/x.json"], "argument --json"),
 ]
@@ -135,6 +137,22 @@ def test_bad_input_is_one_line_before_anything_starts(
     assert needle in err and "Traceback" not in err
     assert len([line for line in err.splitlines() if "error" in line]) == 1, err
     assert not list((tmp_path / "logs").glob("*/*_[0-9]*")), "a failed start left a run folder"
+
+
+@pytest.mark.parametrize("main", [train.main, tune.main])
+def test_cuda_without_a_gpu_is_one_line(main, tmp_path, capsys, monkeypatch):
+    """``--device cuda`` where torch sees no GPU: one line before any simulation starts."""
+    import torch
+
+    monkeypatch.setattr(torch.cuda, "is_available", lambda: False)
+    monkeypatch.chdir(tmp_path)
+    with pytest.raises(SystemExit) as exit_:
+        extra = ["--n-trials", "1"] if main is tune.main else []
+        main(["--device", "cuda", "-f", str(tmp_path / "logs"), *extra])
+    err = capsys.readouterr().err
+    assert exit_.value.code == 2, err
+    assert "device: cuda asked for, but torch sees no CUDA GPU" in err and "Traceback" not in err
+    assert not list((tmp_path / "logs").glob("*/*_[0-9]*"))
 
 
 def test_a_log_folder_that_cannot_be_created_is_one_line(files, capsys):

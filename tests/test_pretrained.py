@@ -48,3 +48,42 @@ def test_a_pretrained_model_evaluates_by_name(tmp_path):
     argv += ["--cv-rate", "1.0", "--episodes", "1", "--no-progress", "--json", str(out)]
     assert evaluate.main(argv) == 0
     assert "pretrained:congested-hier-gat" in out.read_text()
+
+
+PPO_LOAD = """
+from stable_baselines3 import PPO
+from sb3_corridor.algos import MAPPO
+from sb3_corridor.pretrained import index, model_file
+from sb3_corridor.saved import SavedModel
+for name in index():
+    policy = f"pretrained:{name}"
+    vec = SavedModel.read(policy).make_vec_env(cv_rate=0.67)
+    try:
+        obs = vec.reset()
+        for cls in (PPO, MAPPO):
+            model = cls.load(model_file(policy), device="cpu")
+            actions, _ = model.predict(obs, deterministic=True)
+            assert len(actions) == len(obs), (name, cls.__name__)
+            assert all(vec.action_space.contains(a) for a in actions), (name, cls.__name__)
+            print(name, cls.__name__, "ok", flush=True)
+    finally:
+        vec.close()
+"""
+
+
+@pytest.mark.slow
+def test_sb3_s_own_loader_reads_every_shipped_model_in_a_fresh_process(tmp_path):
+    """The design card's path: ``PPO.load`` (and ``MAPPO.load``), SB3's pickle loader,
+    then ``.predict`` on the observation of ``SavedModel.make_vec_env``, in a process that
+    imported nothing of ours before."""
+    import subprocess
+    import sys
+
+    res = subprocess.run(
+        [sys.executable, "-c", PPO_LOAD], capture_output=True, text=True, cwd=tmp_path,
+        timeout=300,
+    )  # fmt: skip
+    assert res.returncode == 0, res.stderr[-1500:]
+    for name in index():
+        for cls in ("PPO", "MAPPO"):
+            assert f"{name} {cls} ok" in res.stdout

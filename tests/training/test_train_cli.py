@@ -11,7 +11,9 @@ import time
 
 import pytest
 
-TINY = ["--algo", "mappo", "--preset", "quick", "--eval-episodes", "2", "--no-progress", "-v", "1"]
+# the scenario left to the default (the congested benchmark); TINY trains on paper (fast)
+ANY = ["--algo", "mappo", "--preset", "quick", "--eval-episodes", "2", "--no-progress", "-v", "1"]
+TINY = [*ANY, "--scenario", "paper"]
 
 
 def _train(*args, **kw):
@@ -44,6 +46,7 @@ def _train(*args, **kw):
         (["--policy", "transformer"], "invalid choice"),
         (["--resume", "/nonexistent/run"], "no checkpoint to resume"),
         (["--scenario", "jammed"], "invalid choice"),
+        (["--device", "tpu"], "device must be auto, cpu, cuda or cuda:<index>, got 'tpu'"),
     ],
 )
 @pytest.mark.slow
@@ -216,15 +219,18 @@ def test_congested_blocks_replace_the_paper_presets():
 
 
 @pytest.mark.slow
-def test_a_congested_run_trains_and_names_its_folder(tmp_path):
+def test_the_bare_command_trains_on_congested_with_device_auto(tmp_path):
+    """No --scenario: the benchmark; --device auto takes the CPU on a machine without a
+    GPU, and config.yml keeps what was asked for."""
     import yaml
 
-    res = _train(*TINY, "--scenario", "congested", "-n", "1500", "--eval-freq", "1000",
+    res = _train(*ANY, "-n", "1500", "--eval-freq", "1000", "--device", "auto",
                  "--save-freq", "1000", "-f", str(tmp_path))  # fmt: skip
     assert res.returncode == 0, res.stderr[-1500:]
     run = tmp_path / "mappo" / "congested-quick_1"
     config = yaml.safe_load((run / "config.yml").read_text())
     assert config["scenario"] == "congested" and config["env"]["traffic"] == "jam"
+    assert config["device"] == "auto"
     assert config["eval_env"]["cv_rate"] == [0.33, 1.0]
     assert (run / "best_model.zip").exists()
     assert "--scenario congested" in res.stdout
