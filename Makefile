@@ -36,7 +36,7 @@ run: $(RUN_STAMP)
 	for rate in 0.67 1.0; do \
 	  $(PY) -m sb3_corridor.evaluate --scenario congested --policy $(RUN_DIR)best_model.zip \
 	    nocontrol throttle heuristic yield-always empty --cv-rate $$rate \
-	    --episodes $(RUN_EPISODES) --seed 1 --no-progress --json $(RUN_DIR)eval_cv$$rate.json \
+	    --episodes $(RUN_EPISODES) --seed 1 --json $(RUN_DIR)eval_cv$$rate.json \
 	    || exit 1; \
 	done
 	$(PY) -m sb3_corridor.plot episode --scenario congested --policy $(RUN_DIR)best_model.zip \

@@ -204,7 +204,7 @@ def headline_table() -> str:
         ("throttle", "`throttle`: sentinel, every CV at full acceleration"),
         ("heuristic", "`heuristic`: the rule rescue lane / move over"),
         ("yield-always", "`yield-always`: sentinel, every CV at the rule's rescue-lane edge"),
-        ("pretrained:congested-hier-gat", "GNN-MAPPO from scratch, `pretrained:congested-hier-gat`"),
+        ("pretrained:congested-hier-gat", "GNN-MAPPO, `pretrained:congested-hier-gat`"),
     ]
     head = "| policy | congested 33 % CV | 67 % | 100 % | paper 33 % CV | 67 % | 100 % |"
     lines = [head, "|---|---|---|---|---|---|---|"]
