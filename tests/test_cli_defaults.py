@@ -40,7 +40,8 @@ def test_evaluate_defaults_to_the_benchmark_and_the_held_out_seeds():
     # a --config file names its own scenario (the paper's levels), a flag wins over it
     simple = cli.config_from_args(parser.parse_args(["--config", "simple"]))
     assert simple.scenario.traffic != "jam" and simple.scenario.vehicles == (6, 9)
-    flag = cli.config_from_args(parser.parse_args(["--config", "simple", "--scenario", "congested"]))
+    both = ["--config", "simple", "--scenario", "congested"]
+    flag = cli.config_from_args(parser.parse_args(both))
     assert flag.scenario.traffic == "jam"
 
 
@@ -57,7 +58,7 @@ def test_tune_and_plot_default_to_the_benchmark():
     [
         (["benchmark", "--episodes", "3"], ("benchmark", ["--episodes", "3"])),
         (["--episodes", "3", "benchmark"], ("benchmark", ["--episodes", "3"])),
-        (["--models", "x", "headroom", "--jobs", "1"], ("headroom", ["--models", "x", "--jobs", "1"])),
+        (["--models", "x", "headroom", "-v"], ("headroom", ["--models", "x", "-v"])),
         (["--models", "grid", "penetration"], None),  # a folder named grid, then a table
         (["penetration", "--models", "logs"], None),
         (["--out", "r", "grid", "spec.yml"], ("grid", ["--out", "r", "spec.yml"])),

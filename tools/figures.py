@@ -158,9 +158,7 @@ def render_figure(key: str, figures: dict[str, Any]) -> str:
     """The README text of figure ``key``."""
     if key == "headline":
         return headline_table()
-    entry = figures.get(key)
-    if entry is None:
-        raise SystemExit(f"figures: README names figure {key!r}, docs/figures.json lacks it")
+    entry = figures[key]
     value = entry["value"]
     if key == "run":
         r67, r100 = value["removed"]["0.67"], value["removed"]["1.0"]
@@ -218,8 +216,8 @@ def headline_table() -> str:
     meta = data["meta"]
     lines += [
         "",
-        f"(`{meta['command']}`, {data['episodes']} episodes per cell, at {meta['commit']}, "
-        f"{meta['date']}.)",
+        f"(`{meta['command']}`, {data['episodes']} episodes per cell, "
+        f"{current({'commit': meta['commit'], 'dirty': meta.get('dirty')})}, {meta['date']}.)",
     ]
     return "\n".join(lines)
 
@@ -229,6 +227,9 @@ def render(figures: dict[str, Any]) -> None:
 
     def sub(match: re.Match) -> str:
         key = match.group("key")
+        if key != "headline" and key not in figures:
+            print(f"figures: {key!r} not measured yet (docs/figures.json); left as it is")
+            return match.group(0)
         body = render_figure(key, figures)
         if "\n" in body:
             body = f"\n{body}\n"
