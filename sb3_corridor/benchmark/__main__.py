@@ -82,6 +82,11 @@ def main(argv: list[str] | None = None) -> int:
         "it took 712 s instead of 30 s once)",
     )  # fmt: skip
     parser.add_argument(
+        "--fixed", type=int, nargs="+", default=[], metavar="N",
+        help="contention: also measure with each fixed thread count (SB3_CORRIDOR_THREADS=N), "
+        "beside the default (the cores shared by the live tools)",
+    )  # fmt: skip
+    parser.add_argument(
         "--no-tests", action="store_true",
         help="contention: skip the fast test tier alone / beside a training",
     )  # fmt: skip
@@ -121,15 +126,19 @@ def main(argv: list[str] | None = None) -> int:
         parser.error(f"--min-steps must be >= 1, got {args.min_steps}")
     if args.min_time <= 0:
         parser.error(f"--min-time must be > 0, got {args.min_time}")
+    if any(n < 1 for n in args.fixed):
+        parser.error(f"--fixed: thread counts must be >= 1, got {args.fixed}")
     if args.calls < 1:
         parser.error(f"--calls must be >= 1, got {args.calls}")
     if args.iterations < 1:
         parser.error(f"--iterations must be >= 1, got {args.iterations}")
     if args.rounds is not None and args.rounds < 1:
         parser.error(f"--rounds must be >= 1, got {args.rounds}")
-    contention_only = args.unsized or args.no_tests or args.unsized_tests
+    contention_only = args.unsized or args.no_tests or args.unsized_tests or args.fixed
     if args.target != "contention" and contention_only:
-        parser.error("--unsized, --unsized-tests and --no-tests apply to the contention target")
+        parser.error(
+            "--unsized, --unsized-tests, --fixed and --no-tests apply to the contention target"
+        )
     if args.preset and args.target not in ("train", "contention"):
         parser.error("--preset applies to the train and contention targets only")
     if args.preset and args.compare:
@@ -186,8 +195,9 @@ def main(argv: list[str] | None = None) -> int:
 
         try:
             result = bench.run(
-                args.iterations, not args.no_tests, args.unsized, args.unsized_tests, args.preset
-            )
+                args.iterations, not args.no_tests, args.unsized, args.unsized_tests, args.preset,
+                fixed=tuple(args.fixed),
+            )  # fmt: skip
         except RuntimeError as exc:  # a measurement process failed
             parser.exit(2, f"error: {exc}\n")
         if args.markdown:

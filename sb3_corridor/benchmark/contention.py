@@ -12,10 +12,11 @@ Two workloads, each measured alone and then beside another process, in fresh pro
   ``ratio`` = beside / alone wall time; the target is <= 2.
 
 The processes run as the tools run themselves (:mod:`sb3_corridor.threads`);
-``unsized=True`` also measures them with ``SB3_CORRIDOR_THREADS=off`` (torch's and
-OpenMP's defaults: one spinning intra-op thread per core), the behaviour before that
-module, and ``unsized_tests`` the fast tier that way too (it took 712 s beside a
-training once: off by default).
+``fixed=(1, 2)`` also measures them with each fixed count (``SB3_CORRIDOR_THREADS=N``),
+the settings the shared default is compared with; ``unsized=True`` with
+``SB3_CORRIDOR_THREADS=off`` (torch's and OpenMP's defaults: one spinning intra-op
+thread per core), the behaviour before that module, and ``unsized_tests`` the fast tier
+that way too (it took 712 s beside a training once: off by default).
 """
 
 from __future__ import annotations
@@ -37,12 +38,27 @@ def _tree() -> Path:
     return Path(__file__).resolve().parents[2]  # the tree holding this sb3_corridor
 
 
-def _env(unsized: bool) -> dict[str, str]:
-    return {ENV_VAR: "off"} if unsized else {}
+SHARED, OFF = "shared", "off"  # the thread settings besides a fixed count ("1", "2", ...)
+LABELS = {SHARED: "shared (the default: the cores / the live tools)", OFF: "off (library defaults)"}
 
 
-def training(iterations: int, unsized: bool = False, preset: str | None = None) -> dict[str, Any]:
-    """Rates of one training alone and of two side by side."""
+def _env(setting: str | bool) -> dict[str, str]:
+    """The child's ``SB3_CORRIDOR_THREADS`` for a setting (``True``: off, ``False``: the
+    shared default, whatever this process's environment says)."""
+    setting = {True: OFF, False: SHARED}.get(setting, setting)  # type: ignore[arg-type]
+    return {ENV_VAR: "" if setting == SHARED else str(setting)}
+
+
+def label(setting: str) -> str:
+    """A setting's row label."""
+    return LABELS.get(setting) or f"fixed {setting} ({ENV_VAR}={setting})"
+
+
+def training(
+    iterations: int, unsized: bool | str = False, preset: str | None = None
+) -> dict[str, Any]:
+    """Rates of one training alone and of two side by side (``unsized``: the thread
+    setting, :func:`_env`)."""
     root, env = _tree(), _env(unsized)
     solo = measurement_result(start_measurement(root, iterations, env, preset), root)
     pair = [start_measurement(root, iterations, env, preset) for _ in range(2)]
@@ -69,7 +85,7 @@ def _fast_tier(root: Path, env: dict[str, str]) -> float:
 
 
 def tests(
-    unsized: bool = False, warmup_s: float = 15.0, preset: str | None = None
+    unsized: bool | str = False, warmup_s: float = 15.0, preset: str | None = None
 ) -> dict[str, Any] | None:
     """Fast-tier wall time alone and beside one training; None outside a checkout."""
     root, env = _tree(), _env(unsized)
@@ -88,11 +104,13 @@ def tests(
 
 
 def measure_variant(
-    iterations: int, with_tests: bool, unsized: bool, preset: str | None = None
+    iterations: int, with_tests: bool, unsized: bool | str, preset: str | None = None
 ) -> dict[str, Any]:
-    """Both workloads with one thread setting (module docstring)."""
+    """Both workloads with one thread setting (module docstring; ``unsized``: ``True`` /
+    ``"off"``, ``False`` / ``"shared"``, or a fixed count as text)."""
+    setting = {True: OFF, False: SHARED}.get(unsized, unsized)  # type: ignore[arg-type]
     out: dict[str, Any] = {
-        "threads": "off (library defaults)" if unsized else "sized (sb3_corridor.threads)",
+        "threads": label(str(setting)),
         "cores": len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else None,
         "iterations": iterations,
         "workload": f"congested --preset {preset}" if preset else "paper preset",
@@ -109,9 +127,12 @@ def run(
     unsized: bool = False,
     unsized_tests: bool = False,
     preset: str | None = None,
+    fixed: tuple[int, ...] = (),
 ) -> dict[str, Any]:
-    """The sized measurement, and with ``unsized`` the library defaults' after it."""
-    runs = [measure_variant(iterations, with_tests, False, preset)]
+    """The default (shared) measurement, then one per ``fixed`` count (``SB3_CORRIDOR_THREADS
+    =N``, tests included), and with ``unsized`` the library defaults' after them."""
+    runs = [measure_variant(iterations, with_tests, SHARED, preset)]
+    runs += [measure_variant(iterations, with_tests, str(n), preset) for n in fixed]
     if unsized:
         runs.append(measure_variant(iterations, with_tests and unsized_tests, True, preset))
     return {"runs": runs}

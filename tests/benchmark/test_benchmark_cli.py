@@ -178,7 +178,7 @@ def test_contention_divides_each_side_by_side_rate_by_the_solo_one(monkeypatch, 
     alone and beside a training; ``--markdown`` fills the docs block."""
     from sb3_corridor.benchmark import contention
 
-    rates = iter([900.0, 450.0, 440.0, 800.0, 420.0, 300.0])
+    rates = iter([900.0, 450.0, 440.0, 700.0, 350.0, 360.0, 800.0, 420.0, 300.0])
     started = []
 
     class Proc:
@@ -201,29 +201,33 @@ def test_contention_divides_each_side_by_side_rate_by_the_solo_one(monkeypatch, 
     monkeypatch.setattr(
         contention, "measurement_result", lambda proc, root: {"agent_steps_per_s": next(rates)}
     )
-    times = iter([30.0, 45.0])  # the sized variant's; the unsized one skips the tests
+    times = iter([30.0, 45.0, 31.0, 40.0])  # shared, fixed 1; the unsized one skips the tests
     monkeypatch.setattr(contention, "_fast_tier", lambda root, env: next(times))
     monkeypatch.setattr(contention.time, "sleep", lambda s: None)
     doc = tmp_path / "performance.md"
     doc.write_text("a\n<!-- benchmark-contention -->\n<!-- /benchmark-contention -->\nb\n")
     out = tmp_path / "c.json"
-    argv = ["contention", "--iterations", "1", "--unsized", "--preset", "maneuver"]
+    argv = ["contention", "--iterations", "1", "--unsized", "--preset", "maneuver", "--fixed", "1"]
     argv += ["--json", str(out)]
     assert main([*argv, "--markdown", str(doc)]) == 0
-    sized, unsized = json.loads(out.read_text())["runs"]
-    assert presets == {"maneuver"}  # every training of both variants, the tests' one too
+    sized, one, unsized = json.loads(out.read_text())["runs"]
+    assert presets == {"maneuver"}  # every training of every variant, the tests' one too
     assert sized["training"]["ratios"] == [0.5, 0.49]
     assert sized["tests"] == {"alone_s": 30.0, "beside_training_s": 45.0, "ratio": 1.5}
+    assert one["training"]["ratios"] == [0.5, 0.51] and one["tests"]["ratio"] == 1.29
     assert unsized["training"]["ratios"] == [0.53, 0.38] and "tests" not in unsized
-    assert started[:3] == [(1, {})] * 3
+    shared = {"SB3_CORRIDOR_THREADS": ""}  # unset for the child: the shared default
+    assert started[:3] == [(1, shared)] * 3
     assert started[3][0] == contention.LONG_ITERATIONS  # the training beside the tests
-    assert started[4:] == [(1, {"SB3_CORRIDOR_THREADS": "off"})] * 3
+    assert started[4:7] == [(1, {"SB3_CORRIDOR_THREADS": "1"})] * 3
+    assert started[8:] == [(1, {"SB3_CORRIDOR_THREADS": "off"})] * 3
     text = doc.read_text()
     sized_row = (
-        "| sized (sb3_corridor.threads) | congested --preset maneuver | 900.0 | 450.0 / 440.0 "
-        "| 0.50 / 0.49 | 30.0 | 45.0 |"
+        "| shared (the default: the cores / the live tools) | congested --preset maneuver | "
+        "900.0 | 450.0 / 440.0 | 0.50 / 0.49 | 30.0 | 45.0 |"
     )
     assert f"{sized_row} 1.5 |" in text
+    assert "| fixed 1 (SB3_CORRIDOR_THREADS=1) | congested --preset maneuver | 700.0 |" in text
     off_row = (
         "| off (library defaults) | congested --preset maneuver | 800.0 | 420.0 / 300.0 "
         "| 0.53 / 0.38 | n/a |"
@@ -238,7 +242,7 @@ def test_contention_divides_each_side_by_side_rate_by_the_solo_one(monkeypatch, 
         (["train", "--markdown", "x.md"], "--markdown needs --compare"),
         (["env", "--compare", "HEAD"], "--compare applies to the train target only"),
         (["env", "--markdown", "x.md"], "--markdown applies to the train and contention"),
-        (["train", "--unsized"], "--unsized, --unsized-tests and --no-tests apply"),
+        (["train", "--unsized"], "--unsized, --unsized-tests, --fixed and --no-tests apply"),
         (["layers", "--preset", "quick"], "--preset applies to the train and contention"),
         (["train", "--preset", "quick", "--compare", "HEAD"], "--preset and --compare do not"),
         (["env", "--scenario", "congested-mix"], "--scenario for env must be paper or congested"),

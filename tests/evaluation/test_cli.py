@@ -25,6 +25,8 @@ def _run(*args: str) -> subprocess.CompletedProcess:
 def test_baselines_table_and_json(tmp_path):
     out = tmp_path / "res.json"
     res = _run(
+        "--scenario",
+        "paper",
         "--episodes",
         "6",
         "--vehicles",

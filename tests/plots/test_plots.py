@@ -20,8 +20,8 @@ def _plot(*args):
 
 @pytest.mark.slow
 def test_episode_figures_from_a_baseline(tmp_path):
-    res = _plot("episode", "--policy", "heuristic", "--vehicles", "6", "--cv-rate", "0.5",
-                "--out", str(tmp_path))  # fmt: skip
+    res = _plot("episode", "--scenario", "paper", "--policy", "heuristic", "--vehicles", "6",
+                "--cv-rate", "0.5", "--out", str(tmp_path))  # fmt: skip
     assert res.returncode == 0, res.stderr[-800:]
     for name in ("time_space.png", "episode.gif", "episode.npz"):
         assert (tmp_path / name).stat().st_size > 1000, name

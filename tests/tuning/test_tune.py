@@ -13,8 +13,9 @@ import time
 import optuna
 import pytest
 
-TINY = ["--algo", "mappo", "--preset", "quick", "-n", "600", "--eval-freq", "600",
-        "--eval-episodes", "1", "--n-envs", "1", "--no-progress"]  # fmt: skip
+# the paper's scenario: the study mechanics on the fastest episodes (congested is the default)
+TINY = ["--algo", "mappo", "--scenario", "paper", "--preset", "quick", "-n", "600",
+        "--eval-freq", "600", "--eval-episodes", "1", "--n-envs", "1", "--no-progress"]  # fmt: skip
 
 
 def _tune(*args):
