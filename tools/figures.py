@@ -53,11 +53,12 @@ def git(*args: str, cwd: Path = ROOT) -> str:
     ).stdout.strip()
 
 
-def stamp(command: str) -> dict[str, Any]:
-    """Where and when a figure was measured (the commit, and whether the tree was dirty)."""
-    dirty = bool(git("status", "--porcelain", "--untracked-files=no"))
+def stamp(command: str, commit: str | None = None) -> dict[str, Any]:
+    """Where and when a figure was measured: ``commit`` (a clone's), else HEAD and whether
+    the tree was dirty."""
+    dirty = commit is None and bool(git("status", "--porcelain", "--untracked-files=no"))
     return {
-        "commit": git("rev-parse", "--short", "HEAD"),
+        "commit": commit or git("rev-parse", "--short", "HEAD"),
         "dirty": dirty,
         "date": datetime.now(UTC).strftime("%Y-%m-%d %H:%M UTC"),
         "machine": f"{platform.processor() or platform.machine()}, {os.cpu_count()} cores",
@@ -123,9 +124,10 @@ def measure_run(figures: dict[str, Any]) -> None:
     with tempfile.TemporaryDirectory(prefix="figures-run-") as tmp:
         clone = Path(tmp) / "clone"
         git("clone", "--quiet", "--no-hardlinks", str(ROOT), str(clone))
+        commit = git("rev-parse", "--short", "HEAD", cwd=clone)
         log = ROOT / "logs" / "figures-make-run.log"
         log.parent.mkdir(exist_ok=True)
-        print(f"figures: make run on a fresh clone of {git('rev-parse', '--short', 'HEAD')} "
+        print(f"figures: make run on a fresh clone of {commit} "
               f"(about 18 min; follow it with tail -f {log})", flush=True)  # fmt: skip
         seconds = timed(["make", "run"], cwd=clone, log=log)
         run = sorted((clone / "logs" / "mappo").glob("congested-quick_*"))[-1]
@@ -137,9 +139,13 @@ def measure_run(figures: dict[str, Any]) -> None:
         QUICK_START.mkdir(parents=True, exist_ok=True)
         for name in ("road.png", "lateral.png"):
             shutil.copy(run / "episode" / name, QUICK_START / name)
+        # the run's own files (not its weights), to read what it learned later
+        kept = ROOT / "logs" / "figures-make-run"
+        shutil.rmtree(kept, ignore_errors=True)
+        shutil.copytree(run, kept, ignore=shutil.ignore_patterns("checkpoints", "tb"))
     figures["run"] = {
         "value": {"minutes": round(seconds / 60, 1), "removed": shares, "episodes": episodes},
-        **stamp("make run   # on a fresh clone, the install included"),
+        **stamp("make run   # on a fresh clone, the install included", commit),
     }
 
 
