@@ -112,7 +112,8 @@ def main(argv: list[str] | None = None) -> int:
     )  # fmt: skip
     parser.add_argument(
         "--threads", type=int, nargs="+", default=[0, 1],
-        help="threads: trainer torch thread counts, 0 = torch's default (default 0 1)",
+        help="threads: trainer torch thread counts, 0 = no --num-threads: the package's "
+        "default (the cores shared by the live tools; default 0 1)",
     )  # fmt: skip
     parser.add_argument(
         "-n", "--n-timesteps", type=int, default=30_000,

@@ -5,9 +5,9 @@ threads in the trainer compete for the same cores. An algorithm that runs a smal
 between every two env steps (QMIX: one gradient step per vector step) can lose more to
 that contention than it gains from a second thread; MAPPO, which updates once per rollout
 while the simulations wait, may not. This benchmark measures it instead of guessing: each
-(algorithm, threads) pair trains ``python -m sb3_corridor.train --algo A --preset paper
--n N --num-threads T`` in a fresh process (no periodic evaluation) and reads SB3's logged
-``time/total_timesteps`` and ``time/fps``.
+(algorithm, threads) pair trains ``python -m sb3_corridor.train --algo A --scenario paper
+--preset paper -n N --num-threads T`` in a fresh process (no periodic evaluation) and reads
+SB3's logged ``time/total_timesteps`` and ``time/fps``.
 
 ``agent_steps_per_s`` is the rate over the second half of the run (after QMIX's random
 ``learning_starts`` phase and the process start-up); ``ratio`` divides it by the rate at
@@ -48,9 +48,9 @@ def train_rate(algo: str, threads: int, timesteps: int) -> float:
     """Steady agent-steps/s of a short paper-preset run of ``algo`` with ``threads``."""
     with tempfile.TemporaryDirectory() as folder:
         cmd = [
-            sys.executable, "-m", "sb3_corridor.train", "--algo", algo, "--preset", "paper",
-            "-n", str(timesteps), "--eval-freq", str(10 * timesteps), "--save-freq",
-            str(10 * timesteps), "--no-progress", "-v", "1", "-f", folder,
+            sys.executable, "-m", "sb3_corridor.train", "--algo", algo, "--scenario", "paper",
+            "--preset", "paper", "-n", str(timesteps), "--eval-freq", str(10 * timesteps),
+            "--save-freq", str(10 * timesteps), "--no-progress", "-v", "1", "-f", folder,
         ]  # fmt: skip
         if threads:
             cmd += ["--num-threads", str(threads)]

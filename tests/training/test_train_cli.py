@@ -39,7 +39,8 @@ def _train(*args, **kw):
         (["--env-kwargs", "reward_constants:{a: 1}"], "reward_constants: unknown field(s) ['a']"),
         (["--env-kwargs", "emv_depart_pos:abc"], "emv_depart_pos must be a finite number"),
         (["--algo", "dqn"], "algo: unknown 'dqn'"),
-        (["--preset", "huge"], "preset: 'huge' is not a block"),
+        (["--preset", "huge"], "preset: 'congested-huge' is not a block"),  # the default
+        (["--scenario", "paper", "--preset", "huge"], "preset: 'huge' is not a block"),
         (["-n", "-5"], "--n-timesteps: expected a finite number > 0"),
         (["--num-threads", "0"], "--num-threads must be > 0"),
         (["--env-kwargs", "lanes:0"], "lanes must be"),
