@@ -28,9 +28,9 @@ Shared is the default because one fixed count is wrong half the time: alone on 2
 the paper preset trains a quarter slower on 1 thread than on 2 (1,257 against 1,729
 agent-steps/s), side by side 2 threads each collapse. Each command-line tool, the test
 suite and a benchmark's measurement process registers itself (:func:`register`: a file
-named by its pid in :func:`registry_dir`, removed at exit, and skipped once its process is
-gone), so a training alone takes both cores and drops to one the moment a second tool of
-ours starts (at its next rollout's end; ``callbacks.threads.ThreadShare``). Their worker
+named by its pid in :func:`registry_dir`, holding its start time, removed at exit, and
+skipped once its process is gone or its pid belongs to a newer process), so a training
+alone takes both cores and drops to one the moment a second tool of ours starts (at its next rollout's end; ``callbacks.threads.ThreadShare``). Their worker
 processes (simulations, evaluation pools, Optuna and grid workers) are sized by their
 tool, as before, and do not count. Processes that are not ours are not seen: on a machine
 shared with others, set ``SB3_CORRIDOR_THREADS=1`` (or ``auto`` with ``taskset``).
@@ -85,14 +85,25 @@ def _uid() -> str:
     return str(os.getuid()) if hasattr(os, "getuid") else "user"
 
 
-def _alive(pid: int) -> bool:
+def _started(pid: int | str) -> str:
+    """The start time of process ``pid`` (Linux's /proc: field 22, in clock ticks since
+    boot), ``""`` where unknown: an entry whose pid was reused is then told apart."""
+    try:
+        stat = Path(f"/proc/{pid}/stat").read_text()
+    except OSError:
+        return ""
+    return stat.rsplit(")", 1)[-1].split()[19]  # after "pid (comm)": fields 3.. -> 22
+
+
+def _alive(pid: int, started: str = "") -> bool:
+    """Whether the tool registered as ``pid`` (at ``started``) still runs."""
     try:
         os.kill(pid, 0)
     except ProcessLookupError:
         return False
     except (PermissionError, OSError):
         return True  # exists, another user's (cannot be: the folder is per user) or unknown
-    return True
+    return not started or _started(pid) in ("", started)
 
 
 def register() -> None:
@@ -103,7 +114,7 @@ def register() -> None:
         return
     try:
         folder.mkdir(parents=True, exist_ok=True)
-        entry.touch()
+        entry.write_text(_started(os.getpid()))
     except OSError:
         return  # an unwritable temp folder: this process is not counted, nothing fails
     atexit.register(_unregister, entry)
@@ -125,7 +136,11 @@ def live_tools() -> int:
     for entry in entries:
         if not entry.name.isdigit():
             continue
-        if _alive(int(entry.name)):
+        try:
+            started = entry.read_text().strip()
+        except OSError:
+            started = ""
+        if _alive(int(entry.name), started):
             count += 1
         else:
             _unregister(entry)

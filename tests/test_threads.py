@@ -48,6 +48,19 @@ def test_the_default_splits_the_cores_between_the_live_tools(clean, tmp_path):
     assert threads.decide(share=3) == threads.DEFAULT_THREADS == 1  # a tool's worker
 
 
+@pytest.mark.skipif(not os.path.exists("/proc/self/stat"), reason="start times from /proc")
+def test_a_reused_pid_is_not_a_live_tool(clean, tmp_path):
+    """An entry whose pid now belongs to a process started at another time is stale."""
+    clean.setattr(threads, "usable_cores", lambda: 8)
+    threads.register()
+    assert (tmp_path / "tools" / str(os.getpid())).read_text() == threads._started(os.getpid())
+    _live(tmp_path, os.getppid())  # the parent, alive
+    assert threads.live_tools() == 2
+    (tmp_path / "tools" / str(os.getppid())).write_text("1")  # not the parent's start time
+    assert threads.live_tools() == 1 and threads.decide() == 8
+    assert not (tmp_path / "tools" / str(os.getppid())).exists()
+
+
 def test_a_tool_registers_and_follows_the_others(clean, tmp_path):
     clean.setattr(threads, "usable_cores", lambda: 2)
     assert threads.configure(tool=True) == 2 and torch.get_num_threads() == 2

@@ -138,8 +138,9 @@ def measure(
 
         model.train = timed_train
         per_iteration = model.n_steps * vec.num_envs
+        share = _thread_share()  # from the first update on, as a training's callbacks
         if warmup:
-            model.learn(total_timesteps=warmup * per_iteration)
+            model.learn(total_timesteps=warmup * per_iteration, callback=share)
         vec.clear()
         update["s"] = 0.0
         start_steps = model.num_timesteps
@@ -147,7 +148,7 @@ def measure(
         model.learn(
             total_timesteps=iterations * per_iteration,
             reset_num_timesteps=False,
-            callback=_thread_share(),
+            callback=share,
         )
         total = time.perf_counter() - t0
     finally:
