@@ -24,18 +24,19 @@ affinity: ``taskset -c 1`` gives one) divided by the processes of ours that shar
 --unsized`` measures); unset = **shared**: the usable cores divided by the tools of ours
 that run now, counted again before every update (:func:`adapt`).
 
-Shared is the default because one fixed count is wrong half the time: alone on 2 cores
-the paper preset trains a quarter slower on 1 thread than on 2 (1,257 against 1,729
+Shared is the default because one fixed count is wrong half the time: alone on 2 cores the
+paper preset trains a quarter slower on 1 thread than on 2 (1,257 against 1,729
 agent-steps/s), side by side 2 threads each collapse. Each command-line tool, the test
 suite and a benchmark's measurement process registers itself (:func:`register`: a file
 named by its pid in :func:`registry_dir`, holding its start time, removed at exit, and
 skipped once its process is gone or its pid belongs to a newer process), so a training
-alone takes both cores and drops to one the moment a second tool of ours starts (at its next rollout's end; ``callbacks.threads.ThreadShare``). Their worker
-processes (simulations, evaluation pools, Optuna and grid workers) are sized by their
-tool, as before, and do not count. Processes that are not ours are not seen: on a machine
-shared with others, set ``SB3_CORRIDOR_THREADS=1`` (or ``auto`` with ``taskset``).
-A3C-style trainers that set ``OMP_NUM_THREADS=1`` before importing torch, and
-rl-baselines3-zoo's ``--num-threads``, are the models.
+alone takes both cores and drops to one the moment a second tool of ours starts (at its
+next rollout's end; ``callbacks.threads.ThreadShare``). Their worker (simulations,
+evaluation pools, Optuna and grid workers) are sized by their tool, as before, and do not
+count. Processes that are not ours are not seen: on a machine shared with others, set
+``SB3_CORRIDOR_THREADS=1`` (or ``auto`` with ``taskset``). A3C-style trainers that set
+``OMP_NUM_THREADS=1`` before importing torch, and rl-baselines3-zoo's ``--num-threads``,
+are the models.
 """
 
 from __future__ import annotations
