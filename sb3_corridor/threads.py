@@ -31,7 +31,7 @@ suite and a benchmark's measurement process registers itself (:func:`register`: 
 named by its pid in :func:`registry_dir`, holding its start time, removed at exit, and
 skipped once its process is gone or its pid belongs to a newer process), so a training
 alone takes both cores and drops to one the moment a second tool of ours starts (at its
-next rollout's end; ``callbacks.threads.ThreadShare``). Their worker (simulations,
+next rollout's end; ``callbacks.threads.ThreadShare``). Their workers (simulations,
 evaluation pools, Optuna and grid workers) are sized by their tool, as before, and do not
 count. Processes that are not ours are not seen: on a machine shared with others, set
 ``SB3_CORRIDOR_THREADS=1`` (or ``auto`` with ``taskset``). A3C-style trainers that set
