@@ -47,11 +47,13 @@ import os
 import sys
 import tempfile
 from pathlib import Path
+from typing import Any
 
 ENV_VAR = "SB3_CORRIDOR_THREADS"  # the documented override of the thread count
 DEFAULT_THREADS = 1  # per process where nothing says more (module docstring: measured)
 _THREAD_VARS = ("OMP_NUM_THREADS", "MKL_NUM_THREADS", "OPENBLAS_NUM_THREADS")
-_STATE: dict[str, bool] = {"shared": False}  # this process's count follows the live tools
+# whether this process's count follows the live tools, and the count it last decided
+_STATE: dict[str, Any] = {"shared": False, "count": None}
 
 
 class ThreadConfigError(ValueError):
@@ -198,6 +200,7 @@ def configure(requested: int | None = None, share: int = 1, tool: bool = False) 
     if requested is None and sizing_off():
         return None
     n = decide(requested, share)
+    _STATE["count"] = n
     _apply(n)
     return n
 
@@ -218,5 +221,14 @@ def adapt() -> int | None:
     if not _STATE["shared"]:
         return None
     n = max(usable_cores() // live_tools(), 1)
+    _STATE["count"] = n
     _apply(n)
     return n
+
+
+def intended(default: int) -> int:
+    """The count this process should compute on: the shared default's last decision
+    (:func:`adapt`), else ``default`` (e.g. the count a block that narrowed it for a
+    while found before: MAPPO's rollouts restore this, not their start's count, so that
+    an :func:`adapt` during the rollout is kept)."""
+    return int(_STATE["count"]) if _STATE["shared"] and _STATE["count"] else default

@@ -178,6 +178,46 @@ def test_rollouts_run_on_rollout_threads_and_the_update_on_torch_s(rollout_threa
         MAPPO("hier-gat", _env(), rollout_threads=0)
 
 
+def test_a_thread_share_at_the_rollout_end_holds_for_the_update(monkeypatch, tmp_path):
+    """Alone a tool updates on both cores; a second tool starts during a rollout, the
+    ``ThreadShare`` callback re-counts at its end, and the update and the next rollout's
+    values run on one thread (MAPPO's rollout block once restored the old count; the first
+    rollout's values come before the count, on two)."""
+    import os
+
+    from sb3_corridor import threads as thread_policy
+    from sb3_corridor.callbacks import ThreadShare
+
+    for var in ("OMP_NUM_THREADS", "MKL_NUM_THREADS", "OPENBLAS_NUM_THREADS"):
+        monkeypatch.setenv(var, os.environ.get(var, "1"))  # restored afterwards
+    monkeypatch.delenv(thread_policy.ENV_VAR, raising=False)
+    monkeypatch.setattr(thread_policy, "registry_dir", lambda: tmp_path)
+    monkeypatch.setattr(thread_policy, "usable_cores", lambda: 2)
+    monkeypatch.setitem(thread_policy._STATE, "shared", False)
+    monkeypatch.setitem(thread_policy._STATE, "count", None)
+    before = torch.get_num_threads()
+    try:
+        assert thread_policy.configure(tool=True) == 2  # alone
+        model = MAPPO("hier-gat", _env(), n_steps=T, batch_size=2 * SLOTS, n_epochs=1, seed=0)
+        seen = {"update": set(), "values": []}
+        evaluate, batched = model.policy.evaluate_actions, model.policy.batched_values
+
+        def in_update(*a, **k):
+            seen["update"].add(torch.get_num_threads())
+            return evaluate(*a, **k)
+
+        def in_values(*a, **k):
+            seen["values"].append(torch.get_num_threads())
+            return batched(*a, **k)
+
+        model.policy.evaluate_actions, model.policy.batched_values = in_update, in_values
+        (tmp_path / str(os.getppid())).touch()  # a second tool of ours is running
+        model.learn(total_timesteps=2 * T * SLOTS, callback=ThreadShare())
+        assert seen == {"update": {1}, "values": [2, 1]} and torch.get_num_threads() == 1
+    finally:
+        torch.set_num_threads(before)
+
+
 def test_the_rollout_s_values_come_in_one_batch_and_equal_the_per_step_values():
     model = MAPPO("hier-gat", _env(), n_steps=T, batch_size=2 * SLOTS, n_epochs=1, seed=0)
     calls = []

@@ -55,19 +55,23 @@ from sb3_corridor.algos.buffers import GroupedRolloutBuffer
 from sb3_corridor.algos.updates import ActorCriticUpdates
 from sb3_corridor.envs.vec import slots_per_env
 from sb3_corridor.policies import POLICY_ALIASES, CorridorPolicy
+from sb3_corridor.threads import intended as intended_threads
 
 
 @contextlib.contextmanager
 def _torch_threads(n: int) -> Iterator[None]:
-    """Run the block on ``n`` torch threads, then restore the count it had."""
+    """Run the block on ``n`` torch threads, then restore the count it had, or the one the
+    shared thread default decided meanwhile (``threads.intended``: the ``ThreadShare``
+    callback re-counts at the rollout's end, inside this block)."""
     before = th.get_num_threads()
     if n != before:
         th.set_num_threads(n)
     try:
         yield
     finally:
-        if th.get_num_threads() != before:
-            th.set_num_threads(before)
+        after = intended_threads(before)
+        if th.get_num_threads() != after:
+            th.set_num_threads(after)
 
 
 class MAPPO(ActorCriticUpdates, PPO):
@@ -181,9 +185,10 @@ class MAPPO(ActorCriticUpdates, PPO):
 
     def _rollout_values(self, observations: np.ndarray, threads: int) -> np.ndarray:
         """The values of a rollout's observations (steps, envs, size), one batched call on
-        ``threads`` torch threads (a large batch: every thread helps)."""
+        the process's torch threads (``threads``, or the shared default's count decided at
+        the rollout's end: a large batch, every thread helps)."""
         obs = th.as_tensor(observations.reshape(-1, observations.shape[-1]))
-        with _torch_threads(threads):
+        with _torch_threads(intended_threads(threads)):
             values = self.policy.batched_values(obs)
         return values.numpy().reshape(observations.shape[:-1])
 
