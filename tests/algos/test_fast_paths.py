@@ -143,7 +143,11 @@ def test_the_critic_s_split_first_layer_is_the_concatenated_head():
 
 
 @pytest.mark.parametrize("rollout_threads", [1, None])
-def test_rollouts_run_on_rollout_threads_and_the_update_on_torch_s(rollout_threads):
+def test_rollouts_run_on_rollout_threads_and_the_update_on_torch_s(rollout_threads, monkeypatch):
+    from sb3_corridor import threads as thread_policy
+
+    # a fixed count (the shared default would restore its own decision after the rollout)
+    monkeypatch.setitem(thread_policy._STATE, "shared", False)
     before = torch.get_num_threads()
     torch.set_num_threads(2)
     try:
