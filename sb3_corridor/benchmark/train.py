@@ -279,6 +279,19 @@ def _summary(runs: list[dict[str, Any]]) -> dict[str, Any]:
     return out
 
 
+def _head(repo: Path) -> str | None:
+    """The checkout's short commit (``+`` when its tracked files differ), ``None`` outside git."""
+
+    def git(*args: str) -> subprocess.CompletedProcess:
+        return subprocess.run(["git", "-C", str(repo), *args], capture_output=True, text=True)
+
+    head = git("rev-parse", "--short", "HEAD")
+    if head.returncode != 0:
+        return None
+    dirty = git("status", "--porcelain", "--untracked-files=no").stdout.strip()
+    return head.stdout.strip() + ("+" if dirty else "")
+
+
 def run(
     iterations: int = 3,
     compare: str | None = None,
@@ -307,6 +320,7 @@ def run(
     current, reference = _summary(new), _summary(old)
     return {
         "agent_steps_per_s": current["agent_steps_per_s"],
+        "revision": _head(here),
         "current": current,
         "reference": {"revision": rev, **reference},
         "ratio": round(current["agent_steps_per_s"] / reference["agent_steps_per_s"], 2),
@@ -339,8 +353,9 @@ def markdown(result: dict[str, Any], command: str) -> str:
         ("projected paper curriculum (measured episode length) [h]",
          "projected_paper_curriculum_h"),
     ]  # fmt: skip
+    after = f"after ({result['revision']})" if result.get("revision") else "after"
     out = [
-        f"| `benchmark train` | before ({ref['revision']}) | after | after / before |",
+        f"| `benchmark train` | before ({ref['revision']}) | {after} | after / before |",
         "|---|---|---|---|",
     ]
     for label, key in rows:

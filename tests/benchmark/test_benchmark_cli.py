@@ -137,6 +137,7 @@ def test_compare_alternates_the_two_codes_and_divides_the_summed_rates(monkeypat
         return _fake_measurement({"ref": 500.0, "new": 1000.0}[side])
 
     monkeypatch.setattr(train, "_export", lambda ref, repo, into: "abc1234")
+    monkeypatch.setattr(train, "_head", lambda repo: "def5678+")
     monkeypatch.setattr(train, "_measure_in", fake_measure)
     table, readme = tmp_path / "speed.md", tmp_path / "README.md"
     readme.write_text("# x\n<!-- benchmark-train -->\nold\n<!-- /benchmark-train -->\nend\n")
@@ -151,7 +152,7 @@ def test_compare_alternates_the_two_codes_and_divides_the_summed_rates(monkeypat
     assert result["current"]["timesteps"] == 3 * 9216
     text = table.read_text()
     assert "| agent-steps/s | 500.0 | 1000.0 | 2.00 |" in text
-    assert "before (abc1234)" in text and "--compare HEAD~1" in text
+    assert "before (abc1234)" in text and "after (def5678+)" in text and "--compare HEAD~1" in text
     # the marked block of a README is replaced, the rest kept
     kept = readme.read_text()
     assert kept.startswith("# x\n<!-- benchmark-train -->\n| `benchmark train`")
