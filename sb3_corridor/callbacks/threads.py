@@ -11,8 +11,8 @@ class ThreadShare(BaseCallback):
     """Before every update (``on_rollout_end``), re-count the live tools of ours and
     resize torch's intra-op threads (:func:`sb3_corridor.threads.adapt`): a training
     alone on 2 cores updates on 2 threads and drops to 1 when a second tool starts.
-    A process with an explicit or worker count is left alone. The count, when it changes,
-    goes to the logger as ``time/torch_threads``."""
+    A process with an explicit or worker count is left alone. Each update's count goes to
+    the logger as ``time/torch_threads`` (and, with ``verbose``, a change to stdout)."""
 
     def __init__(self, verbose: int = 0) -> None:
         super().__init__(verbose)

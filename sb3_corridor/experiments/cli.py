@@ -172,7 +172,7 @@ def run_compute(
     }
 
 
-# the experiments that are tools of their own: name -> (module, its ``main``)
+# the experiments that are tools of their own: name -> the module whose ``main`` runs it
 SUBTOOLS = {
     "benchmark": "sb3_corridor.experiments.benchmark",
     "headroom": "sb3_corridor.experiments.headroom",
