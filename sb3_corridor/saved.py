@@ -25,12 +25,12 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-import yaml
-
 from sb3_corridor.envs.actions import ACTION_TYPES, action_mode_of_space
 from sb3_corridor.envs.config import EnvConfig
 from sb3_corridor.envs.observation import ObservationEncoder, ObservationLayout, variant_fields
 from sb3_corridor.pretrained import index, is_pretrained, model_file
+from sb3_corridor.run_config import read_run_config
+from sb3_corridor.sim.config import ConfigError
 
 
 def model_path(policy: str) -> str:
@@ -46,8 +46,8 @@ def _trained_env(policy: str, path: Path) -> dict[str, Any] | None:
     for candidate in (config, path.parent.parent / "config.yml"):
         if candidate.is_file():
             try:
-                saved = yaml.safe_load(candidate.read_text()) or {}
-            except (OSError, yaml.YAMLError):
+                saved = read_run_config(candidate)
+            except ConfigError:
                 return None
             env = saved.get("eval_env") or saved.get("env")
             return dict(env) if isinstance(env, dict) else None

@@ -20,14 +20,13 @@ def test_train_defaults_to_the_benchmark_and_names_its_folder():
 
     parser = cli.build_parser()
     bare = parser.parse_args(["--algo", "mappo"])
-    run, _ = cli.settings_from_args(parser, bare)
-    assert run["scenario"] == "congested"
+    assert cli.settings_from_args(bare).scenario == "congested"
     assert cli.run_name(bare) == "congested-default"
     quick = parser.parse_args(["--preset", "quick"])
     assert cli.run_name(quick) == "congested-quick"
     paper = parser.parse_args(["--algo", "mappo", "--scenario", "paper", "--preset", "quick"])
     assert cli.run_name(paper) == "quick"  # the paper runs keep their names
-    assert cli.settings_from_args(parser, paper)[0]["scenario"] == "paper"
+    assert cli.settings_from_args(paper).scenario == "paper"
 
 
 def test_evaluate_defaults_to_the_benchmark_and_the_held_out_seeds():

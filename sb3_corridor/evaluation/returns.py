@@ -13,22 +13,18 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-import yaml
 
 from sb3_corridor.envs.config import EnvConfig
 from sb3_corridor.envs.corridor_env import CorridorParallelEnv
 from sb3_corridor.evaluation.runner import _PolicyRunner, check_policy
 from sb3_corridor.progress import progress_bar
-from sb3_corridor.sim.config import ConfigError
+from sb3_corridor.run_config import read_run_config
 
 
 def run_env_config(run_dir: str | Path, **changes: Any) -> EnvConfig:
     """The training env of a run folder (``config.yml``'s ``env``), without its
     curriculum file and slot count, with ``changes`` (e.g. ``vehicles``, ``cv_rate``)."""
-    path = Path(run_dir) / "config.yml"
-    if not path.exists():
-        raise ConfigError(f"returns: {run_dir} has no config.yml")
-    env = dict((yaml.safe_load(path.read_text()) or {}).get("env") or {})
+    env = dict(read_run_config(run_dir).get("env") or {})
     env.update(schedule_file=None, n_agent_slots=None)
     if "vehicles" in changes:
         env.pop("density", None)

@@ -101,6 +101,7 @@ def train_run(job: dict[str, Any], share: int | None = None) -> dict[str, Any]:
     try:
         from sb3_corridor.sim.config import ConfigError
         from sb3_corridor.training.run import TrainingRun
+        from sb3_corridor.training.settings import resolve_settings
 
         training = None
         if resume:
@@ -112,14 +113,10 @@ def train_run(job: dict[str, Any], share: int | None = None) -> dict[str, Any]:
                 (run_dir / "run_state.json").unlink(missing_ok=True)
         start_steps = int(training.state["timesteps"]) if training is not None else 0
         if training is None:
-            training = TrainingRun(
-                job["algo"],
-                job["run"],
-                job["algo_kwargs"],
-                run_dir,
-                seed=int(job["seed"]),
-                verbose=1,
+            settings = resolve_settings(
+                job["algo"], job["run"], job["algo_kwargs"], int(job["seed"])
             )
+            training = TrainingRun(settings, run_dir, verbose=1)
         training.train(progress_bar=False)
         status, error = "done", ""
     except Exception as err:  # a failed run is reported; the grid goes on with the rest

@@ -17,9 +17,8 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-import yaml
-
 from sb3_corridor.envs.reward import RewardWeights
+from sb3_corridor.run_config import read_run_config
 
 
 @dataclass(frozen=True)
@@ -112,8 +111,7 @@ def format_budget(n_timesteps: float) -> str:
 
 def run_budget(model: str | Path) -> float:
     """The training budget (agent-steps, ``n_timesteps``) of the run a model belongs to."""
-    cfg = yaml.safe_load((Path(model).parent / "config.yml").read_text()) or {}
-    return float(cfg.get("n_timesteps", 0.0))
+    return float(read_run_config(Path(model).parent).get("n_timesteps", 0.0))
 
 
 def rows_of(method: str, found: dict[str, list[Path]]) -> list[str]:
@@ -141,7 +139,7 @@ def discover(models_dir: str | Path, scenario: str = "paper") -> dict[str, list[
         model = cfg.parent / "best_model.zip"
         if not (model.exists() and (cfg.parent / "final_model.zip").exists()):
             continue
-        data = yaml.safe_load(cfg.read_text()) or {}
+        data = read_run_config(cfg)
         if data.get("scenario", "paper") != scenario:
             continue  # trained on another scenario: not a row of these tables
         key = method_of(data)

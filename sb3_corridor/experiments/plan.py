@@ -1,9 +1,10 @@
 """The runs and evaluation columns of a grid spec, resolved, and what each run's folder says.
 
-Every run's settings are resolved exactly as ``python -m sb3_corridor.train`` resolves
-them (``training.hyperparams.run_settings``: the yml blocks of its preset and scenario,
-then the spec's overrides) and checked by building its :class:`TrainingRun` (no
-simulation starts), so a bad spec fails in one line before anything trains.
+Every run's settings are merged exactly as ``python -m sb3_corridor.train`` merges them
+(``training.hyperparams.merged_settings``: the yml blocks of its preset and scenario,
+then the spec's overrides) and resolved and checked by ``training.settings`` (no
+simulation starts), so a bad spec fails in one line before anything trains; a worker
+resolves the same request again (``backends``).
 
 A run's folder is ``<out>/runs/<method>_<scenario>_<budget>_s<seed>-<key>``: ``key`` hashes
 the resolved settings (algorithm, seed, run settings, algorithm kwargs) and the source
@@ -118,8 +119,8 @@ def resolve_run(
     resolved and checked (a ``ConfigError`` names the method and scenario); a method that
     trains on a scenario of its own (``train_on``) trains there whatever ``scenario`` is,
     and is evaluated in every scenario's columns."""
-    from sb3_corridor.training.cli import ALGO_POLICIES
-    from sb3_corridor.training.hyperparams import run_settings
+    from sb3_corridor.training.hyperparams import merged_settings
+    from sb3_corridor.training.settings import check_policy_name
 
     shown = tuple(s.key for s in spec.scenarios)
     if method.train_on is not None:
@@ -132,7 +133,7 @@ def resolve_run(
     if not isinstance(evaluation, dict):
         raise ConfigError(f"{where}: eval: expected a mapping of freq, episodes, env_kwargs")
     try:
-        run, algo_kwargs = run_settings(
+        run, algo_kwargs = merged_settings(
             method.algo,
             method.preset,
             None,
@@ -144,14 +145,7 @@ def resolve_run(
         )
     except ConfigError as err:
         raise ConfigError(f"{where}: {err}") from None
-    from sb3_corridor.policies import POLICY_ALIASES
-
-    allowed = ALGO_POLICIES[method.algo] or tuple(POLICY_ALIASES)
-    if run["policy"] not in allowed:
-        raise ConfigError(
-            f"methods.{method.key}.policy: {method.algo} trains {', '.join(allowed)}, "
-            f"not {run['policy']!r}"
-        )
+    check_policy_name(method.algo, run["policy"], f"methods.{method.key}.policy")
     code = code_version(TRAIN_CODE)
     settings = settings_hash(method.algo, seed, run, algo_kwargs)
     key = hashlib.sha1((settings + code).encode()).hexdigest()[:10]
@@ -176,19 +170,12 @@ def resolve_run(
 
 
 def check_run(job: RunJob, where: str) -> None:
-    """Build the run's :class:`TrainingRun` without starting it: env options, curriculum
-    and policy are checked as ``train`` checks them (imports torch)."""
-    from sb3_corridor.training.run import TrainingRun
+    """Resolve the run's settings without starting it: env options, curriculum and
+    policy are checked as ``train`` checks them (``training.settings``; imports torch)."""
+    from sb3_corridor.training.settings import resolve_settings
 
     try:
-        TrainingRun(
-            job.algo,
-            copy.deepcopy(job.run),
-            copy.deepcopy(job.algo_kwargs),
-            job.run_dir,
-            seed=job.seed,
-            verbose=0,
-        )
+        resolve_settings(job.algo, job.run, job.algo_kwargs, job.seed)
     except (ConfigError, ValueError) as err:
         raise ConfigError(f"{where}: {err}") from None
 

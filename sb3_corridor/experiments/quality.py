@@ -13,13 +13,10 @@ from __future__ import annotations
 from pathlib import Path
 from typing import Any
 
-import yaml
-
 from sb3_corridor.envs.config import EnvConfig
-from sb3_corridor.evaluation.stats import delay_removed, episode_seeds
+from sb3_corridor.evaluation.stats import delay_removed
 from sb3_corridor.experiments.grid import CellCache, evaluate_cell
 from sb3_corridor.experiments.training_logs import learning_curve
-from sb3_corridor.training.run import EVAL_SEED_ROOT
 
 
 def run_folders(models: str | Path) -> list[Path]:
@@ -33,15 +30,12 @@ def run_folders(models: str | Path) -> list[Path]:
 
 
 def eval_cell(run_dir: Path) -> tuple[EnvConfig, list[int]]:
-    """The env config and seeds of a run's periodic evaluation (``training.run``)."""
-    saved = yaml.safe_load((run_dir / "config.yml").read_text()) or {}
-    env = dict(saved.get("eval_env") or {})
-    env["schedule_file"] = None
-    ev = saved.get("eval") or {}
-    root = ev.get("seed", saved.get("seed", 0))  # a fixed list (``eval.seed``), or the run's
-    return EnvConfig.from_kwargs(**env), episode_seeds(
-        EVAL_SEED_ROOT + int(root), int(ev.get("episodes") or 20)
-    )
+    """The env config and seeds of a run's periodic evaluation, as its ``config.yml``
+    resolves them (``training.settings``)."""
+    from sb3_corridor.training.settings import RunSettings
+
+    evaluation = RunSettings.from_config(run_dir).evaluation
+    return evaluation.config, list(evaluation.seeds)
 
 
 def group_name(run_dir: Path, root: Path) -> str:

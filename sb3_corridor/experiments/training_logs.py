@@ -13,7 +13,6 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-import yaml
 
 SAMPLE_EFFICIENCY_LEVEL = 0.9
 
@@ -41,9 +40,9 @@ def _first_start(run_dir: Path) -> float | None:
 def slots_per_env(run_dir: Path) -> int:
     """Agent slots per simulation of a run (from its ``config.yml``)."""
     from sb3_corridor.envs.config import EnvConfig
+    from sb3_corridor.run_config import read_run_config
 
-    cfg = yaml.safe_load((run_dir / "config.yml").read_text()) or {}
-    env = dict(cfg.get("env") or {})
+    env = dict(read_run_config(run_dir).get("env") or {})
     if env.get("n_agent_slots"):
         return int(env["n_agent_slots"])
     env["schedule_file"] = None  # the run's schedule file need not exist any more

@@ -27,7 +27,7 @@ import argparse
 import os
 import sys
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from sb3_corridor.algos import ALGORITHM_NAMES
 from sb3_corridor.cli_args import (
@@ -39,8 +39,8 @@ from sb3_corridor.cli_args import (
 )
 from sb3_corridor.sim.config import ConfigError
 
-# policies each algorithm can train (CorridorPolicy short names, or its own network)
-ALGO_POLICIES = {"mappo": None, "trpo": None, "maac": ("maac",), "qmix": ("qmix",)}
+if TYPE_CHECKING:
+    from sb3_corridor.training.settings import RunSettings
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -131,15 +131,6 @@ def _positive(parser: argparse.ArgumentParser, name: str, value: Any) -> None:
         parser.error(f"--{name} must be > 0, got {value}")
 
 
-def check_policy(parser: argparse.ArgumentParser, algo: str, policy: str) -> None:
-    """Exit with a clear message when ``algo`` cannot train ``policy``."""
-    from sb3_corridor.policies import POLICY_ALIASES
-
-    allowed = ALGO_POLICIES[algo] or tuple(POLICY_ALIASES)
-    if policy not in allowed:
-        parser.error(f"policy: {algo} trains {', '.join(allowed)}, not {policy!r}")
-
-
 # flags that shape a run; a resumed run keeps what its config.yml says (-n may extend it)
 RUN_FLAGS = {
     "policy": "--policy",
@@ -169,12 +160,10 @@ def check_resume_flags(parser: argparse.ArgumentParser, args: argparse.Namespace
         )
 
 
-def settings_from_args(
-    parser: argparse.ArgumentParser, args: argparse.Namespace
-) -> tuple[dict[str, Any], dict[str, Any]]:
-    """(run settings, algorithm kwargs) of a new run: yml preset, then the flags."""
+def settings_from_args(args: argparse.Namespace) -> RunSettings:
+    """The settings of a new run: yml preset, then the flags (``training.settings``)."""
     from sb3_corridor.envs.options import parse_env_kwargs
-    from sb3_corridor.training.hyperparams import run_settings
+    from sb3_corridor.training.settings import build_settings
 
     keys = ("policy", "n_timesteps", "n_envs", "save_freq", "num_threads", "device")
     overrides = {key: getattr(args, key) for key in keys}
@@ -182,20 +171,18 @@ def settings_from_args(
         overrides["pretrain"] = parse_env_kwargs([f"pretrain:{args.pretrain}"], "pretrain")[
             "pretrain"
         ]
-    run, algo_kwargs = run_settings(
+    return build_settings(
         args.algo,
         args.preset,
-        args.conf_file,
         scenario_of(args),
+        conf_file=args.conf_file,
+        seed=0 if args.seed is None else args.seed,
         algo_overrides=parse_env_kwargs(args.hyperparams, "hyperparams"),
         run_overrides=overrides,
         eval_overrides={"freq": args.eval_freq, "episodes": args.eval_episodes},
         env_kwargs=parse_env_kwargs(args.env_kwargs),
+        uniform_curriculum=args.no_curriculum,
     )
-    check_policy(parser, args.algo, run["policy"])
-    if args.no_curriculum:
-        run["curriculum"] = {"uniform": run.get("curriculum", "paper")}
-    return run, algo_kwargs
 
 
 def scenario_of(args: argparse.Namespace) -> str:
@@ -250,17 +237,15 @@ def main(argv: list[str] | None = None) -> int:
                 algo=explicit_algo,
                 allow_pickle=args.allow_pickle,
             )
-            saved = training.run.get("scenario", "paper")
+            saved = training.settings.scenario
             if args.scenario is not None and args.scenario != saved:
                 parser.error(
                     f"resume: {run_dir} trains on {saved!r}, not --scenario {args.scenario}"
                 )
         else:
-            run, algo_kwargs = settings_from_args(parser, args)
-            seed = 0 if args.seed is None else args.seed
             training = TrainingRun(
-                args.algo, run, algo_kwargs, run_dir, seed=seed, resume=resuming,
-                verbose=args.verbose, allow_pickle=args.allow_pickle,
+                settings_from_args(args), run_dir, resume=resuming, verbose=args.verbose,
+                allow_pickle=args.allow_pickle,
             )  # fmt: skip
     except (ConfigError, ValueError) as err:
         parser.error(str(err))
@@ -269,7 +254,7 @@ def main(argv: list[str] | None = None) -> int:
     except ConfigError as err:
         parser.error(str(err))
     best = run_dir / "best_model.zip"
-    scenario = training.run.get("scenario", "paper")
+    scenario = training.settings.scenario
     where = "--vehicles 9-12" if scenario == "paper" else f"--scenario {scenario}"
     print(
         f"\nrun folder: {run_dir}\nbest model: {best}\nevaluate it with:\n"

@@ -125,7 +125,7 @@ def split_params(params: dict[str, Any]) -> tuple[dict[str, Any], dict[str, Any]
     return run, algo
 
 
-def run_settings(
+def merged_settings(
     algo: str,
     preset: str | None,
     conf_file: str | None,
@@ -137,7 +137,8 @@ def run_settings(
 ) -> tuple[dict[str, Any], dict[str, Any]]:
     """(run settings, algorithm kwargs) of a new run: the yml blocks of ``preset`` and
     ``scenario``, then the overrides (``None`` values are ignored). The one place presets
-    are merged with what a user (``train``) or a sampler (``tune``) asks for.
+    are merged with what a user (``train``) or a sampler (``tune``) asks for; called by
+    ``training.settings.build_settings``, which resolves the result.
 
     :param algo_overrides: algorithm keyword arguments (``-params``, sampled values); a
         run setting among them is a ``ConfigError``

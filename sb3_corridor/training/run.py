@@ -1,16 +1,18 @@
-"""One training run: env, model, callbacks, resume. Used by ``python -m sb3_corridor.train``."""
+"""One training run: env, model, callbacks, resume, from resolved ``RunSettings``.
+
+Used by ``python -m sb3_corridor.train``, ``tune``'s trials and a grid's workers; the
+settings come from ``training.settings`` (nothing here resolves or re-fits them).
+"""
 
 from __future__ import annotations
 
 import json
-import os
 import shutil
 import sys
 from pathlib import Path
 from typing import Any
 
 import torch as th
-import yaml
 from stable_baselines3.common.utils import set_random_seed
 from stable_baselines3.common.vec_env import VecMonitor
 
@@ -23,40 +25,12 @@ from sb3_corridor.callbacks import (
     read_state,
 )
 from sb3_corridor.callbacks.checkpoint import REPLAY_FILE
-from sb3_corridor.callbacks.curriculum import parse_stages, uniform_stage
-from sb3_corridor.device import resolve_device
-from sb3_corridor.envs.actions import action_type
-from sb3_corridor.envs.config import EnvConfig
-from sb3_corridor.envs.scenarios import BASE_SCENARIO
 from sb3_corridor.envs.vec import make_vec_env
-from sb3_corridor.evaluation.stats import episode_seeds
-from sb3_corridor.policies import POLICY_ALIASES, action_mode_for
-from sb3_corridor.sim.config import ConfigError, ScenarioConfig
+from sb3_corridor.run_config import write_run_config
+from sb3_corridor.sim.config import ConfigError
 from sb3_corridor.threads import configure as configure_threads
-from sb3_corridor.training.hyperparams import RUN_KEYS
-from sb3_corridor.training.pretrain import PretrainSettings, pretrain
-
-# env action mode of the algorithms that bring their own network (not a CorridorPolicy)
-OWN_ACTION_MODE = {"maac": "committed-yield", "qmix": "discrete"}
-EVAL_SEED_ROOT = 10_000  # evaluation seeds never overlap training episodes' seeds
-
-
-def own_action_mode(algo: str, policy: str, algo_kwargs: dict[str, Any]) -> str:
-    """The env action mode an algorithm's policy acts in (MAAC: its ``action_mode``
-    policy option, ``yield`` with ``legacy``)."""
-    if policy in POLICY_ALIASES:
-        return action_mode_for(policy)
-    if algo == "maac":
-        if algo_kwargs.get("legacy"):
-            return "yield"
-        return (algo_kwargs.get("policy_kwargs") or {}).get("action_mode", OWN_ACTION_MODE[algo])
-    return OWN_ACTION_MODE[algo]
-
-
-def save_config(run_dir: Path, data: dict[str, Any]) -> None:
-    """Write ``config.yml`` (what the run was started with)."""
-    os.makedirs(run_dir, exist_ok=True)
-    (run_dir / "config.yml").write_text(yaml.safe_dump(data, sort_keys=False))
+from sb3_corridor.training.pretrain import pretrain
+from sb3_corridor.training.settings import RunSettings
 
 
 def run_folder(log_folder: str, algo: str, name: str, resume: str | None) -> tuple[Path, bool]:
@@ -76,40 +50,12 @@ def run_folder(log_folder: str, algo: str, name: str, resume: str | None) -> tup
     return base / f"{name}_{ids[-1]}", True
 
 
-def saved_settings(run_dir: Path) -> tuple[str, int, dict[str, Any], dict[str, Any]]:
-    """(algo, seed, run settings, algorithm kwargs) a run was started with, from config.yml."""
-    saved = yaml.safe_load((run_dir / "config.yml").read_text()) or {}
-    missing = {"algo", "policy", "n_timesteps"} - saved.keys()
-    if missing:
-        raise ConfigError(f"resume: {run_dir}/config.yml lacks {', '.join(sorted(missing))}")
-    run = {k: v for k, v in saved.items() if k in RUN_KEYS}
-    return saved["algo"], int(saved.get("seed", 0)), run, dict(saved.get("algo_kwargs") or {})
-
-
-def resolve_curriculum(spec: Any, scenario: ScenarioConfig | None = None) -> tuple:
-    """Stages from the yml ``curriculum`` value (``paper``, ``none``, list, {uniform: ...});
-    ``scenario`` turns stage densities into vehicle ranges."""
-    if isinstance(spec, dict) and "uniform" in spec:
-        inner = spec["uniform"]
-        return uniform_stage(resolve_curriculum(inner if inner != "none" else "paper", scenario))
-    if spec in (None, "paper"):
-        return parse_stages(None)
-    if spec == "none":
-        return ()
-    if isinstance(spec, list):
-        return parse_stages(spec, scenario)
-    raise ConfigError(f"curriculum must be 'paper', 'none' or a list of stages, got {spec!r}")
-
-
 class TrainingRun:
-    """Build (or resume) a run in ``run_dir`` from merged hyperparameters.
+    """Build (or resume) a run in ``run_dir`` from resolved settings.
 
-    :param algo: algorithm name (``mappo``, ``maac``, ``qmix``, ``trpo``)
-    :param run: run settings (scenario, policy, n_timesteps, n_envs, env_kwargs, curriculum,
-        eval, save_freq, num_threads); ``scenario`` names the preset the env options apply on
-    :param algo_kwargs: keyword arguments of the algorithm class
+    :param settings: what the run uses (``training.settings``: nothing here re-reads or
+        re-fits it); the curriculum's schedule file goes into ``run_dir``
     :param run_dir: output folder
-    :param seed: random seed
     :param resume: continue from ``run_dir``'s last checkpoint
     :param allow_pickle: load the checkpoint with SB3's own loader (runs code stored in
         the file); weights only otherwise
@@ -117,117 +63,31 @@ class TrainingRun:
 
     def __init__(
         self,
-        algo: str,
-        run: dict[str, Any],
-        algo_kwargs: dict[str, Any],
-        run_dir: Path,
-        seed: int = 0,
+        settings: RunSettings,
+        run_dir: str | Path,
         resume: bool = False,
         verbose: int = 1,
         allow_pickle: bool = False,
     ) -> None:
-        self.algo, self.run, self.algo_kwargs = algo, run, algo_kwargs
+        self.settings = settings
+        self.algo, self.run, self.algo_kwargs = settings.algo, settings.run, settings.algo_kwargs
         self.allow_pickle = allow_pickle
-        self.run_dir, self.seed, self.verbose = Path(run_dir), seed, verbose
-        self.total = int(float(run["n_timesteps"]))
-        # the policy's device (SB3's argument; the simulations are CPU processes). Runs
-        # saved before the setting trained on the CPU, and resume there by default
-        self.device = resolve_device(str(run.get("device", "cpu")))
+        self.run_dir, self.seed, self.verbose = Path(run_dir), settings.seed, verbose
+        self.total = settings.n_timesteps
+        self.device = settings.device
         self.state = read_state(self.run_dir) if resume else None
         if resume and self.state is None:
             raise ConfigError(f"resume: {self.run_dir} has no checkpoint to resume from")
-        env_kwargs = dict(run.get("env_kwargs") or {})
-        scenario = run.get("scenario", BASE_SCENARIO)  # runs saved before the field: paper
-        if scenario != BASE_SCENARIO:  # the preset first, the run's env options over it
-            env_kwargs = {"scenario": scenario, **env_kwargs}
-        base = EnvConfig.from_kwargs(**env_kwargs).scenario
-        self.stages = resolve_curriculum(run.get("curriculum", "paper"), base)
-        policy = run["policy"]
-        own = own_action_mode(algo, policy, algo_kwargs)
-        if algo in OWN_ACTION_MODE:
-            # their networks act in their own mode only; a mode in the yml's env_kwargs
-            # comes from the MAPPO block they share (shared_with), not from them
-            env_kwargs["action_mode"] = own
-        env_kwargs.setdefault("action_mode", own)
-        if self.stages:
-            # the first stage samples until the schedule file exists; slots must hold every
-            # stage's largest episode (each stage is checked against them below)
-            env_kwargs.setdefault("vehicles", list(self.stages[0].vehicles))
-            env_kwargs.setdefault("cv_rate", list(self.stages[0].cv_rate))
-            # a mixture's variants too (the second EMV's upstream queue adds CVs)
-            bases = [base, *EnvConfig.from_kwargs(**env_kwargs).variants.values()]
-            stage_cvs = (b.replace(vehicles=s.vehicles, cv_rate=s.cv_rate).max_cvs
-                         for s in self.stages for b in bases)  # fmt: skip
-            env_kwargs.setdefault("n_agent_slots", max(stage_cvs))
-            env_kwargs["schedule_file"] = str(self.run_dir / "curriculum.json")
-        self.config = EnvConfig.from_kwargs(**env_kwargs)
-        for stage in self.stages:
-            for scen in (self.config.scenario, *self.config.variants.values()):
-                self.config.check_sampling(
-                    scen.replace(vehicles=stage.vehicles, cv_rate=stage.cv_rate)
-                )
-        if algo in ("maac", "qmix") and self.config.layout.size_is_ambiguous:
-            # their networks read the layout from the observation's size (a CorridorPolicy
-            # is given it), which misreads a mixture's (ObservationLayout.from_size)
-            raise ConfigError(
-                f"scenario: {algo} cannot read this observation (a mixture's: the incident, "
-                "second-EMV and junction fields together); train it with mappo or trpo"
-            )
-        self.pretrain = PretrainSettings.from_any(run.get("pretrain"))
-        if self.pretrain is not None and action_type(self.config.action_mode).residual:
-            raise ConfigError(
-                f"pretrain: action_mode {self.config.action_mode} already starts at the rule "
-                "(its actions are corrections to it); drop pretrain or the residual mode"
-            )
-        if self.pretrain is not None and run["policy"] not in POLICY_ALIASES:
-            raise ConfigError(
-                f"pretrain: warm starts a CorridorPolicy ({', '.join(POLICY_ALIASES)}), "
-                f"not {algo}'s {run['policy']!r}"
-            )
-        if self.config.exited_slots != "stop" and (algo != "mappo" or policy not in POLICY_ALIASES):
-            raise ConfigError(
-                f"exited_slots: {self.config.exited_slots} needs mappo with a CorridorPolicy "
-                f"({', '.join(POLICY_ALIASES)}), whose critic values exited slots; not "
-                f"{algo}'s {policy!r}"
-            )
-        if policy in POLICY_ALIASES:  # after the checks above: they name the real problem
-            self._fit_policy_kwargs()
-        ev = run.get("eval") or {}
-        self.eval_freq = int(float(ev.get("freq", 50_000)))
-        self.eval_config = self.config.replace(
-            schedule_file=None, n_agent_slots=None, **(ev.get("env_kwargs") or {})
-        )
-        # validation episodes: the run's seed's, or a fixed list (``eval.seed``: a study's
-        # trials, each with its own training seed, are then scored on the same episodes)
-        eval_root = ev.get("seed", seed)
-        if isinstance(eval_root, bool) or not isinstance(eval_root, int) or eval_root < 0:
-            raise ConfigError(f"eval.seed must be an integer >= 0, got {eval_root!r}")
-        self.eval_seeds = episode_seeds(EVAL_SEED_ROOT + eval_root, int(ev.get("episodes", 20)))
-        self.save_freq = int(float(run.get("save_freq", 25_000)))
-        self.n_envs = int(run.get("n_envs", 1))
-
-    def _fit_policy_kwargs(self) -> None:
-        """The CorridorPolicy's ``action_mode`` and ``control_log_std`` for the env's action
-        mode: the mode the env runs in wins over a preset's (``--env-kwargs action_mode:X``
-        on a preset that names another); the residual modes, which share the lateral
-        modes' spaces, are always named. A ``control_log_std`` of the wrong length is a
-        one-line ``ConfigError`` before anything starts."""
-        mode = self.config.action_mode
-        kwargs = dict(self.algo_kwargs.get("policy_kwargs") or {})
-        act = action_type(mode)
-        if act.residual or kwargs.get("action_mode") not in (None, mode):
-            kwargs["action_mode"] = mode
-        std = kwargs.get("control_log_std")
-        dims = act.space(max(self.config.scenario.lanes, 2)).shape[0] - 2 * act.hierarchical
-        if std is not None and len(std) != dims:
-            raise ConfigError(
-                f"policy_kwargs: control_log_std has {len(std)} values, action_mode {mode} has "
-                f"{dims} control commands; pass -params 'policy_kwargs:{{control_log_std: "
-                "null}' (or one value per command)"
-            )
-        # the env's layout, given: its size alone misreads a mixture's
-        kwargs["observation_layout"] = self.config.layout.to_dict()
-        self.algo_kwargs = {**self.algo_kwargs, "policy_kwargs": kwargs}
+        self.stages = settings.stages
+        self.config = settings.env
+        if self.stages:  # the envs read the stage's ranges from the run's own folder
+            self.config = self.config.replace(schedule_file=str(self.run_dir / "curriculum.json"))
+        self.pretrain = settings.pretrain
+        self.eval_freq = settings.evaluation.freq
+        self.eval_config = settings.evaluation.config
+        self.eval_seeds = list(settings.evaluation.seeds)
+        self.save_freq = settings.save_freq
+        self.n_envs = settings.n_envs
 
     def _make_env(self):
         vec = make_vec_env(
@@ -248,7 +108,7 @@ class TrainingRun:
         if self.state is None:
             try:
                 return cls(
-                    self.run["policy"],
+                    self.settings.policy,
                     env,
                     seed=self.seed,
                     tensorboard_log=tb,
@@ -342,22 +202,10 @@ class TrainingRun:
         its ``config.yml`` (``n_timesteps``: a new budget; ``algo``: the algorithm the
         caller expects, a ``ConfigError`` if the run is another's)."""
         run_dir = Path(run_dir)
-        saved_algo, seed, run, algo_kwargs = saved_settings(run_dir)
-        if algo not in (None, saved_algo):
-            raise ConfigError(f"resume: {run_dir} is a {saved_algo} run, not {algo}")
-        algo = saved_algo
-        if n_timesteps is not None:
-            run["n_timesteps"] = n_timesteps
-        return cls(
-            algo,
-            run,
-            algo_kwargs,
-            run_dir,
-            seed=seed,
-            resume=True,
-            verbose=verbose,
-            allow_pickle=allow_pickle,
-        )
+        settings = RunSettings.from_config(run_dir, n_timesteps)
+        if algo not in (None, settings.algo):
+            raise ConfigError(f"resume: {run_dir} is a {settings.algo} run, not {algo}")
+        return cls(settings, run_dir, resume=True, verbose=verbose, allow_pickle=allow_pickle)
 
     def train(self, progress_bar: bool = True, on_evaluation=None) -> Any:
         """Train to the budget (continuing a resumed run); returns the model.
@@ -371,22 +219,12 @@ class TrainingRun:
         except FileExistsError:
             created = False
         if self.state is None:
-            save_config(
-                self.run_dir,
-                {
-                    "algo": self.algo,
-                    "seed": self.seed,
-                    **self.run,
-                    "algo_kwargs": self.algo_kwargs,
-                    "env": self.config.to_dict(),
-                    "eval_env": self.eval_config.to_dict(),
-                },
-            )
+            write_run_config(self.run_dir, self.settings.to_config())
         set_random_seed(self.seed)
-        if self.run.get("num_threads"):
+        if self.settings.num_threads:
             # small networks updated between env steps (QMIX) lose to thread contention
             # with the simulation processes: python -m sb3_corridor.benchmark threads
-            configure_threads(int(self.run["num_threads"]))
+            configure_threads(self.settings.num_threads)
         if self.verbose:
             print(f"torch threads: {th.get_num_threads()}")
         env = None

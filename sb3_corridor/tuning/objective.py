@@ -19,8 +19,8 @@ import optuna
 from sb3_corridor.envs.reward import RewardWeights
 from sb3_corridor.envs.scenarios import DEFAULT_SCENARIO
 from sb3_corridor.sim.config import ConfigError
-from sb3_corridor.training.hyperparams import run_settings
 from sb3_corridor.training.run import TrainingRun
+from sb3_corridor.training.settings import build_settings
 from sb3_corridor.tuning.samplers import SAMPLERS, with_shaping
 
 
@@ -57,11 +57,12 @@ def trial_run(
 
     :raises ConfigError: a preset, env option or hyperparameter that is not valid
     """
-    run, algo_kwargs = run_settings(
+    run = build_settings(
         settings.algo,
         settings.preset,
-        settings.conf_file,
         settings.scenario,
+        conf_file=settings.conf_file,
+        seed=settings.seed + number,
         algo_overrides=sampled_algo or {},
         run_overrides={
             "n_timesteps": settings.n_timesteps,
@@ -77,21 +78,16 @@ def trial_run(
         },
         env_kwargs={**settings.env_kwargs, **(sampled_env or {})},
     )
-    return TrainingRun(
-        settings.algo,
-        run,
-        algo_kwargs,
-        Path(settings.study_dir) / f"trial_{number}",
-        seed=settings.seed + number,
-        verbose=0,
-    )
+    return TrainingRun(run, Path(settings.study_dir) / f"trial_{number}", verbose=0)
 
 
 def preset_weights(settings: TuneSettings) -> tuple[dict[str, Any], RewardWeights]:
     """The algorithm kwargs and reward weights of the study's preset (with its env options)."""
-    run, algo_kwargs = run_settings(settings.algo, settings.preset, settings.conf_file,
-                                    settings.scenario, env_kwargs=settings.env_kwargs)  # fmt: skip
-    return algo_kwargs, RewardWeights.from_any(run["env_kwargs"].get("reward_weights"))
+    preset = build_settings(
+        settings.algo, settings.preset, settings.scenario, conf_file=settings.conf_file,
+        env_kwargs=settings.env_kwargs,
+    )  # fmt: skip
+    return preset.hyperparams, preset.env.reward_weights
 
 
 def preset_shaping(settings: TuneSettings) -> float:

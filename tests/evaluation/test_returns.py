@@ -36,7 +36,7 @@ def test_returns_rank_the_policies_under_the_run_s_reward(tmp_path, capsys):
 def test_a_run_without_config_is_one_line(tmp_path, capsys):
     with pytest.raises(SystemExit):
         diagnose.main(["returns", str(tmp_path)])
-    assert "has no config.yml" in capsys.readouterr().err
+    assert "config.yml does not exist" in capsys.readouterr().err
 
 
 def test_without_flags_the_run_s_own_traffic_is_kept(tmp_path, monkeypatch):

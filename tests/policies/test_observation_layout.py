@@ -44,14 +44,12 @@ def test_the_mixtures_size_reads_as_one_more_vehicle_row_and_only_v2x():
 
 
 def test_training_gives_the_policy_the_envs_layout(tmp_path):
-    from sb3_corridor.training.hyperparams import run_settings
-    from sb3_corridor.training.run import TrainingRun
+    from sb3_corridor.training.settings import build_settings
 
     for scenario in ("congested", "congested-mix"):
-        run, algo_kwargs = run_settings("mappo", "quick", None, scenario)
-        training = TrainingRun("mappo", run, algo_kwargs, tmp_path / scenario)
-        given = training.algo_kwargs["policy_kwargs"]["observation_layout"]
-        assert ObservationLayout.from_dict(given) == training.config.layout
+        settings = build_settings("mappo", "quick", scenario)
+        given = settings.algo_kwargs["policy_kwargs"]["observation_layout"]
+        assert ObservationLayout.from_dict(given) == settings.env.layout
 
 
 def test_a_policy_given_the_layout_reads_the_variant_fields_and_keeps_them(tmp_path):
@@ -101,11 +99,9 @@ def test_a_bad_layout_is_one_line(data, needle):
 
 def test_maac_and_qmix_refuse_the_ambiguous_observation(tmp_path):
     from sb3_corridor.sim.config import ConfigError
-    from sb3_corridor.training.hyperparams import run_settings
-    from sb3_corridor.training.run import TrainingRun
+    from sb3_corridor.training.settings import build_settings
 
     for algo in ("maac", "qmix"):
         env = {"max_vehicles": 96}  # their presets' 72 rows do not hold the second EMV's queue
-        run, algo_kwargs = run_settings(algo, "quick", None, "congested-mix", env_kwargs=env)
         with pytest.raises(ConfigError, match=f"scenario: {algo} cannot read this observation"):
-            TrainingRun(algo, run, algo_kwargs, tmp_path / algo)
+            build_settings(algo, "quick", "congested-mix", env_kwargs=env)

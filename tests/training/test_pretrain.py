@@ -71,16 +71,13 @@ def test_a_rule_with_other_commands_than_the_policy_is_refused():
 
 
 def test_pretrain_refuses_a_residual_action_mode(tmp_path):
-    from sb3_corridor.training.hyperparams import run_settings
-    from sb3_corridor.training.run import TrainingRun
+    from sb3_corridor.training.settings import build_settings
 
-    run, algo_kwargs = run_settings(
-        "mappo",
-        "quick",
-        None,
-        "congested",
-        run_overrides={"pretrain": "heuristic"},
-        env_kwargs={"action_mode": "hierarchical-residual"},
-    )
     with pytest.raises(ConfigError, match="already starts at the rule"):
-        TrainingRun("mappo", run, algo_kwargs, tmp_path)
+        build_settings(
+            "mappo",
+            "quick",
+            "congested",
+            run_overrides={"pretrain": "heuristic"},
+            env_kwargs={"action_mode": "hierarchical-residual"},
+        )

@@ -19,6 +19,7 @@ from sb3_corridor.algos.registry import load_model
 from sb3_corridor.callbacks import PeriodicEvaluation
 from sb3_corridor.training import run as run_module
 from sb3_corridor.training.run import TrainingRun
+from sb3_corridor.training.settings import resolve_settings
 
 pytestmark = pytest.mark.slow  # real SUMO, evaluation worker processes
 
@@ -46,9 +47,8 @@ def _state(run_dir: Path) -> dict:
 
 def test_a_resumed_run_continues_weights_counters_stage_and_best_score(tmp_path, monkeypatch):
     run_dir = tmp_path / "mappo" / "tiny_1"
-    TrainingRun("mappo", dict(RUN), dict(ALGO_KWARGS), run_dir, seed=3, verbose=0).train(
-        progress_bar=False
-    )
+    settings = resolve_settings("mappo", RUN, ALGO_KWARGS, seed=3)
+    TrainingRun(settings, run_dir, verbose=0).train(progress_bar=False)
     saved = _state(run_dir)
     assert saved["timesteps"] == 2 * ROLLOUT and saved["episodes"] > 0
     assert saved["stage"] == 2 and saved["best_score"] < float("inf")

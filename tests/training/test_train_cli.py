@@ -241,24 +241,20 @@ def test_the_bare_command_trains_on_congested_with_device_auto(tmp_path):
 def test_algorithms_with_their_own_networks_keep_their_action_mode(tmp_path, algo, mode):
     """congested-quick's MAPPO block names the maneuver mode; QMIX and MAAC share that
     block's env options (shared_with) but act in their own mode."""
-    from sb3_corridor.training.hyperparams import run_settings
-    from sb3_corridor.training.run import TrainingRun
+    from sb3_corridor.training.settings import build_settings
 
-    run, algo_kwargs = run_settings(algo, "quick", None, "congested")
-    assert run["env_kwargs"]["action_mode"] == "maneuver"  # what they inherit
-    training = TrainingRun(algo, run, algo_kwargs, tmp_path)
-    assert training.config.action_mode == mode
+    settings = build_settings(algo, "quick", "congested")
+    assert settings.run["env_kwargs"]["action_mode"] == "maneuver"  # what they inherit
+    assert settings.env.action_mode == mode
 
 
 def test_the_agent_slots_hold_the_cvs_of_the_upstream_queue(tmp_path):
     """congested-2emv's queue goes on upstream of the segment: its CVs need slots too."""
-    from sb3_corridor.training.hyperparams import run_settings
-    from sb3_corridor.training.run import TrainingRun
+    from sb3_corridor.training.settings import build_settings
 
-    run, algo_kwargs = run_settings("mappo", "quick", None, "congested-2emv")
-    training = TrainingRun("mappo", run, algo_kwargs, tmp_path)
-    assert training.config.agent_slots >= training.config.scenario.max_cvs
-    assert training.config.scenario.upstream_vehicles_max > 0
+    env = build_settings("mappo", "quick", "congested-2emv").env
+    assert env.agent_slots >= env.scenario.max_cvs
+    assert env.scenario.upstream_vehicles_max > 0
 
 
 @pytest.mark.parametrize(("scenario", "keys"), [
@@ -269,15 +265,14 @@ def test_a_mixture_s_monitor_names_each_episode_s_variant(tmp_path, monkeypatch,
     """monitor.csv of a congested-mix run has a ``variant`` column (its learning read per
     variant); other runs' files keep their columns."""
     from sb3_corridor.training import run as run_module
-    from sb3_corridor.training.hyperparams import run_settings
+    from sb3_corridor.training.settings import build_settings
 
     seen = {}
     monkeypatch.setattr(run_module, "make_vec_env", lambda config, **kw: "vec")
     monkeypatch.setattr(
         run_module, "VecMonitor", lambda vec, filename, info_keywords: seen.update(k=info_keywords)
     )
-    run, algo_kwargs = run_settings("mappo", "quick", None, scenario)
-    run_module.TrainingRun("mappo", run, algo_kwargs, tmp_path)._make_env()
+    run_module.TrainingRun(build_settings("mappo", "quick", scenario), tmp_path)._make_env()
     assert seen["k"] == keys
 
 
@@ -285,17 +280,17 @@ def test_the_envs_action_mode_wins_over_the_presets_policy_mode(tmp_path):
     """--env-kwargs action_mode on a preset whose policy_kwargs name another mode: the
     policy follows the env; a control_log_std of the wrong length is one ConfigError."""
     from sb3_corridor.sim.config import ConfigError
-    from sb3_corridor.training.hyperparams import run_settings
-    from sb3_corridor.training.run import TrainingRun
+    from sb3_corridor.training.hyperparams import merged_settings
+    from sb3_corridor.training.settings import resolve_settings
 
     env = {"action_mode": "hierarchical-lateral"}
-    run, algo_kwargs = run_settings("mappo", "quick", None, "congested", env_kwargs=env)
+    run, algo_kwargs = merged_settings("mappo", "quick", None, "congested", env_kwargs=env)
     with pytest.raises(ConfigError, match="control_log_std has 2 values"):
-        TrainingRun("mappo", run, algo_kwargs, tmp_path)
+        resolve_settings("mappo", run, algo_kwargs)
     algo_kwargs["policy_kwargs"]["control_log_std"] = None
-    training = TrainingRun("mappo", run, algo_kwargs, tmp_path)
-    assert training.algo_kwargs["policy_kwargs"]["action_mode"] == "hierarchical-lateral"
-    assert training.algo_kwargs["policy_kwargs"]["local_context"] is True  # the rest stays
+    fitted = resolve_settings("mappo", run, algo_kwargs).algo_kwargs["policy_kwargs"]
+    assert fitted["action_mode"] == "hierarchical-lateral"
+    assert fitted["local_context"] is True  # the rest stays
 
 
 def test_eval_seed_fixes_the_validation_episodes_across_training_seeds(tmp_path):
@@ -306,20 +301,21 @@ def test_eval_seed_fixes_the_validation_episodes_across_training_seeds(tmp_path)
     from sb3_corridor.evaluation.stats import episode_seeds
     from sb3_corridor.experiments.quality import eval_cell
     from sb3_corridor.sim.config import ConfigError
-    from sb3_corridor.training.hyperparams import run_settings
-    from sb3_corridor.training.run import EVAL_SEED_ROOT, TrainingRun
+    from sb3_corridor.training.hyperparams import merged_settings
+    from sb3_corridor.training.settings import EVAL_SEED_ROOT, resolve_settings
 
-    run, algo_kwargs = run_settings("mappo", "quick", None, "paper", eval_overrides={"seed": 7})
-    seeds = {s: TrainingRun("mappo", run, algo_kwargs, tmp_path, seed=s).eval_seeds
+    run, algo_kwargs = merged_settings("mappo", "quick", None, "paper", eval_overrides={"seed": 7})
+    seeds = {s: resolve_settings("mappo", run, algo_kwargs, seed=s).evaluation.seeds
              for s in (0, 3)}  # fmt: skip
-    assert seeds[0] == seeds[3] == episode_seeds(EVAL_SEED_ROOT + 7, len(seeds[0]))
+    assert list(seeds[0]) == list(seeds[3]) == episode_seeds(EVAL_SEED_ROOT + 7, len(seeds[0]))
     run.pop("eval")
     assert (
-        TrainingRun("mappo", run, algo_kwargs, tmp_path, seed=3).eval_seeds[0]
+        resolve_settings("mappo", run, algo_kwargs, seed=3).evaluation.seeds[0]
         == (episode_seeds(EVAL_SEED_ROOT + 3, 1)[0])
     )  # without it: the run's own seed's
     with pytest.raises(ConfigError, match=r"eval\.seed must be an integer >= 0"):
-        TrainingRun("mappo", {**run, "eval": {"seed": -1}}, algo_kwargs, tmp_path)
-    saved = {"seed": 3, "eval": {"seed": 7, "episodes": 4}, "eval_env": {}}
+        resolve_settings("mappo", {**run, "eval": {"seed": -1}}, algo_kwargs)
+    saved = {"algo": "mappo", "seed": 3, **run, "eval": {"seed": 7, "episodes": 4},
+             "algo_kwargs": algo_kwargs}  # fmt: skip
     (tmp_path / "config.yml").write_text(yaml.safe_dump(saved))
     assert eval_cell(tmp_path)[1] == episode_seeds(EVAL_SEED_ROOT + 7, 4)
