@@ -7,8 +7,9 @@ missing or broken file is the same one-line ``ConfigError`` everywhere.
 
 What the file holds (top level): ``algo``, ``seed``, the run settings as merged from the
 preset and the overrides (``training.hyperparams.RUN_KEYS``: ``scenario``, ``policy``,
-``n_timesteps``, ``env_kwargs``, ``curriculum``, ``eval``, ...), ``algo_kwargs`` (the
-algorithm's keyword arguments, the policy's fitted to the env), and what they resolved to:
+``n_timesteps``, ``env_kwargs``, ``curriculum``, ``eval``, ...), ``hyperparams`` (the
+algorithm's keyword arguments as merged), ``algo_kwargs`` (the same with the policy's
+fitted to the env: what the model was built with), and what they resolved to:
 ``env`` and ``eval_env`` (``EnvConfig.to_dict``) and ``stages`` (the curriculum).
 """
 

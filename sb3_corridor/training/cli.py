@@ -7,6 +7,7 @@ Examples::
     python -m sb3_corridor.train --algo mappo --policy flat-gat -n 200000 --seed 1 \\
         --env-kwargs hv_sigma:0.3 --no-curriculum
     python -m sb3_corridor.train --algo mappo --preset quick --resume     # after a crash
+    python -m sb3_corridor.train --from-run logs/mappo/congested-quick_1 --seed 1  # again
     python -m sb3_corridor.train --algo maac --preset quick               # baselines:
     python -m sb3_corridor.train --algo qmix --preset quick               #   same budget,
     python -m sb3_corridor.train --algo trpo --preset quick               #   curriculum
@@ -113,6 +114,12 @@ def build_parser() -> argparse.ArgumentParser:
         help="sample uniformly over all curriculum stages (ablation)",
     )
     p.add_argument(
+        "--from-run",
+        metavar="RUN",
+        help="a new run with the settings of a saved run (its folder or config.yml), "
+        "resolved again from that file alone; only --seed and -n may change them",
+    )
+    p.add_argument(
         "--resume",
         nargs="?",
         const="latest",
@@ -158,6 +165,23 @@ def check_resume_flags(parser: argparse.ArgumentParser, args: argparse.Namespace
             f"resume: a resumed run keeps the settings in its config.yml; drop {', '.join(given)} "
             "(or start a new run)"
         )
+
+
+def settings_from_run(parser: argparse.ArgumentParser, args: argparse.Namespace) -> RunSettings:
+    """The settings of ``--from-run``: the saved run's ``config.yml``, ``--seed`` and ``-n``
+    over it (any other flag that shapes a run is refused)."""
+    from sb3_corridor.training.settings import RunSettings
+
+    given = [flag for name, flag in RUN_FLAGS.items()
+             if name != "seed" and getattr(args, name) not in NOT_GIVEN]  # fmt: skip
+    given += [f"--{name}" for name in ("algo", "preset", "scenario", "resume")
+              if getattr(args, name) is not None]  # fmt: skip
+    if given:
+        parser.error(
+            f"from-run: the run's settings come from its config.yml; drop {', '.join(given)} "
+            "(--seed and -n may change)"
+        )
+    return RunSettings.from_config(args.from_run, args.n_timesteps).with_seed(args.seed)
 
 
 def settings_from_args(args: argparse.Namespace) -> RunSettings:
@@ -217,6 +241,8 @@ def main(argv: list[str] | None = None) -> int:
     size_threads(parser, args.num_threads if args.num_threads else None)
     from sb3_corridor.training.run import TrainingRun, run_folder  # imports torch: after sizing
 
+    if args.from_run is not None:
+        return train_from_run(parser, args)
     explicit_algo, args.algo = args.algo, args.algo or "mappo"
     if args.algo not in ALGORITHM_NAMES:
         parser.error(f"algo: unknown {args.algo!r}; choose from {', '.join(ALGORITHM_NAMES)}")
@@ -249,6 +275,32 @@ def main(argv: list[str] | None = None) -> int:
             )  # fmt: skip
     except (ConfigError, ValueError) as err:
         parser.error(str(err))
+    return train_and_report(parser, args, training, run_dir)
+
+
+def train_from_run(parser: argparse.ArgumentParser, args: argparse.Namespace) -> int:
+    """``--from-run``: a new run numbered beside the saved one, with its settings."""
+    from sb3_corridor.run_config import config_path
+    from sb3_corridor.training.run import TrainingRun, run_folder
+
+    try:
+        settings = settings_from_run(parser, args)
+        path = config_path(args.from_run)  # a run folder's file: named as the run, else its own
+        name = path.parent.name.rsplit("_", 1)[0] if path.name == "config.yml" else path.stem
+        run_dir, _ = run_folder(args.log_folder, settings.algo, name, None)
+        writable_folder(parser, run_dir.parent)
+        training = TrainingRun(
+            settings, run_dir, verbose=args.verbose, allow_pickle=args.allow_pickle
+        )
+    except (ConfigError, ValueError) as err:
+        parser.error(str(err))
+    return train_and_report(parser, args, training, run_dir)
+
+
+def train_and_report(
+    parser: argparse.ArgumentParser, args: argparse.Namespace, training: Any, run_dir: Path
+) -> int:
+    """Train, then say where the models are and how to evaluate them."""
     try:
         training.train(progress_bar=not args.no_progress)
     except ConfigError as err:

@@ -174,6 +174,13 @@ class RunSettings:
             return self
         return replace(self, run={**self.run, "n_timesteps": n_timesteps})
 
+    def with_seed(self, seed: int | None) -> RunSettings:
+        """The same run with another training seed, resolved again (the validation
+        episodes follow the seed unless ``eval.seed`` fixes them); ``None``: unchanged."""
+        if seed is None or seed == self.seed:
+            return self
+        return resolve_settings(self.algo, self.run, self.hyperparams, seed)
+
     def to_config(self) -> dict[str, Any]:
         """The contents of the run's ``config.yml`` (``run_config``): the request,
         the fitted algorithm kwargs and what they resolved to."""
@@ -181,6 +188,7 @@ class RunSettings:
             "algo": self.algo,
             "seed": self.seed,
             **copy.deepcopy(self.run),
+            "hyperparams": copy.deepcopy(self.hyperparams),
             "algo_kwargs": copy.deepcopy(self.algo_kwargs),
             "env": self.env.to_dict(),
             "eval_env": self.evaluation.config.to_dict(),
@@ -199,9 +207,11 @@ class RunSettings:
         if missing:
             raise ConfigError(f"config: {run} lacks {', '.join(sorted(missing))}")
         request = {k: v for k, v in saved.items() if k in RUN_KEYS}
-        settings = resolve_settings(
-            saved["algo"], request, dict(saved.get("algo_kwargs") or {}), int(saved.get("seed", 0))
-        )
+        # runs saved before ``hyperparams`` kept the fitted kwargs only (re-fitting them
+        # gives the same)
+        hyperparams = dict(saved.get("hyperparams", saved.get("algo_kwargs")) or {})
+        seed = int(saved.get("seed", 0))
+        settings = resolve_settings(saved["algo"], request, hyperparams, seed)
         return settings.with_budget(n_timesteps)
 
 
