@@ -13,85 +13,30 @@ stage  budget share   vehicles     CV rate
 Stages are given as fractions of the run's timestep budget, so short runs scale them.
 The callback writes the active stage's ranges to the env's ``schedule_file`` (atomic
 rename), which every env re-reads at its next reset, in whatever process it lives.
-A stage may give ``density`` (veh/km/lane, the ``congested`` scenarios) instead of
-``vehicles``; it is turned into the vehicle range of the run's road when the stages are
-parsed (``parse_stages(..., scenario)``).
-``--no-curriculum`` is one stage covering the whole range (the ablation).
+The stages themselves (what they are, how YAML turns into them, the envs a run with them
+needs) are the env layer's: ``envs.curriculum``.
 """
 
 from __future__ import annotations
 
 import json
 import os
-from dataclasses import asdict, dataclass
+from dataclasses import asdict
 from typing import Any
 
 import numpy as np
 from stable_baselines3.common.callbacks import BaseCallback
 
-from sb3_corridor.envs.scenarios import PAPER_LEVELS
-from sb3_corridor.sim.config import ConfigError, ScenarioConfig, parse_range
+from sb3_corridor.envs.curriculum import PAPER_STAGES, Stage, parse_stages, uniform_stage
 
-
-@dataclass(frozen=True)
-class Stage:
-    """One curriculum stage: it starts at ``start`` (fraction of the budget)."""
-
-    start: float
-    vehicles: tuple[int, int]
-    cv_rate: tuple[float, float]
-
-    @classmethod
-    def from_dict(cls, data: dict[str, Any], scenario: ScenarioConfig | None = None) -> Stage:
-        """A stage from YAML; ``density`` needs the run's ``scenario`` (road and lanes)."""
-        try:
-            start = float(data["start"])
-        except (KeyError, TypeError, ValueError):
-            raise ConfigError(f"curriculum stage needs a numeric 'start', got {data!r}") from None
-        if not 0.0 <= start < 1.0:
-            raise ConfigError(f"curriculum stage start must be in [0, 1), got {start}")
-        if ("vehicles" in data) == ("density" in data):
-            raise ConfigError(f"curriculum stage needs 'vehicles' or 'density', got {data!r}")
-        if "cv_rate" not in data:
-            raise ConfigError(f"curriculum stage needs 'cv_rate', got {data!r}")
-        if "density" in data:
-            base = scenario or ScenarioConfig()
-            vehicles = base.replace(density=data["density"]).vehicles
-        else:
-            vehicles = parse_range(data["vehicles"], "vehicles", int)
-        return cls(start, vehicles, parse_range(data["cv_rate"], "cv_rate", float))
-
-
-PAPER_STAGES = tuple(
-    Stage(start, *PAPER_LEVELS[level])
-    for start, level in ((0.0, "light"), (0.3, "medium"), (0.7, "heavy"))
-)
-
-
-def uniform_stage(stages: tuple[Stage, ...]) -> tuple[Stage, ...]:
-    """The no-curriculum ablation: one stage spanning every stage's ranges."""
-    return (
-        Stage(
-            0.0,
-            (min(s.vehicles[0] for s in stages), max(s.vehicles[1] for s in stages)),
-            (min(s.cv_rate[0] for s in stages), max(s.cv_rate[1] for s in stages)),
-        ),
-    )
-
-
-def parse_stages(
-    raw: list[dict[str, Any]] | None, scenario: ScenarioConfig | None = None
-) -> tuple[Stage, ...]:
-    """Stages from YAML (a list of {start, vehicles or density, cv_rate}); ``None``: the
-    paper's."""
-    if not raw:
-        return PAPER_STAGES
-    if not all(isinstance(d, dict) for d in raw):
-        raise ConfigError(f"curriculum: expected a list of stage mappings, got {raw!r}")
-    stages = tuple(sorted((Stage.from_dict(d, scenario) for d in raw), key=lambda s: s.start))
-    if stages[0].start != 0.0:
-        raise ConfigError("the first curriculum stage must start at 0")
-    return stages
+__all__ = [  # the stages are the env layer's (envs.curriculum); the callback applies them
+    "PAPER_STAGES",
+    "CurriculumCallback",
+    "Stage",
+    "parse_stages",
+    "uniform_stage",
+    "write_schedule",
+]
 
 
 def write_schedule(path: str, stage: Stage) -> None:

@@ -5,7 +5,7 @@ from __future__ import annotations
 from dataclasses import dataclass, field, fields
 from typing import TYPE_CHECKING, Any
 
-from sb3_corridor.envs.actions import ACTION_MODES, action_type
+from sb3_corridor.envs.actions import ACTION_MODES, ActionType, action_type
 from sb3_corridor.envs.reward import RewardConstants, RewardWeights
 from sb3_corridor.sim.backend import BACKENDS
 from sb3_corridor.sim.config import ConfigError, ScenarioConfig
@@ -169,6 +169,17 @@ class EnvConfig:
     def variants(self) -> dict[str, ScenarioConfig]:
         """The mixture's scenarios by name (empty without a mixture)."""
         return self._variants
+
+    @property
+    def action(self) -> ActionType:
+        """The action mode's type (``envs.actions``): its space and flags."""
+        return action_type(self.action_mode)
+
+    @property
+    def control_dims(self) -> int:
+        """Control commands of one action, without a hierarchical mode's plan entries."""
+        act = self.action
+        return act.space(max(self.scenario.lanes, 2)).shape[0] - 2 * act.hierarchical
 
     @property
     def layout(self) -> ObservationLayout:

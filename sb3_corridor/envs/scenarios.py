@@ -96,7 +96,7 @@ DENSITY_LEVELS: dict[str, dict[str, Any]] = {
 
 # the paper's traffic levels (Sec. IV-A): background vehicles on the 200 m segment, and
 # the CV share its curriculum stage of that level draws (Sec. III-E); the curriculum
-# (callbacks.curriculum.PAPER_STAGES), the tables (experiments.tables) and the example
+# (envs.curriculum.PAPER_STAGES), the tables (experiments.tables) and the example
 # presets zoo_configs/{simple,medium,complex}.yml (checked by a test) follow it
 PAPER_LEVELS: dict[str, tuple[tuple[int, int], tuple[float, float]]] = {
     "light": ((6, 9), (0.67, 1.0)),

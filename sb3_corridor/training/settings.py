@@ -34,15 +34,14 @@ from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any
 
-from sb3_corridor.callbacks.curriculum import Stage, parse_stages, uniform_stage
 from sb3_corridor.device import resolve_device
-from sb3_corridor.envs.actions import action_type
 from sb3_corridor.envs.config import EnvConfig
+from sb3_corridor.envs.curriculum import Stage, training_envs
 from sb3_corridor.envs.scenarios import BASE_SCENARIO
 from sb3_corridor.evaluation.stats import episode_seeds
 from sb3_corridor.policies import POLICY_ALIASES, action_mode_for
 from sb3_corridor.run_config import read_run_config
-from sb3_corridor.sim.config import ConfigError, ScenarioConfig
+from sb3_corridor.sim.config import ConfigError
 from sb3_corridor.training.hyperparams import RUN_KEYS, merged_settings
 from sb3_corridor.training.pretrain import PretrainSettings
 
@@ -75,21 +74,6 @@ def own_action_mode(algo: str, policy: str, algo_kwargs: dict[str, Any]) -> str:
             return "yield"
         return (algo_kwargs.get("policy_kwargs") or {}).get("action_mode", OWN_ACTION_MODE[algo])
     return OWN_ACTION_MODE[algo]
-
-
-def resolve_curriculum(spec: Any, scenario: ScenarioConfig | None = None) -> tuple[Stage, ...]:
-    """Stages from the yml ``curriculum`` value (``paper``, ``none``, list, {uniform: ...});
-    ``scenario`` turns stage densities into vehicle ranges."""
-    if isinstance(spec, dict) and "uniform" in spec:
-        inner = spec["uniform"]
-        return uniform_stage(resolve_curriculum(inner if inner != "none" else "paper", scenario))
-    if spec in (None, "paper"):
-        return parse_stages(None)
-    if spec == "none":
-        return ()
-    if isinstance(spec, list):
-        return parse_stages(spec, scenario)
-    raise ConfigError(f"curriculum must be 'paper', 'none' or a list of stages, got {spec!r}")
 
 
 @dataclass(frozen=True)
@@ -257,51 +241,30 @@ def resolve_settings(
         raise ConfigError("settings: a run needs a policy and n_timesteps")
     policy = run["policy"]
     check_policy_name(algo, policy)
-    device = resolve_device(str(run.get("device", "cpu")))  # runs saved before it: cpu
-    env_kwargs = dict(run.get("env_kwargs") or {})
-    scenario = run.get("scenario", BASE_SCENARIO)  # runs saved before the field: paper
-    if scenario != BASE_SCENARIO:  # the preset first, the run's env options over it
-        env_kwargs = {"scenario": scenario, **env_kwargs}
-    base = EnvConfig.from_kwargs(**env_kwargs).scenario
-    stages = resolve_curriculum(run.get("curriculum", "paper"), base)
-    own = own_action_mode(algo, policy, hyperparams)
-    if algo in OWN_ACTION_MODE:
-        # their networks act in their own mode only; a mode in the yml's env_kwargs
-        # comes from the MAPPO block they share (shared_with), not from them
-        env_kwargs["action_mode"] = own
-    env_kwargs.setdefault("action_mode", own)
-    if stages:
-        # the first stage samples until the schedule file exists; slots must hold every
-        # stage's largest episode (each stage is checked against them below)
-        env_kwargs.setdefault("vehicles", list(stages[0].vehicles))
-        env_kwargs.setdefault("cv_rate", list(stages[0].cv_rate))
-        # a mixture's variants too (the second EMV's upstream queue adds CVs)
-        bases = [base, *EnvConfig.from_kwargs(**env_kwargs).variants.values()]
-        stage_cvs = (b.replace(vehicles=s.vehicles, cv_rate=s.cv_rate).max_cvs
-                     for s in stages for b in bases)  # fmt: skip
-        env_kwargs.setdefault("n_agent_slots", max(stage_cvs))
-    env = EnvConfig.from_kwargs(**env_kwargs)
-    for stage in stages:
-        for scen in (env.scenario, *env.variants.values()):
-            env.check_sampling(scen.replace(vehicles=stage.vehicles, cv_rate=stage.cv_rate))
     pretrain = PretrainSettings.from_any(run.get("pretrain"))
-    _check_combination(algo, policy, env, pretrain)
-    algo_kwargs = hyperparams
-    if policy in POLICY_ALIASES:  # after the checks above: they name the real problem
-        algo_kwargs = {**hyperparams, "policy_kwargs": fitted_policy_kwargs(hyperparams, env)}
     ev = run.get("eval") or {}
-    eval_env = ev.get("env_kwargs") or {}
-    eval_config = env.replace(schedule_file=None, n_agent_slots=None, **eval_env)
     # validation episodes: the run's seed's, or a fixed list (``eval.seed``: a study's
     # trials, each with its own training seed, are then scored on the same episodes)
     eval_root = ev.get("seed", seed)
     if isinstance(eval_root, bool) or not isinstance(eval_root, int) or eval_root < 0:
         raise ConfigError(f"eval.seed must be an integer >= 0, got {eval_root!r}")
-    evaluation = EvalSettings(
-        freq=int(float(ev.get("freq", 50_000))),
-        config=eval_config,
-        seeds=tuple(episode_seeds(EVAL_SEED_ROOT + eval_root, int(ev.get("episodes", 20)))),
+    eval_seeds = tuple(episode_seeds(EVAL_SEED_ROOT + eval_root, int(ev.get("episodes", 20))))
+    device = resolve_device(str(run.get("device", "cpu")))  # runs saved before it: cpu
+    env, stages, eval_env = training_envs(
+        run.get("env_kwargs") or {},
+        run.get("scenario", BASE_SCENARIO),  # runs saved before the field: paper
+        run.get("curriculum", "paper"),
+        own_action_mode(algo, policy, hyperparams),
+        # their networks act in their own mode only; a mode in the yml's env_kwargs
+        # comes from the MAPPO block they share (shared_with), not from them
+        own_mode=algo in OWN_ACTION_MODE,
+        eval_kwargs=ev.get("env_kwargs") or {},
     )
+    _check_combination(algo, policy, env, pretrain)
+    algo_kwargs = hyperparams
+    if policy in POLICY_ALIASES:  # after the checks above: they name the real problem
+        algo_kwargs = {**hyperparams, "policy_kwargs": fitted_policy_kwargs(hyperparams, env)}
+    evaluation = EvalSettings(int(float(ev.get("freq", 50_000))), eval_env, eval_seeds)
     return RunSettings(
         algo=algo, seed=int(seed), run=run, hyperparams=hyperparams, algo_kwargs=algo_kwargs,
         env=env, stages=stages, evaluation=evaluation, pretrain=pretrain, device=device,
@@ -320,7 +283,7 @@ def _check_combination(
             "second-EMV and junction fields together); train it with mappo or trpo"
         )
     if pretrain is not None:
-        if action_type(env.action_mode).residual:
+        if env.action.residual:
             raise ConfigError(
                 f"pretrain: action_mode {env.action_mode} already starts at the rule "
                 "(its actions are corrections to it); drop pretrain or the residual mode"
@@ -346,11 +309,10 @@ def fitted_policy_kwargs(hyperparams: dict[str, Any], env: EnvConfig) -> dict[st
     of the wrong length as a one-line ``ConfigError``."""
     mode = env.action_mode
     kwargs = dict(hyperparams.get("policy_kwargs") or {})
-    act = action_type(mode)
-    if act.residual or kwargs.get("action_mode") not in (None, mode):
+    if env.action.residual or kwargs.get("action_mode") not in (None, mode):
         kwargs["action_mode"] = mode
     std = kwargs.get("control_log_std")
-    dims = act.space(max(env.scenario.lanes, 2)).shape[0] - 2 * act.hierarchical
+    dims = env.control_dims
     if std is not None and len(std) != dims:
         raise ConfigError(
             f"policy_kwargs: control_log_std has {len(std)} values, action_mode {mode} has "
