@@ -12,7 +12,7 @@ run's best model under the run's own training reward, with each reward term
 
 ``training RUN [RUN ...]``: the update statistics a run logged (explained variance of the
 critic, approx. KL, clip fraction, entropy, actor / critic gradient norms), mean over the
-last quarter of its updates (:func:`sb3_corridor.experiments.training_logs.update_statistics`).
+last quarter of its updates (:func:`sb3_corridor.results.training_logs.update_statistics`).
 
 Examples::
 
@@ -169,7 +169,7 @@ def _returns(p: argparse.ArgumentParser, args: argparse.Namespace) -> int:
 def _training(p: argparse.ArgumentParser, args: argparse.Namespace) -> int:
     from pathlib import Path
 
-    from sb3_corridor.experiments.training_logs import UPDATE_KEYS, update_statistics
+    from sb3_corridor.results.training_logs import UPDATE_KEYS, update_statistics
 
     if not args.model:
         p.error("training: give one or more run folders")

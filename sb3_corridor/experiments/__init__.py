@@ -1,6 +1,10 @@
-"""Experiment suite: regenerate the paper's tables (I-VIII) from our own trained runs.
+"""The paper's tables and our benchmark, regenerated from our own runs.
 
-``tables`` defines the grids, ``methods`` recognises runs, ``grid`` evaluates cells with a
-resumable cache, ``training_logs`` reads learning curves and timings, ``report`` writes
-Markdown / JSON, ``cli`` is ``python -m sb3_corridor.experiments``.
+``tables`` defines the paper's grids (Tables I-VIII), ``benchmark`` the baselines on
+``congested`` and ``paper`` (``columns`` evaluates and prints its columns, ``headroom``
+the variants where a fixed rule is wrong), ``quality`` time to quality, ``compute``
+inference cost; ``cli`` is ``python -m sb3_corridor.experiments`` (its ``grid`` subtool
+runs the grid runner, ``sb3_corridor.grid``). What they share with the grid runner (the
+cell cache, run folders' facts, report formatting) is ``sb3_corridor.results``; the
+specs of our grids are ``specs/``.
 """

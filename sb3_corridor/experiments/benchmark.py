@@ -5,7 +5,7 @@ Writes ``reports/benchmark.md`` + ``.json``: every non-learning policy (``empty`
 scenarios ``yield-always``) at 0 / 33 / 67 / 100 % CV on the three congestion levels,
 3 lanes, ``hv_compliance`` 0 / 0.5 / 1, ``v2x_loss`` 0 / 0.2 / 0.5, the variants where a
 fixed rule is wrong (with ``informed`` and their headroom) and the ``paper`` scenario.
-Cells are cached like the paper's tables (``experiments.grid``), so a killed run
+Cells are cached like the paper's tables (``results.cells``), so a killed run
 resumes. Delay removed = (T_nocontrol - T) / (T_nocontrol - T_empty) on the same seeds.
 
 ``--models M [M ...]`` adds learned rows (saved ``.zip`` files or ``pretrained:<name>``)
@@ -25,12 +25,18 @@ from typing import Any
 
 from sb3_corridor.baselines import is_baseline
 from sb3_corridor.cli_args import add_allow_pickle, output_folder, seed
-from sb3_corridor.envs.config import EnvConfig
-from sb3_corridor.evaluation.runner import check_policy, evaluate_policies, runner_config
+from sb3_corridor.evaluation.runner import check_policy
 from sb3_corridor.evaluation.stats import delay_removed, episode_seeds, paired_difference
-from sb3_corridor.experiments.grid import RULE, CellCache, cell_key
-from sb3_corridor.experiments.report import fmt_paired, provenance, write_index
-from sb3_corridor.progress import progress_bar
+from sb3_corridor.experiments.columns import (
+    HEADROOM_SCENARIOS,
+    column_table,
+    evaluate_columns,
+    fmt_ci,
+    headroom_policies,
+)
+from sb3_corridor.experiments.headroom import headroom_table, small_note
+from sb3_corridor.results.cells import RULE
+from sb3_corridor.results.report import fmt_paired, provenance, write_index
 
 BENCHMARK_COMMAND = "python -m sb3_corridor.experiments benchmark"
 # `yield-always` (every CV at the rule's rescue-lane edge from the first step) is the
@@ -43,21 +49,6 @@ PAPER_POLICIES = tuple(p for p in POLICIES if p != "yield-always")
 NO_CV_POLICIES = ("empty", "nocontrol", "siren", "bluelight")
 RATES = (0.0, 0.33, 0.67, 1.0)
 LEVELS = ("congested-light", "congested", "congested-heavy")
-# the policies of experiments.headroom's columns (kept here: headroom imports this module)
-HEADROOM_POLICIES = ("empty", "nocontrol", "bluelight", "throttle", "yield-always", "heuristic",
-                     "informed")  # fmt: skip
-HEADROOM_SCENARIOS = {
-    "congested-incident": "3 lanes, one closed by an incident",
-    "congested-2emv": "a second EMV 5-25 s behind the first",
-    "congested-junction": "3 lanes to a signalised junction, the EMV straight on or turning",
-}
-# policies only some headroom scenarios have (signal pre-emption needs a junction)
-HEADROOM_EXTRA = {"congested-junction": ("preempt",)}
-
-
-def headroom_policies(scenario: str) -> tuple[str, ...]:
-    """The policies of a headroom scenario's columns."""
-    return (*HEADROOM_POLICIES, *HEADROOM_EXTRA.get(scenario, ()))
 
 
 def _grid(
@@ -94,13 +85,8 @@ def _grid(
     return cols
 
 
-def _fmt(stat: dict[str, Any]) -> str:
-    lo, hi = stat["ci95"] if stat.get("ci95") else (stat["mean"], stat["mean"])
-    return f"{stat['mean']:.2f} [{lo:.2f}, {hi:.2f}]"
-
-
 def render(results: list[dict[str, Any]], args: argparse.Namespace, prov: dict[str, Any]) -> str:
-    """The Markdown report (``prov``: ``experiments.report.provenance``)."""
+    """The Markdown report (``prov``: ``results.report.provenance``)."""
     argv = prov["argv"]
     lines = [
         "# Benchmark: "
@@ -129,8 +115,6 @@ def render(results: list[dict[str, Any]], args: argparse.Namespace, prov: dict[s
         lines += ablation_section(getattr(args, "ablation", None))
     except (OSError, ValueError, KeyError, TypeError, IndexError) as err:
         lines += [f"(The ablation report {args.ablation} could not be read: {err}.)", ""]
-    from sb3_corridor.experiments.headroom import headroom_table, small_note
-
     section = None
     for col in results:
         room = col["env"]["scenario"] in HEADROOM_SCENARIOS
@@ -176,40 +160,12 @@ def ablation_section(path: str | Path | None) -> list[str]:
     section of the benchmark, its headings one level down, the command that made it kept."""
     if path is None:
         return []
-    from sb3_corridor.experiments.grid_report import render as render_grid
+    from sb3_corridor.grid.report import render as render_grid
 
     table = json.loads(Path(path).read_text())
     text = render_grid(table).splitlines()
     title = f"## Ablations: {text[0].lstrip('# ')} (from `{path}`)"
     return [title, *("#" + line if line.startswith("## ") else line for line in text[1:]), ""]
-
-
-def column_table(col: dict[str, Any]) -> list[str]:
-    """The Markdown table of one evaluated column: a row per policy, with the share of
-    the avoidable delay it removed against the column's ``nocontrol`` and ``empty``."""
-    by = {r["policy"]: r for r in col["rows"]}
-    rule = by.get(RULE)
-    lines = [
-        "| policy | T_EMV [s] | removed | T_corridor [s] | collisions | bg delay / s "
-        "| unfinished |" + (" vs rule [s] |" if rule else ""),
-        "|---|---|---|---|---|---|---|" + ("---|" if rule else ""),
-    ]
-    t_nc, t_fl = by["nocontrol"]["t_emv"]["mean"], by["empty"]["t_emv"]["mean"]
-    for r in col["rows"]:
-        share = delay_removed(r["t_emv"]["mean"], t_nc, t_fl)
-        rem = "n/a" if share is None else f"{100 * share:.0f} %"
-        eps = r["per_episode"]
-        rate = sum(e["background_delay"] / max(e["episode_time"], 1e-9) for e in eps)
-        rate /= len(eps)
-        line = (
-            f"| {r['policy']} | {_fmt(r['t_emv'])} | {rem} | {r['t_corridor']['mean']:.2f} "
-            f"| {100 * r['collision_rate']:.0f} % | {rate:.2f} | {r['unfinished']} |"
-        )
-        if rule:
-            vs = "" if r is rule else fmt_paired(paired_difference(eps, rule["per_episode"]))
-            line += f" {vs} |"
-        lines.append(line)
-    return lines
 
 
 def learned_vs_rule(results: list[dict[str, Any]], models: tuple[str, ...]) -> list[str]:
@@ -248,55 +204,6 @@ def learned_vs_rule(results: list[dict[str, Any]], models: tuple[str, ...]) -> l
         lines.append(f"| {col['section'].split(' (')[0]}, {col['label']} | " + " | ".join(cells)
                      + " |")  # fmt: skip
     return lines
-
-
-def runs_on(policy: str, config: EnvConfig, allow_pickle: bool = False) -> bool:
-    """Whether ``policy`` can run on ``config``: every baseline of a column does; a model
-    trained on one variant (its observation field) runs only there, so the columns of the
-    other scenarios leave it out."""
-    if is_baseline(policy):
-        return True
-    try:
-        runner_config(policy, config, allow_pickle=allow_pickle)
-    except ValueError:
-        return False
-    return True
-
-
-def evaluate_columns(
-    grid: list[tuple[str, str, dict[str, Any], tuple[str, ...]]],
-    out: str | Path,
-    seeds: list[int],
-    jobs: int,
-    allow_pickle: bool = False,
-    cached_only: bool = False,
-) -> list[dict[str, Any]]:
-    """Evaluate the (section, label, env options, policies) columns of ``grid`` on
-    ``seeds``, each cell from the cache under ``out`` when it holds it (a killed run
-    resumes); ``cached_only`` skips the columns with a missing cell. One worker pool per
-    column."""
-    cache = CellCache(out)
-    results = []
-    bar = progress_bar(total=sum(len(c[3]) for c in grid), desc="cells", unit="cell", mininterval=5)
-    for section, label, env, policies in grid:
-        config = EnvConfig.from_kwargs(**env)
-        policies = tuple(p for p in policies if runs_on(p, config, allow_pickle))
-        keys = {pol: cell_key(pol, config, seeds) for pol in policies}
-        found = {pol: cache.get(key) for pol, key in keys.items()}
-        missing = [pol for pol, hit in found.items() if hit is None]
-        if missing and cached_only:
-            continue
-        if missing:
-            fresh = evaluate_policies(missing, config, seeds, n_jobs=jobs, isolate=True,
-                                      progress=False, allow_pickle=allow_pickle)  # fmt: skip
-            for pol, result in zip(missing, fresh, strict=True):
-                cache.put(keys[pol], result)
-                found[pol] = result
-        bar.update(len(policies))
-        results.append({"section": section, "label": label, "env": env,
-                        "rows": [found[pol] for pol in policies]})  # fmt: skip
-    bar.close()
-    return results
 
 
 SUMMARY_SECTIONS = ("congested", "paper (9-12 vehicles)")
@@ -373,7 +280,7 @@ def report_rows(
     (each run's own in brackets) and the report's own T_EMV minus the rule's, paired on its
     episodes. A note says so when the report measured another ``nocontrol`` or rule on
     these seeds (other code): its rows are then not on the same footing."""
-    from sb3_corridor.experiments.methods import row_label
+    from sb3_corridor.results.methods import row_label
 
     env = col["env"]
     if env.get("scenario") != scenario:
@@ -398,7 +305,7 @@ def report_rows(
         runs = f"{cell.get('runs', 1)} x {report.get('budgets', {}).get(name, 0):.2g}"
         line = (
             f"| {labels.get(name, row_label(name))} ({runs} agent-steps; {where}) | "
-            f"{_fmt(cell['t_emv'])} | {rem} | {cell['t_corridor']['mean']:.2f} | "
+            f"{fmt_ci(cell['t_emv'])} | {rem} | {cell['t_corridor']['mean']:.2f} | "
             f"{100 * _collisions(cell):.0f} % | n/a | {cell['unfinished']} |"
         )
         if RULE in by:

@@ -16,7 +16,7 @@ take them before or after their name.
 
 ``--models`` is searched for run folders (``config.yml`` + ``best_model.zip``, as
 ``python -m sb3_corridor.train`` writes them); each is recognised as a table row
-(``experiments.methods``) and runs of one method (seeds) are pooled. Cells are cached
+(``results.methods``) and runs of one method (seeds) are pooled. Cells are cached
 under ``<out>/cells``: rerunning after an interruption evaluates only what is missing.
 Reports: ``<out>/<table>.md`` + ``.json`` and the index ``<out>/README.md``.
 """
@@ -33,11 +33,11 @@ import numpy as np
 from sb3_corridor.cli_args import add_allow_pickle, output_folder, seed, size_threads
 from sb3_corridor.envs.config import EnvConfig
 from sb3_corridor.evaluation.stats import delay_removed, episode_seeds
-from sb3_corridor.experiments.grid import CellCache, evaluate_cell, pooled
-from sb3_corridor.experiments.methods import METHODS, base_key, discover, rows_of, run_budget
-from sb3_corridor.experiments.report import provenance, write
 from sb3_corridor.experiments.tables import BASELINE_ROWS, COMPUTE, EXPERIMENTS, TABLES, TableSpec
-from sb3_corridor.experiments.training_logs import run_facts, shared_time_share
+from sb3_corridor.results.cells import CellCache, evaluate_cell, pooled
+from sb3_corridor.results.methods import METHODS, base_key, discover, rows_of, run_budget
+from sb3_corridor.results.report import provenance, write
+from sb3_corridor.results.training_logs import run_facts, shared_time_share
 from sb3_corridor.sim.config import ConfigError
 
 
@@ -176,7 +176,7 @@ def run_compute(
 SUBTOOLS = {
     "benchmark": "sb3_corridor.experiments.benchmark",
     "headroom": "sb3_corridor.experiments.headroom",
-    "grid": "sb3_corridor.experiments.scheduler",
+    "grid": "sb3_corridor.grid.scheduler",
 }
 # options of this parser that take a value: a subtool's name right after one is that value
 _VALUED = {"--models", "--episodes", "--seed", "--jobs", "--out"}

@@ -25,13 +25,13 @@ from typing import Any
 
 from sb3_corridor.cli_args import output_folder, seed, size_threads
 from sb3_corridor.evaluation.stats import episode_seeds, paired_difference, summarize
-from sb3_corridor.experiments.benchmark import (
+from sb3_corridor.experiments.columns import (
     HEADROOM_SCENARIOS,
     column_table,
     evaluate_columns,
     headroom_policies,
 )
-from sb3_corridor.experiments.report import provenance, write_index
+from sb3_corridor.results.report import provenance, write_index
 
 HEADROOM_COMMAND = "python -m sb3_corridor.experiments headroom"
 SCENARIOS = tuple(HEADROOM_SCENARIOS)

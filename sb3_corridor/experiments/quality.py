@@ -15,8 +15,8 @@ from typing import Any
 
 from sb3_corridor.envs.config import EnvConfig
 from sb3_corridor.evaluation.stats import delay_removed
-from sb3_corridor.experiments.grid import CellCache, evaluate_cell
-from sb3_corridor.experiments.training_logs import learning_curve
+from sb3_corridor.results.cells import CellCache, evaluate_cell
+from sb3_corridor.results.training_logs import learning_curve
 
 
 def run_folders(models: str | Path) -> list[Path]:

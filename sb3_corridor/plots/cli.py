@@ -79,10 +79,10 @@ def build_parser() -> argparse.ArgumentParser:
 def plot_curves(models: str, out: Path) -> list[Path]:
     """``learning_curves.png`` (the compared algorithms, Tables I-III and TRPO) and
     ``learning_curves_ablation.png`` (Table IV's variants, next to the full method)."""
-    from sb3_corridor.experiments.methods import base_key, discover, row_label, rows_of
     from sb3_corridor.experiments.tables import ABLATION_ROWS, MAIN_ROWS
-    from sb3_corridor.experiments.training_logs import learning_curve
     from sb3_corridor.plots.figures import learning_curves
+    from sb3_corridor.results.methods import base_key, discover, row_label, rows_of
+    from sb3_corridor.results.training_logs import learning_curve
 
     found = {
         k: paths

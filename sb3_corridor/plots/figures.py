@@ -146,7 +146,7 @@ def sweep(table: dict[str, Any], path: str | Path, xlabel: str) -> Path:
     """T_EMV per column of a report (penetration / scalability) with 95 % CIs, floor and
     bluelight as dashed references; series are shifted sideways a little so that their
     error bars do not hide each other."""
-    from sb3_corridor.experiments.methods import row_label
+    from sb3_corridor.results.methods import row_label
 
     cols = table["columns"]
     xs = np.arange(len(cols), dtype=float)

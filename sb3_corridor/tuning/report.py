@@ -28,7 +28,7 @@ import optuna
 from optuna.trial import TrialState
 
 from sb3_corridor.evaluation.stats import delay_removed, paired_difference
-from sb3_corridor.experiments.report import fmt_paired
+from sb3_corridor.results.report import fmt_paired
 
 HELDOUT_RATES = (0.33, 0.67, 1.0)
 HELDOUT_BASELINES = ("empty", "nocontrol", "throttle", "heuristic")
@@ -251,7 +251,7 @@ def write(data: dict[str, Any], md: Path) -> tuple[Path, Path]:
         tmp = path.with_name(f".{path.name}.tmp")
         tmp.write_text(text)
         tmp.replace(path)
-    from sb3_corridor.experiments.report import write_index
+    from sb3_corridor.results.report import write_index
 
     write_index(md.parent)  # <folder>/README.md lists it with the other reports
     return md, out
@@ -301,7 +301,7 @@ def _check(study: optuna.Study, settings: Any, args: Any) -> dict[str, Any] | st
 
 def build(study: optuna.Study, settings: Any, args: Any, argv: list[str], md: Path) -> dict:
     """The report's data: provenance, trials, importances (+ figure), held-out check."""
-    from sb3_corridor.experiments.report import provenance
+    from sb3_corridor.results.report import provenance
 
     meta = provenance(argv)
     meta["command"] = "python -m sb3_corridor.tune " + " ".join(argv)

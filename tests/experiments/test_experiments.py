@@ -9,10 +9,10 @@ from pathlib import Path
 import pytest
 
 from sb3_corridor.evaluation.stats import delay_removed
-from sb3_corridor.experiments.grid import pooled
-from sb3_corridor.experiments.methods import discover, method_of
-from sb3_corridor.experiments.report import render, write
 from sb3_corridor.experiments.tables import Column, TableSpec
+from sb3_corridor.results.cells import pooled
+from sb3_corridor.results.methods import discover, method_of
+from sb3_corridor.results.report import render, write
 
 
 @pytest.mark.parametrize(
@@ -97,7 +97,7 @@ def test_cells_are_cached_and_the_report_regenerates(tmp_path, capsys):
 def test_discover_and_training_logs(tmp_path):
     import yaml
 
-    from sb3_corridor.experiments.training_logs import learning_curve, sample_episodes
+    from sb3_corridor.results.training_logs import learning_curve, sample_episodes
 
     run = tmp_path / "mappo" / "quick_1"
     run.mkdir(parents=True)
@@ -136,7 +136,7 @@ def test_runs_of_different_budgets_are_separate_rows(tmp_path):
     """Seeds pool; budgets never do: the largest keeps the method's key and paper claims."""
     import yaml
 
-    from sb3_corridor.experiments.methods import row_label, rows_of
+    from sb3_corridor.results.methods import row_label, rows_of
 
     def run(name: str, budget: float, seed: int):
         folder = tmp_path / "mappo" / name
@@ -180,7 +180,7 @@ def test_runs_of_different_budgets_are_separate_rows(tmp_path):
 
 def test_training_time_shared_with_another_run(tmp_path):
     """Wall time sums a run's (re)starts; the shared share is its overlap with other runs."""
-    from sb3_corridor.experiments.training_logs import shared_time_share, training_hours
+    from sb3_corridor.results.training_logs import shared_time_share, training_hours
 
     def monitor(folder, name, start, ends):
         folder.mkdir(parents=True, exist_ok=True)
@@ -269,7 +269,7 @@ def test_benchmark_puts_the_learned_paper_rows_beside_throttle(tmp_path):
 def test_the_index_skips_json_that_is_not_a_report(tmp_path):
     import json
 
-    from sb3_corridor.experiments.report import write_index
+    from sb3_corridor.results.report import write_index
 
     (tmp_path / "other.json").write_text(json.dumps([1, 2]))
     text = write_index(tmp_path).read_text()
@@ -289,7 +289,7 @@ def test_update_statistics_read_the_last_quarter_of_a_runs_tensorboard_log(tmp_p
     from stable_baselines3.common.logger import configure
 
     from sb3_corridor.diagnose import main as diagnose
-    from sb3_corridor.experiments.training_logs import update_statistics
+    from sb3_corridor.results.training_logs import update_statistics
 
     logger = configure(str(tmp_path / "run" / "tb" / "mappo_1"), ["tensorboard"])
     for step in range(8):  # an update without a policy step logs NaN (MAAC)
@@ -375,7 +375,8 @@ def _bench_column(times: dict[str, list[float]]) -> dict:
 
 
 def test_benchmark_rows_are_paired_with_the_rule_in_every_column():
-    from sb3_corridor.experiments.benchmark import column_table, learned_vs_rule
+    from sb3_corridor.experiments.benchmark import learned_vs_rule
+    from sb3_corridor.experiments.columns import column_table
 
     col = _bench_column({"empty": [16.0, 16.0], "nocontrol": [26.0, 30.0],
                          "heuristic": [20.0, 22.0], "m.zip": [19.0, 21.0]})  # fmt: skip
@@ -454,18 +455,18 @@ def test_benchmark_states_the_headroom_in_the_columns_of_the_variants_only(tmp_p
 
 def test_benchmark_leaves_a_model_out_of_the_columns_it_cannot_run_on(monkeypatch):
     from sb3_corridor.envs.config import EnvConfig
-    from sb3_corridor.experiments import benchmark
+    from sb3_corridor.experiments import benchmark, columns
 
     def fake(policy, config, allow_pickle=False):
         if policy == "junction.zip" and not config.scenario.junction:
             raise ValueError("policy: the model was trained with the junction field")
         return config
 
-    monkeypatch.setattr(benchmark, "runner_config", fake)
+    monkeypatch.setattr(columns, "runner_config", fake)
     plain = EnvConfig.from_kwargs(scenario="congested")
-    assert benchmark.runs_on("heuristic", plain) and benchmark.runs_on("m.zip", plain)
-    assert not benchmark.runs_on("junction.zip", plain)
-    assert benchmark.runs_on("junction.zip", EnvConfig.from_kwargs(scenario="congested-junction"))
+    assert columns.runs_on("heuristic", plain) and columns.runs_on("m.zip", plain)
+    assert not columns.runs_on("junction.zip", plain)
+    assert columns.runs_on("junction.zip", EnvConfig.from_kwargs(scenario="congested-junction"))
     col = _bench_column({"empty": [16.0, 16.0], "nocontrol": [26.0, 30.0],
                          "heuristic": [20.0, 22.0], "m.zip": [19.0, 21.0]})  # fmt: skip
     lines = benchmark.learned_vs_rule([col], ("m.zip", "junction.zip"))

@@ -15,7 +15,7 @@ from pathlib import Path
 import pytest
 import yaml
 
-from sb3_corridor.experiments.spec import load_spec, parse_spec
+from sb3_corridor.grid.spec import load_spec, parse_spec
 from sb3_corridor.sim.config import ConfigError
 
 # a few hundred agent-steps of the smallest paper road, one simulation per run, one
@@ -190,7 +190,7 @@ def test_dry_run_lists_runs_and_a_changed_spec_changes_only_its_runs(tmp_path, c
     assert "from 192 / 300 steps" in out
     # the same settings finished by an older version of the code: trained again, unless
     # --reuse-older-code keeps it
-    from sb3_corridor.experiments.plan import resolve_runs, write_manifest
+    from sb3_corridor.grid.plan import resolve_runs, write_manifest
 
     job = next(j for j in resolve_runs(load_spec(spec), check=False) if j.id == "gat_small_3e2_s1")
     old = job.run_dir.with_name(f"{job.id}-0123456789")
@@ -205,7 +205,7 @@ def test_dry_run_lists_runs_and_a_changed_spec_changes_only_its_runs(tmp_path, c
 
 
 def test_the_shipped_ablation_spec_is_valid(capsys, tmp_path):
-    from sb3_corridor.experiments.spec import SPECS_DIR
+    from sb3_corridor.grid.spec import SPECS_DIR
 
     spec = load_spec("ablation")  # a shipped spec by name
     assert spec.source == str(SPECS_DIR / "ablation.yml")
@@ -246,7 +246,7 @@ class FakeBackend:
         return list(self._running)
 
     def wait(self, timeout: float) -> list:
-        from sb3_corridor.experiments.plan import write_manifest
+        from sb3_corridor.grid.plan import write_manifest
 
         job = self._running.pop()
         if job.seed == 1:
@@ -288,7 +288,8 @@ class FakeBackend:
 
 
 def test_a_failed_run_is_reported_with_its_log_and_the_rest_goes_on(tmp_path, capsys, monkeypatch):
-    from sb3_corridor.experiments import backends, report
+    from sb3_corridor.grid import backends
+    from sb3_corridor.results import report
 
     fake = FakeBackend()
     monkeypatch.setattr(backends, "LocalBackend", lambda jobs: fake)
@@ -327,7 +328,8 @@ def test_a_failed_run_is_reported_with_its_log_and_the_rest_goes_on(tmp_path, ca
 def test_train_only_trains_and_leaves_the_cells_and_reports_to_a_later_command(
     tmp_path, capsys, monkeypatch
 ):
-    from sb3_corridor.experiments import backends, report
+    from sb3_corridor.grid import backends
+    from sb3_corridor.results import report
 
     fake = FakeBackend()
     evaluated = []
@@ -352,7 +354,8 @@ def test_train_only_trains_and_leaves_the_cells_and_reports_to_a_later_command(
 def test_a_method_trained_on_its_own_scenario_trains_once_and_joins_every_table(
     tmp_path, capsys, monkeypatch
 ):
-    from sb3_corridor.experiments import backends, report
+    from sb3_corridor.grid import backends
+    from sb3_corridor.results import report
 
     fake = FakeBackend()
     monkeypatch.setattr(backends, "LocalBackend", lambda jobs: fake)
@@ -385,7 +388,7 @@ def test_a_method_trained_on_its_own_scenario_trains_once_and_joins_every_table(
 
 
 def backends_jobs(spec: Path) -> list:
-    from sb3_corridor.experiments.plan import resolve_runs
+    from sb3_corridor.grid.plan import resolve_runs
 
     return resolve_runs(load_spec(spec), check=False)
 
@@ -520,7 +523,7 @@ def test_the_same_grid_on_a_two_node_ray_cluster_gives_the_same_reports(local_gr
 
 
 def test_runs_are_paired_with_the_rule_episode_by_episode():
-    from sb3_corridor.experiments.grid import vs_reference
+    from sb3_corridor.results.cells import vs_reference
 
     def run(times):
         return {"per_episode": [{"seed": s, "t_emv": t} for s, t in enumerate(times)]}
@@ -536,8 +539,8 @@ def test_runs_are_paired_with_the_rule_episode_by_episode():
 def test_a_report_breaks_t_emv_down_by_what_the_variant_draws():
     """Rows that tie overall can differ per closed lane: the report shows each lane's mean
     (incident_lane in the episodes' records), and nothing on a scenario without draws."""
-    from sb3_corridor.experiments.grid import pooled
-    from sb3_corridor.experiments.grid_report import render
+    from sb3_corridor.grid.report import render
+    from sb3_corridor.results.cells import pooled
 
     def run(times, lanes):
         drawn = lanes or [None] * len(times)

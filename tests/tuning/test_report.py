@@ -81,7 +81,7 @@ def _study(scores: list[float]) -> optuna.Study:
 
 
 def test_the_report_names_the_best_trial_the_preset_and_why_no_check_ran(tmp_path, monkeypatch):
-    from sb3_corridor.experiments import report
+    from sb3_corridor.results import report
 
     meta = {"date": "today", "commit": "abc", "dirty": False, "machine": "here", "python": "3"}
     monkeypatch.setattr(report, "provenance", lambda argv: dict(meta))  # git: a subprocess
@@ -114,7 +114,7 @@ def test_the_report_names_the_best_trial_the_preset_and_why_no_check_ran(tmp_pat
 def test_the_report_states_the_settings_the_trials_ran_with_not_its_own(tmp_path, monkeypatch):
     """A report command's -n or --eval-freq need not be the trials': the line stored in
     the study by the command that ran them is the one reported."""
-    from sb3_corridor.experiments import report
+    from sb3_corridor.results import report
     from sb3_corridor.tuning.report import SETTINGS_ATTR, settings_line
 
     monkeypatch.setattr(report, "provenance", lambda argv: {"date": "today"})

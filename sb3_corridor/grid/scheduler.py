@@ -7,15 +7,15 @@ Examples::
     python -m sb3_corridor.experiments grid my_grid.yml --ray auto          # a Ray cluster
     python -m sb3_corridor.experiments grid my_grid.yml --ray local         # Ray, this machine
 
-The spec (``experiments.spec``) names methods x scenarios x training seeds x budgets
+The spec (``grid.spec``) names methods x scenarios x training seeds x budgets
 and the evaluation cells. The command
 
 1. trains every run without a finished model (a killed run resumes from its last
    checkpoint; a run whose settings or training code changed is a new run, in its own
-   folder: ``experiments.plan``), ``--jobs`` at once here or as Ray tasks with ``--ray``;
+   folder: ``grid.plan``), ``--jobs`` at once here or as Ray tasks with ``--ray``;
    a failed run is reported with its log and the others go on;
 2. evaluates every cell missing from the cell cache (``<out>/cells``, the cache of the
-   paper's tables: ``experiments.grid``), every row of a column on the same episodes;
+   paper's tables: ``results.cells``), every row of a column on the same episodes;
 3. writes one report per scenario, ``<reports>/<name>-<scenario>.md`` + ``.json``.
 
 Rerun the same command after an interruption: finished runs and cells are kept.
@@ -135,7 +135,7 @@ class RunProgress:
 
 def train_missing(jobs: list, backend: Any, args: argparse.Namespace, model: str) -> list[str]:
     """Train the runs without a finished model; returns the failures, one line each."""
-    from sb3_corridor.experiments.plan import run_status, seconds_per_step
+    from sb3_corridor.grid.plan import run_status, seconds_per_step
 
     states = {job.id: run_status(job, model) for job in jobs}
     done = sum(s == "done" for s, _ in states.values())
@@ -180,8 +180,8 @@ def evaluate_missing(
 ) -> tuple[dict, list[str]]:
     """Evaluate every cell not in the cache; returns ``{(scenario, rate, policy): result}``
     and the failures."""
-    from sb3_corridor.experiments.grid import CellCache, cell_key
     from sb3_corridor.progress import progress_bar
+    from sb3_corridor.results.cells import CellCache, cell_key
 
     cache = CellCache(spec.out)
     results: dict[tuple[str, float, str], dict[str, Any]] = {}
@@ -227,10 +227,10 @@ def _policies(spec: Any, jobs: list, scenario: str) -> list[str]:
 
 def build_tables(spec: Any, jobs: list, results: dict, cols: list, argv: list[str]) -> list[dict]:
     """One report table per scenario from the cell results (``grid_report.render``)."""
-    from sb3_corridor.experiments.grid import RULE, code_version, pooled, vs_reference
-    from sb3_corridor.experiments.grid_report import add_delay_removed, column_key, row_key
-    from sb3_corridor.experiments.plan import TRAIN_CODE
-    from sb3_corridor.experiments.report import provenance
+    from sb3_corridor.grid.plan import TRAIN_CODE
+    from sb3_corridor.grid.report import add_delay_removed, column_key, row_key
+    from sb3_corridor.results.cells import RULE, code_version, pooled, vs_reference
+    from sb3_corridor.results.report import provenance
 
     meta = provenance(argv)
     current = code_version(TRAIN_CODE)
@@ -306,8 +306,8 @@ def build_tables(spec: Any, jobs: list, results: dict, cols: list, argv: list[st
 
 def dry_run(spec: Any, jobs: list, cols: list, seeds: list[int]) -> None:
     """Print what the grid would train, evaluate and write."""
-    from sb3_corridor.experiments.grid import CellCache, cell_key, code_version
-    from sb3_corridor.experiments.plan import TRAIN_CODE, core_hours, run_status, seconds_per_step
+    from sb3_corridor.grid.plan import TRAIN_CODE, core_hours, run_status, seconds_per_step
+    from sb3_corridor.results.cells import CellCache, cell_key, code_version
 
     states = [(job, *run_status(job, spec.evaluation.model)) for job in jobs]
     current = code_version(TRAIN_CODE)
@@ -374,8 +374,8 @@ def run(argv: list[str]) -> int:
     except ThreadConfigError as err:
         parser.error(str(err))
     from sb3_corridor.evaluation.stats import episode_seeds
-    from sb3_corridor.experiments.plan import columns, resolve_runs
-    from sb3_corridor.experiments.spec import load_spec
+    from sb3_corridor.grid.plan import columns, resolve_runs
+    from sb3_corridor.grid.spec import load_spec
 
     try:
         spec = load_spec(args.spec, args.out)
@@ -393,14 +393,14 @@ def run(argv: list[str]) -> int:
         except OSError as err:
             parser.error(f"out: cannot create {str(folder)!r}: {err.strerror or err}")
     if args.ray:
-        from sb3_corridor.experiments.backends import RayBackend
+        from sb3_corridor.grid.backends import RayBackend
 
         try:
             backend: Any = RayBackend(args.ray)
         except (ImportError, ConnectionError, ValueError, RuntimeError) as err:
             parser.error(f"--ray: {err}")
     else:
-        from sb3_corridor.experiments.backends import LocalBackend
+        from sb3_corridor.grid.backends import LocalBackend
 
         backend = LocalBackend(args.jobs)
     print(
@@ -421,7 +421,7 @@ def run(argv: list[str]) -> int:
         backend.close()
         print("interrupted: rerun the same command to resume", file=sys.stderr)
         return 130
-    from sb3_corridor.experiments.grid_report import write
+    from sb3_corridor.grid.report import write
 
     if not args.train_only:
         for table in build_tables(spec, jobs, results, cols, ["grid", *argv]):

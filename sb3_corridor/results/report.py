@@ -18,7 +18,7 @@ from typing import Any
 
 import yaml
 
-from sb3_corridor.experiments.methods import METHODS, format_budget, row_label
+from sb3_corridor.results.methods import METHODS, format_budget, row_label
 
 METRIC_LABELS = {
     "t_emv": "T_EMV [s]",

@@ -26,9 +26,9 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from sb3_corridor.experiments.grid import _MODEL_CODE, code_version
-from sb3_corridor.experiments.methods import format_budget
-from sb3_corridor.experiments.spec import GridSpec, MethodSpec, ScenarioSpec
+from sb3_corridor.grid.spec import GridSpec, MethodSpec, ScenarioSpec
+from sb3_corridor.results.cells import _MODEL_CODE, code_version
+from sb3_corridor.results.methods import format_budget
 from sb3_corridor.sim.config import ConfigError
 
 TRAIN_CODE = (*_MODEL_CODE, "callbacks", "training")  # what a trained model depends on

@@ -1,11 +1,11 @@
 """The reports of an experiment grid: one Markdown + JSON table per scenario.
 
 Rows are the baselines, then each method (one row per budget when it has several), its
-seeds pooled (``experiments.grid.pooled``); columns are the evaluation's CV rates. The
+seeds pooled (``results.cells.pooled``); columns are the evaluation's CV rates. The
 headline is the share of the avoidable delay removed, (T_nocontrol - T) / (T_nocontrol -
 T_empty), on the same episodes for every row, with each seed's own share beside the
 pooled one (the seed-to-seed spread the pooled CI does not show); T_EMV with its CI and the
-collision share follow. Written through ``experiments.report`` (``fmt``, ``provenance``,
+collision share follow. Written through ``results.report`` (``fmt``, ``provenance``,
 ``write_index``), so ``<reports>/README.md`` lists them with the tables of the paper.
 """
 
@@ -16,10 +16,10 @@ from pathlib import Path
 from typing import Any
 
 from sb3_corridor.evaluation.stats import delay_removed
-from sb3_corridor.experiments.grid import EPISODE_GROUPS
-from sb3_corridor.experiments.methods import METHODS, format_budget
-from sb3_corridor.experiments.report import fmt, fmt_paired
-from sb3_corridor.experiments.report import write as write_report
+from sb3_corridor.results.cells import EPISODE_GROUPS
+from sb3_corridor.results.methods import METHODS, format_budget
+from sb3_corridor.results.report import fmt, fmt_paired
+from sb3_corridor.results.report import write as write_report
 
 GRID_COMMAND = "python -m sb3_corridor.experiments grid"
 
@@ -45,7 +45,7 @@ def _pct(value: float | None) -> str:
 
 
 def render(table: dict[str, Any]) -> str:
-    """Markdown of one scenario's table (:func:`build` in ``experiments.scheduler``)."""
+    """Markdown of one scenario's table (:func:`build` in ``grid.scheduler``)."""
     meta = table["meta"]
     cols = table["columns"]
     labels = table.get("labels", {})
@@ -190,5 +190,5 @@ def add_delay_removed(rows: dict[str, dict[str, Any]], column: str) -> None:
 
 def write(table: dict[str, Any], folder: str | Path) -> tuple[Path, Path]:
     """Write ``<folder>/<name>.md`` and ``.json`` (without per-episode data) and refresh
-    the folder's index (``experiments.report.write`` with this module's renderer)."""
+    the folder's index (``results.report.write`` with this module's renderer)."""
     return write_report(table, folder, render)

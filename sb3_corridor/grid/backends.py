@@ -28,7 +28,7 @@ from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
-from sb3_corridor.experiments.plan import RunJob, now, read_manifest, write_manifest
+from sb3_corridor.grid.plan import RunJob, now, read_manifest, write_manifest
 
 USAGE_STATS_VAR = "RAY_USAGE_STATS_ENABLED"
 

@@ -21,7 +21,7 @@ trained model and the baselines evaluated on the same episodes at each CV rate::
 The spec is read with ``yaml.safe_load`` (nothing in it can run code) and validated here,
 field by field: a bad value is one :class:`ConfigError` line that names the field
 (``methods.qmix.algo: unknown 'dqn'; choose from ...``). The training settings of every
-run are resolved and checked in :mod:`sb3_corridor.experiments.plan`.
+run are resolved and checked in :mod:`sb3_corridor.grid.plan`.
 """
 
 from __future__ import annotations
