@@ -53,7 +53,14 @@ import torch
 from stable_baselines3.common.policies import ActorCriticPolicy
 from torch import nn
 
-from sb3_corridor.envs.actions import STRATEGIES, action_type
+from sb3_corridor.envs.actions import (
+    AGGRESSIVE_YIELD,
+    NORMAL_YIELD,
+    STRATEGIES,
+    action_mode_of_space,
+    action_type,
+)
+from sb3_corridor.envs.maneuvers import LANE  # the ego's lane / lanes, local observation
 from sb3_corridor.envs.observation import EXITED_EGO, ObservationLayout
 from sb3_corridor.graph.builder import GraphConfig
 from sb3_corridor.nn.value_norm import ValueNormalizer
@@ -78,6 +85,8 @@ VARIANTS: dict[str, dict[str, Any]] = {
     "no-edge": {"encoder": "gat", "hierarchical": True, "edge_features": False},
     "mlp": {"encoder": "mlp", "hierarchical": True, "edge_features": False},
 }
+CORRIDOR_CREDIT = ("all", "effect")  # CorridorPolicy's corridor_credit
+YIELDS = (AGGRESSIVE_YIELD, NORMAL_YIELD)  # the strategies under which the corridor acts
 ACTION_OUTPUT_GAIN = 0.01  # SB3 ActorCriticPolicy: orthogonal gain of the action net
 
 
@@ -166,6 +175,16 @@ class CorridorPolicy(ActorCriticPolicy):
         changes: log-probabilities and the deterministic choice are the same. The mlp
         planner's corridor logits are each CV's own (its local observation): there the
         draws are tied (one number), not equal
+    :param corridor_credit: ``all`` (as models saved before it): the corridor lane's
+        log-probability and entropy count on every decision row. ``effect`` (the
+        ``maneuver`` mode only): only where the drawn lane changes what the CV does, i.e.
+        the CV yields and its lane is not the rightmost (lane 0 yields right whatever the
+        corridor; ``envs.actions.ManeuverSpec``). Trained with ``all``, the corridor head
+        of ``--preset quick`` on ``congested`` stayed at P(lane 0) = 0.48-0.58 in three of
+        four seeds, half its rows carrying a lane that acts on nothing, and evaluation's
+        argmax flipped between the rescue lane and none from one checkpoint to the next
+        (``reports/findings.md``). Only training changes: sampling and the argmax are the
+        same
     """
 
     default_variant = "hier-gat"
@@ -200,6 +219,7 @@ class CorridorPolicy(ActorCriticPolicy):
         corridor_context: bool = False,
         observation_layout: dict[str, Any] | None = None,
         shared_corridor: bool = False,
+        corridor_credit: str = "all",
         **kwargs: Any,
     ) -> None:
         variant = variant or self.default_variant
@@ -257,6 +277,15 @@ class CorridorPolicy(ActorCriticPolicy):
         self.local_context = bool(local_context)
         self.corridor_context = bool(corridor_context)
         self.shared_corridor = bool(shared_corridor)
+        if corridor_credit not in CORRIDOR_CREDIT:
+            raise ValueError(
+                f"corridor_credit must be one of {', '.join(CORRIDOR_CREDIT)}, got "
+                f"{corridor_credit!r}"
+            )
+        mode = action_mode or action_mode_of_space(action_space)
+        if corridor_credit == "effect" and mode != "maneuver":
+            raise ValueError("corridor_credit: effect needs action_mode maneuver")
+        self.corridor_credit = corridor_credit
         if control_log_std is not None:
             control_log_std = tuple(float(v) for v in control_log_std)
             if len(control_log_std) != self.control_dim:
@@ -380,6 +409,7 @@ class CorridorPolicy(ActorCriticPolicy):
             corridor_context=self.corridor_context,
             observation_layout=self.layout.to_dict(),
             shared_corridor=self.shared_corridor,
+            corridor_credit=self.corridor_credit,
             **self.arch,
         )
         return data
@@ -442,10 +472,15 @@ class CorridorPolicy(ActorCriticPolicy):
             emb = torch.cat([emb, extra], dim=1)
         if self.corridor_context and lay.variant_size:
             corridor_in = torch.cat([corridor_in, obs[:, lay.variant]], dim=1)
+        acts = None
+        if self.corridor_credit == "effect":  # the lanes the corridor's side acts on
+            acts = obs[:, lay.local][:, LANE] * self.n_lanes > 0.5
         dist = HybridDistribution(
             *self.planner.plan_logits(emb, corridor_in),
             obs[:, lay.decision][:, 0] > 0.5,
             torch.cat([obs[:, lay.strategy], obs[:, lay.corridor]], dim=1),
+            corridor_acts=acts,
+            acting_strategies=YIELDS,
         )
 
         def controller(plan: torch.Tensor, rows: torch.Tensor | None = None) -> torch.Tensor:

@@ -33,6 +33,15 @@ class HybridDistribution:
     :param corridor_logits: (B, L) or ``None``
     :param decision: (B,) bool, True where the planner decides this step
     :param held: (B, 2) held [strategy, corridor] used where ``decision`` is False
+    :param corridor_acts: (B,) bool or ``None``: credit the corridor lane only where it
+        acts (``CorridorPolicy``'s ``corridor_credit: effect``): on the rows of this mask
+        whose strategy is one of ``acting_strategies``. Elsewhere the drawn lane changes
+        nothing the env does, so its log-probability is left out of the row's (its
+        policy gradient there has expectation 0: pure noise) and so is its entropy
+        (which there only pulls the head to uniform); the entropy counted is the
+        corridor's times the probability that the drawn strategy acts. ``None``: every
+        decision row, as models saved before it
+    :param acting_strategies: the strategy indices under which the corridor acts
     """
 
     def __init__(
@@ -41,8 +50,12 @@ class HybridDistribution:
         corridor_logits: torch.Tensor | None = None,
         decision: torch.Tensor | None = None,
         held: torch.Tensor | None = None,
+        corridor_acts: torch.Tensor | None = None,
+        acting_strategies: tuple[int, ...] = (),
     ) -> None:
         self.discrete = strategy_logits is not None
+        self.corridor_acts = corridor_acts
+        self.acting_strategies = tuple(acting_strategies)
         if self.discrete:
             # argument validation off: on small batches it costs more than the sampling
             self.strategy = Categorical(logits=strategy_logits, validate_args=False)
@@ -100,15 +113,26 @@ class HybridDistribution:
             plan = self.plan_from_actions(actions)
             s = plan[:, 0].clamp(0, self.strategy.logits.shape[-1] - 1)
             c = plan[:, 1].clamp(0, self.corridor.logits.shape[-1] - 1)
-            cat = self.strategy.log_prob(s) + self.corridor.log_prob(c)
+            corridor = self.corridor.log_prob(c)
+            if self.corridor_acts is not None:
+                acts = self.corridor_acts & torch.isin(s, self._acting(s.device))
+                corridor = torch.where(acts, corridor, torch.zeros_like(corridor))
+            cat = self.strategy.log_prob(s) + corridor
             logp = logp + torch.where(self.decision, cat, torch.zeros_like(cat))
         return logp
+
+    def _acting(self, device: torch.device) -> torch.Tensor:
+        return torch.tensor(self.acting_strategies, dtype=torch.long, device=device)
 
     def entropy(self) -> torch.Tensor:
         """(B,) exact entropy (categorical part on decision steps only)."""
         ent = self.gaussian.entropy().sum(-1)
         if self.discrete:
-            cat = self.strategy.entropy() + self.corridor.entropy()
+            corridor = self.corridor.entropy()
+            if self.corridor_acts is not None:
+                p_acts = self.strategy.probs[:, self._acting(corridor.device)].sum(-1)
+                corridor = corridor * p_acts * self.corridor_acts.to(corridor.dtype)
+            cat = self.strategy.entropy() + corridor
             ent = ent + torch.where(self.decision, cat, torch.zeros_like(cat))
         return ent
 

@@ -158,3 +158,47 @@ def test_shared_corridor_draws_one_corridor_per_env_step(variant, tmp_path):
     path = tmp_path / "m.zip"
     model.save(path)
     assert MAPPO.load(path, env=env).policy.shared_corridor
+
+
+def test_effect_credit_counts_the_corridor_only_where_it_acts(tmp_path):
+    """``corridor_credit: effect``: a CV in lane 0, or one that holds or accelerates, draws
+    a corridor lane that changes nothing; its log-probability and entropy leave that
+    lane out. Sampling, the argmax and the other rows are those of ``all``; the option is
+    saved with the model; another action mode refuses it."""
+    from sb3_corridor.envs.maneuvers import LANE
+
+    env = _env()
+    obs = torch.as_tensor(env.reset())
+    lay = env.layout
+    obs[:, lay.decision] = 1.0
+    obs[:, lay.local.start + LANE] = torch.tensor([0.0, 0.5, 0.5])  # lanes 0, 1, 1 of 2
+    models = {
+        c: MAPPO("hier-gat", env, n_steps=T, batch_size=T * SLOTS, seed=0,
+                 policy_kwargs={**KWARGS, "corridor_credit": c})
+        for c in ("all", "effect")
+    }  # fmt: skip
+    models["effect"].policy.load_state_dict(models["all"].policy.state_dict())
+    actions = torch.tensor([[0.0, 1.0, 0.0, 0.0], [1.0, 1.0, 0.0, 0.0], [2.0, 1.0, 0.0, 0.0]])
+    out = {}
+    with torch.no_grad():
+        for c, model in models.items():
+            dist, _ = model.policy._actor(obs)
+            out[c] = (model.policy.evaluate_actions(obs, actions)[1:], dist)
+    (lp_all, ent_all), dist = out["all"]
+    (lp_eff, ent_eff), _ = out["effect"]
+    corridor_lp = dist.corridor.log_prob(torch.ones(SLOTS, dtype=torch.long))
+    # row 0 (lane 0, yields) and row 2 (lane 1, holds): no corridor term; row 1: all of it
+    torch.testing.assert_close(lp_eff, lp_all - corridor_lp * torch.tensor([1.0, 0.0, 1.0]))
+    p_yield = dist.strategy.probs[:, :2].sum(-1)
+    h = dist.corridor.entropy()
+    torch.testing.assert_close(ent_eff, ent_all - h + h * p_yield * torch.tensor([0.0, 1, 1]))
+    with torch.no_grad():
+        det = [m.policy._predict(obs, deterministic=True) for m in models.values()]
+    torch.testing.assert_close(det[0], det[1])
+    path = tmp_path / "m.zip"
+    models["effect"].save(path)
+    assert MAPPO.load(path, env=env).policy.corridor_credit == "effect"
+    with pytest.raises(ValueError, match="corridor_credit: effect needs action_mode maneuver"):
+        MAPPO("hier-gat", ScriptedVecEnv(np.ones((T + 1, SLOTS), bool), np.zeros((T, SLOTS)),
+              np.zeros(T, bool), action_mode="hierarchical"),
+              policy_kwargs={"corridor_credit": "effect"})  # fmt: skip
