@@ -1,0 +1,35 @@
+# The quick preset with the corridor credited only where it acts (issue 40, item 7):
+# `--scenario congested --preset quick` with policy_kwargs corridor_credit: effect, on the
+# 10 training seeds of seeds-quick.yml (the seeds that failed there first), everything
+# else equal. Trained with `all`, the corridor head stayed at P(lane 0) 0.48-0.58 in
+# three of four seeds and evaluation's argmax flipped between the rescue lane and none
+# (reports/findings.md, "Why seeds of --preset quick fail").
+#
+#   python -m sb3_corridor.experiments grid sb3_corridor/experiments/specs/seeds-quick-effect.yml --jobs 2
+#   python -m sb3_corridor.plot quality --models logs/grids/seeds-quick-effect \
+#       --baselines throttle heuristic yield-always --out plots/seeds-quick-effect
+#
+# Cost: 10 runs of 8e5 agent-steps (~13 min alone on the 2 cores, ~25 min each two side by
+# side), then 2 columns x (4 baselines + 10 models) x 50 episodes. Resumable.
+name: seeds-quick-effect
+out: logs/grids/seeds-quick-effect
+reports: reports/grids
+seeds: [1, 2, 3, 0, 4, 5, 6, 7, 8, 9]
+budgets: [8.0e+5]
+scenarios:
+  - congested
+methods:
+  hier-gat-effect:
+    algo: mappo
+    policy: hier-gat
+    preset: quick
+    hyperparams:
+      policy_kwargs: {action_mode: maneuver, local_context: true, control_log_std: [-1.2, -1.2],
+                      corridor_credit: effect}
+    label: "hier-gat (GNN-MAPPO), --preset quick, corridor credited where it acts"
+evaluation:
+  cv_rates: [0.67, 1.0]
+  episodes: 50
+  seed: 1
+  baselines: [empty, nocontrol, heuristic, yield-always]
+  model: best
