@@ -10,6 +10,11 @@ signal? See :mod:`sb3_corridor.evaluation.yield_signal`.
 run's best model under the run's own training reward, with each reward term
 (:mod:`sb3_corridor.evaluation.returns`): does the reward rank the policies as T_EMV does?
 
+``plans MODEL [MODEL ...]``: what a hierarchical model's planner puts its probability on
+(yield / hold / accelerate, each corridor lane), by the EMV's distance, on the episodes
+evaluation plays (:mod:`sb3_corridor.evaluation.plans`): is a corridor side learned, or
+is the argmax a coin?
+
 ``training RUN [RUN ...]``: the update statistics a run logged (explained variance of the
 critic, approx. KL, clip fraction, entropy, actor / critic gradient norms), mean over the
 last quarter of its updates (:func:`sb3_corridor.results.training_logs.update_statistics`).
@@ -20,6 +25,8 @@ Examples::
         --rollouts 100 --vehicles 9-12 --cv-rate 0.67-1.0
     python -m sb3_corridor.diagnose traffic --episodes 50
     python -m sb3_corridor.diagnose training logs/mappo/quick_1 logs/mappo/quick_2
+    python -m sb3_corridor.diagnose plans logs/mappo/congested-quick_1/best_model.zip \
+        --episodes 10
     python -m sb3_corridor.diagnose returns logs/mappo/congested-quick_1 --vehicles 30 \
         --cv-rate 0.67 --episodes 10
 """
@@ -43,13 +50,14 @@ def main(argv: list[str] | None = None) -> int:
     )
     p.add_argument(
         "target",
-        choices=["yield-signal", "traffic", "training", "returns"],
+        choices=["yield-signal", "traffic", "training", "returns", "plans"],
         help="what to diagnose",
     )
     p.add_argument(
         "model",
         nargs="*",
-        help="yield-signal: saved model .zip (MAAC); training: run folders; returns: one run",
+        help="yield-signal: saved model .zip (MAAC); training: run folders; returns: one "
+        "run; plans: saved hierarchical models (.zip or pretrained:<name>)",
     )
     p.add_argument(
         "--scenarios",
@@ -57,7 +65,9 @@ def main(argv: list[str] | None = None) -> int:
         default=["paper", "congested-light", "congested", "congested-heavy"],
         help="traffic: named scenarios measured (default: paper and the congested levels)",
     )
-    p.add_argument("--episodes", type=int, default=50, help="traffic: episodes each (50)")
+    p.add_argument(
+        "--episodes", type=int, default=50, help="traffic, returns, plans: episodes each (50)"
+    )
     p.add_argument("--rollouts", type=int, default=50, help="rollouts collected (default 50)")
     p.add_argument(
         "--vehicles",
@@ -87,6 +97,8 @@ def main(argv: list[str] | None = None) -> int:
         return _training(p, args)
     if args.target == "returns":
         return _returns(p, args)
+    if args.target == "plans":
+        return _plans(p, args)
     if len(args.model) != 1:
         p.error("yield-signal: one model (.zip) is required")
     args.model = args.model[0]
@@ -163,6 +175,37 @@ def _returns(p: argparse.ArgumentParser, args: argparse.Namespace) -> int:
     if args.json:
         with open(args.json, "w") as fh:
             json.dump(rows, fh, indent=2)
+    return 0
+
+
+def _plans(p: argparse.ArgumentParser, args: argparse.Namespace) -> int:
+    from sb3_corridor.evaluation import plans
+    from sb3_corridor.evaluation.stats import episode_seeds
+
+    if not args.model:
+        p.error("plans: give one or more saved models")
+    if args.episodes < 1:
+        p.error(f"--episodes must be >= 1, got {args.episodes}")
+    given = {k: v for k, v in (("vehicles", args.vehicles), ("cv_rate", args.cv_rate)) if v}
+    out = []
+    for model in args.model:
+        try:
+            config = None
+            if given:  # over the scenario the model was trained on
+                from sb3_corridor.saved import SavedModel
+
+                config = SavedModel.read(model, args.allow_pickle).env_config(**given)
+            summary = plans.measure(model, config, episode_seeds(args.seed, args.episodes),
+                                    not args.no_progress, args.allow_pickle)  # fmt: skip
+        except (ConfigError, ValueError, FileNotFoundError) as err:
+            p.error(str(err))
+        print(plans.format_summary(summary) + "\n")
+        out.append(summary)
+    print(f"episodes of seed {args.seed}: planner decision steps of every active CV, mean "
+          "probabilities; EMV behind: as the CV knows it (V2X)")  # fmt: skip
+    if args.json:
+        with open(args.json, "w") as fh:
+            json.dump(out, fh, indent=2)
     return 0
 
 
