@@ -301,10 +301,14 @@ def train_and_report(
     parser: argparse.ArgumentParser, args: argparse.Namespace, training: Any, run_dir: Path
 ) -> int:
     """Train, then say where the models are and how to evaluate them."""
+    from sb3_corridor.envs.vec import WorkerFailure
+
     try:
         training.train(progress_bar=not args.no_progress)
     except ConfigError as err:
         parser.error(str(err))
+    except WorkerFailure as err:
+        parser.exit(1, f"{parser.prog}: {err} ({run_dir})\n")
     best = run_dir / "best_model.zip"
     scenario = training.settings.scenario
     where = "--vehicles 9-12" if scenario == "paper" else f"--scenario {scenario}"

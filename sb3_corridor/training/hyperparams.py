@@ -34,6 +34,7 @@ RUN_KEYS = {
     "num_threads",  # torch threads of the trainer process (compute, not a training condition)
     "device",  # torch device of the policy: auto | cpu | cuda[:N] (sb3_corridor.device)
     "pretrain",  # warm start from a rule before RL (training.pretrain)
+    "worker_restarts",  # dead simulation processes restarted: {limit, window_s} (envs.vec)
 }
 
 

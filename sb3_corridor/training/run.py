@@ -91,8 +91,12 @@ class TrainingRun:
 
     def _make_env(self):
         vec = make_vec_env(
-            self.config, n_envs=self.n_envs, n_cpus=self.n_envs if self.n_envs > 1 else 0
+            self.config,
+            n_envs=self.n_envs,
+            n_cpus=self.n_envs if self.n_envs > 1 else 0,
+            restarts=self.settings.worker_restarts(),
         )
+        self.vec = vec
         # one file per (re)start: SB3's monitor writer truncates an existing file
         name = (
             "monitor.csv" if self.state is None else f"resume{self.state['timesteps']}.monitor.csv"
@@ -265,8 +269,13 @@ class TrainingRun:
         self.evaluation = evaluation
         callbacks.append(evaluation)
 
+        restarted = int(state.get("worker_restarts", 0))  # before this (re)start
+
         def extra_state() -> dict[str, Any]:
-            out: dict[str, Any] = {"best_score": evaluation.best_score}
+            out: dict[str, Any] = {
+                "best_score": evaluation.best_score,
+                "worker_restarts": restarted + self.vec.restart_count,
+            }
             if curriculum is not None:
                 out.update(curriculum.state())
             return out

@@ -38,6 +38,7 @@ from sb3_corridor.device import resolve_device
 from sb3_corridor.envs.config import EnvConfig
 from sb3_corridor.envs.curriculum import Stage, training_envs
 from sb3_corridor.envs.scenarios import BASE_SCENARIO
+from sb3_corridor.envs.vec import WorkerRestarts
 from sb3_corridor.evaluation.stats import episode_seeds
 from sb3_corridor.policies import POLICY_ALIASES, action_mode_for
 from sb3_corridor.run_config import read_run_config
@@ -152,6 +153,10 @@ class RunSettings:
         value = self.run.get("num_threads")
         return int(value) if value else None
 
+    def worker_restarts(self) -> WorkerRestarts:
+        """A fresh count of the run's simulation restarts (``worker_restarts``)."""
+        return WorkerRestarts.from_any(self.run.get("worker_restarts"))
+
     def with_budget(self, n_timesteps: float | None) -> RunSettings:
         """The same run with another budget (``--resume -n``); ``None``: unchanged."""
         if n_timesteps is None:
@@ -242,6 +247,7 @@ def resolve_settings(
     policy = run["policy"]
     check_policy_name(algo, policy)
     pretrain = PretrainSettings.from_any(run.get("pretrain"))
+    WorkerRestarts.from_any(run.get("worker_restarts"))  # checked here, made per run
     ev = run.get("eval") or {}
     # validation episodes: the run's seed's, or a fixed list (``eval.seed``: a study's
     # trials, each with its own training seed, are then scored on the same episodes)
