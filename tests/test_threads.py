@@ -6,6 +6,7 @@ import os
 import subprocess
 import sys
 
+import psutil
 import pytest
 import torch
 
@@ -40,7 +41,9 @@ DEAD_PID = 4_194_303  # above Linux's default pid_max (2**22): never a live proc
 def test_the_default_splits_the_cores_between_the_live_tools(clean, tmp_path):
     clean.setattr(threads, "usable_cores", lambda: 8)
     assert threads.decide() == 8  # alone (nothing registered: this one counts as 1)
-    _live(tmp_path, os.getpid(), os.getppid())
+    # another live process than this one and pid 1 (the parent is pid 1 under nohup)
+    other = next(p for p in psutil.pids() if p not in (os.getpid(), 1))
+    _live(tmp_path, os.getpid(), other)
     assert threads.decide() == 4
     _live(tmp_path, 1, DEAD_PID)  # the dead one is not counted, and its entry goes
     assert threads.decide() == 2
