@@ -270,14 +270,19 @@ def main(argv: list[str] | None = None) -> int:
     except (ConfigError, ValueError) as err:
         parser.error(str(err))
     seeds = episode_seeds(args.seed, args.episodes)
-    results = evaluate_policies(
-        args.policy,
-        config,
-        seeds,
-        n_jobs=args.n_jobs,
-        progress=not args.no_progress,
-        allow_pickle=args.allow_pickle,
-    )
+    from sb3_corridor.envs.vec import WorkerFailure
+
+    try:
+        results = evaluate_policies(
+            args.policy,
+            config,
+            seeds,
+            n_jobs=args.n_jobs,
+            progress=not args.no_progress,
+            allow_pickle=args.allow_pickle,
+        )
+    except WorkerFailure as err:
+        parser.exit(1, f"{parser.prog}: {err}\n")
     scen = config.scenario
     print(
         f"\n{args.episodes} episodes per policy, seed {args.seed}: "

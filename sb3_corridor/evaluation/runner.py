@@ -14,7 +14,9 @@ from __future__ import annotations
 
 import json
 import multiprocessing as mp
+import sys
 from concurrent.futures import ProcessPoolExecutor, as_completed
+from concurrent.futures.process import BrokenProcessPool
 from typing import Any
 
 import numpy as np
@@ -22,6 +24,7 @@ import numpy as np
 from sb3_corridor.baselines import BASELINES, get_baseline, is_baseline
 from sb3_corridor.envs.config import EnvConfig
 from sb3_corridor.envs.corridor_env import CorridorParallelEnv
+from sb3_corridor.envs.vec import WorkerFailure
 from sb3_corridor.evaluation.stats import summarize
 from sb3_corridor.pretrained import is_pretrained
 from sb3_corridor.progress import progress_bar
@@ -197,21 +200,46 @@ def evaluate_policies(
                 _WORKER["env"].close()
                 _WORKER.update(key=None, env=None, runner=None)
         else:
-            with worker_pool(n_jobs) as pool:
-                futures = {
-                    pool.submit(_worker_episode, p, config_json, s, allow_pickle): (p, i)
-                    for p, i, s in tasks
-                }
-                for fut in as_completed(futures):
-                    p, i = futures[fut]
-                    episodes[p][i] = fut.result()
-                    bar.update()
+            _pool_episodes(tasks, episodes, n_jobs, config_json, allow_pickle, bar)
     finally:
         bar.close()
     return [
         summarize_policy(p, runner_config(p, config, allow_pickle=allow_pickle), episodes[p])
         for p in policies
     ]
+
+
+POOL_RESTARTS = 3  # fresh pools one evaluation may start after its workers died
+
+
+def _pool_episodes(tasks, episodes, n_jobs, config_json, allow_pickle, bar) -> None:
+    """Run ``tasks`` (policy, index, seed) in a worker pool into ``episodes``. A worker
+    that dies (a signal, a SUMO segfault) breaks the whole pool; its unfinished episodes
+    are run again on a fresh one (an episode is a function of its seed: the same result),
+    at most ``POOL_RESTARTS`` times, then a one-line ``WorkerFailure``."""
+    pending, restarts = list(tasks), 0
+    while pending:
+        try:
+            with worker_pool(n_jobs) as pool:
+                futures = {
+                    pool.submit(_worker_episode, p, config_json, s, allow_pickle): (p, i)
+                    for p, i, s in pending
+                }
+                for fut in as_completed(futures):
+                    p, i = futures[fut]
+                    episodes[p][i] = fut.result()
+                    bar.update()
+            return
+        except BrokenProcessPool:
+            pending = [(p, i, s) for p, i, s in pending if episodes[p][i] is None]
+            restarts += 1
+            if restarts > POOL_RESTARTS:
+                raise WorkerFailure(
+                    f"evaluation workers died {restarts} times; {len(pending)} episodes "
+                    "unfinished (nothing was written): run the command again"
+                ) from None
+            print(f"evaluation worker died; running its {len(pending)} unfinished episodes "
+                  "on fresh workers", file=sys.stderr, flush=True)  # fmt: skip
 
 
 def runner_config(policy: str, config: EnvConfig, allow_pickle: bool = False) -> EnvConfig:

@@ -152,3 +152,38 @@ def test_with_no_restart_allowed_a_killed_worker_stops_the_run_in_one_line(tmp_p
     res, _ = _train_and_kill(tmp_path, limit=0)
     assert res.returncode == 1 and "Traceback" not in res.stderr
     assert "continue it with --resume" in res.stderr.strip().splitlines()[-1]
+
+
+@pytest.mark.slow  # real SUMO in spawned evaluation workers
+def test_an_evaluation_whose_worker_is_killed_gives_the_episodes_of_a_clean_one(capsys):
+    """The pool's unfinished episodes run again on fresh workers: the same per-episode
+    results as without the kill (an episode is a function of its seed)."""
+    import threading
+
+    from sb3_corridor.envs.config import EnvConfig
+    from sb3_corridor.evaluation.runner import evaluate_policies
+
+    config = EnvConfig.from_kwargs(vehicles=6, cv_rate=1.0)
+    seeds = list(range(8))
+    me = psutil.Process()
+    killed = []
+
+    def kill_one() -> None:
+        deadline = time.monotonic() + 120
+        while time.monotonic() < deadline and not killed:
+            workers = [c for c in me.children() if "spawn_main" in " ".join(c.cmdline())]
+            if len(workers) == 2:
+                time.sleep(3)  # into the episodes
+                os.kill(workers[0].pid, signal.SIGKILL)
+                killed.append(workers[0].pid)
+            time.sleep(0.2)
+
+    thread = threading.Thread(target=kill_one)
+    thread.start()
+    hit = evaluate_policies(["heuristic"], config, seeds, n_jobs=2, progress=False)
+    thread.join()
+    assert killed and "evaluation worker died" in capsys.readouterr().err
+    clean = evaluate_policies(["heuristic"], config, seeds, n_jobs=2, progress=False)
+    assert [e["t_emv"] for e in hit[0]["per_episode"]] == [
+        e["t_emv"] for e in clean[0]["per_episode"]
+    ]
