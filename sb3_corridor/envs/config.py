@@ -58,6 +58,14 @@ class EnvConfig:
         keeps a dead agent on the team reward; its observation then keeps the global
         fields (``ego_index`` -1, see ``envs.observation``) so that the critic can value
         it, and its actions are still ignored. MAPPO only.
+    :param corridor_commit: a CV's corridor lane is drawn once, on the first planner
+        decision at which it knows the EMV, and held for the rest of the episode (the
+        option form of the hierarchical planner: a high-level choice on a coarser time
+        scale than the low-level ones); later decisions choose the strategy only, and
+        their ``decision`` field reads ``COMMITTED_DECISION`` (0.75) instead of 1 so the
+        policy knows its corridor draw does nothing there. ``False`` (as before): the lane
+        is drawn afresh on every decision step, so a side is held for one planner interval
+        (2.5 s) of a 20-40 s approach and a committed alternative is never sampled
     """
 
     scenario: ScenarioConfig = field(default_factory=ScenarioConfig)
@@ -73,6 +81,7 @@ class EnvConfig:
     time_penalty: float = 0.0
     mixture: tuple[str, ...] = ()
     exited_slots: str = "stop"
+    corridor_commit: bool = False
 
     def __post_init__(self) -> None:
         self._set_mixture()
@@ -104,6 +113,15 @@ class EnvConfig:
             raise ConfigError(f"time_penalty must be a number >= 0, got {self.time_penalty!r}")
         if self.backend not in BACKENDS:
             raise ConfigError(f"backend must be one of {BACKENDS}, got {self.backend!r}")
+        if not isinstance(self.corridor_commit, bool):
+            raise ConfigError(
+                f"corridor_commit must be true or false, got {self.corridor_commit!r}"
+            )
+        if self.corridor_commit and not action_type(self.action_mode).hierarchical:
+            raise ConfigError(
+                f"corridor_commit needs a hierarchical action_mode (its corridor lane), not "
+                f"{self.action_mode!r}"
+            )
         if self.exited_slots not in EXITED_SLOTS:
             raise ConfigError(
                 f"exited_slots must be one of {', '.join(EXITED_SLOTS)}, got {self.exited_slots!r}"
@@ -280,4 +298,6 @@ class EnvConfig:
             out["mixture"] = list(self.mixture)
         if self.exited_slots != "stop":  # likewise
             out["exited_slots"] = self.exited_slots
+        if self.corridor_commit:  # likewise
+            out["corridor_commit"] = True
         return out

@@ -42,6 +42,7 @@ from sb3_corridor.envs.config import EnvConfig
 from sb3_corridor.envs.maneuvers import LocalView, Maneuvers, RescueLanePolicy, in_yield_range
 from sb3_corridor.envs.metrics import EpisodeMetrics
 from sb3_corridor.envs.observation import (
+    COMMITTED_DECISION,
     EXITED_EGO,
     FOLLOWER_FEATURES,
     ObservationEncoder,
@@ -120,6 +121,7 @@ class CorridorParallelEnv(ParallelEnv):
         self._acting = np.zeros(n, dtype=bool)  # slots active before the coming step
         self._exited = np.zeros(n, dtype=bool)  # slots whose CV has left the network
         self._committed = np.zeros(n, dtype=bool)  # committed-yield: yields held
+        self._corridor_held = np.zeros(n, dtype=bool)  # corridor_commit: lane drawn
         self._potential = np.zeros(n)  # path_shaping's Phi per slot, of the last snapshot
         size = self._encoder.layout.size
         self._obs_space = gymnasium.spaces.Box(-np.inf, np.inf, (size,), dtype=np.float32)
@@ -208,6 +210,7 @@ class CorridorParallelEnv(ParallelEnv):
         self._strategy[:] = 0.0
         self._corridor[:] = 0.0
         self._committed[:] = False
+        self._corridor_held[:] = False
         self._acting = self._active(snap)
         self._exited[:] = False
         self._potential[:] = 0.0
@@ -366,7 +369,19 @@ class CorridorParallelEnv(ParallelEnv):
         for col, held in ((0, self._strategy), (1, self._corridor)):
             value = plan[:, col]
             ok = np.isfinite(value)
+            if col == 1 and self.config.corridor_commit:  # a held lane stays
+                ok &= ~self._corridor_held[:k]
+                # drawn knowing the EMV: held from now on (corridor_commit)
+                self._corridor_held[:k] |= ok & self._knows_emv(k)
             held[:k][ok] = np.clip(np.rint(value[ok]), 0, top[col])
+
+    def _knows_emv(self, k: int) -> np.ndarray:
+        """Whether each of the first ``k`` slots knew the EMV in the observation it acted
+        on (its V2X messages; always without V2X)."""
+        lay = self.layout
+        if not lay.v2x:
+            return np.ones(k, dtype=bool)
+        return self._last_obs[:k, lay.v2x_age][:, 0] < 1.0
 
     def commit_yields(self, yielding: np.ndarray) -> np.ndarray:
         """``committed-yield``: the slots asked this step (``decision``) that answer yield
@@ -425,6 +440,8 @@ class CorridorParallelEnv(ParallelEnv):
             active = self._active(snap)
         rows = self._sim.cv_rows
         decision = float(self._t % self.config.planner_interval == 0)
+        if self.config.corridor_commit:  # per slot: the corridor's lane chosen or held
+            decision = decision * np.where(self._corridor_held, COMMITTED_DECISION, 1.0)
         obs, self._state = self._encoder.encode(
             snap, rows, active[: len(rows)], len(self.possible_agents),
             plan=(decision, self._strategy, self._corridor),

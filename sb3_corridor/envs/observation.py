@@ -15,7 +15,9 @@ field          size       meaning
                           ``exited_slots: team``: that slot keeps ``nodes``, ``raw`` and
                           ``mask`` (the true state) for the critic, all else 0.
 ``decision``   1          1.0 on the hierarchical planner's decision steps (every
-                          ``planner_interval`` env steps from the episode start), else 0.
+                          ``planner_interval`` env steps from the episode start), else 0;
+                          with ``corridor_commit``, ``COMMITTED_DECISION`` (0.75) on a
+                          decision step of a slot whose corridor lane is already held.
 ``strategy``   1          the high-level strategy this slot currently holds (0..3, see
                           ``envs.actions``); 0 with ``action_mode="control"``.
 ``corridor``   1          the corridor lane this slot currently holds (index); 0 likewise.
@@ -81,6 +83,7 @@ FOLLOWER_FEATURES = 4  # [known, dx / L, dv / v_lim, dlane] of the second EMV
 JUNCTION_FEATURES = 8  # [turn one-hot (3), signal one-hot (3), time to switch, pre-empted]
 SIGNAL_TIME_SCALE = 60.0  # [s] a switch this far away or more reads as 1.0
 V2X_AGE_SCALE = 10.0  # [s] ages at or above this read as 1.0 (no usable message)
+COMMITTED_DECISION = 0.75  # decision field: the strategy is chosen, the corridor is held
 EXITED_EGO = -1.0  # ego_index of an exited CV's slot that the critic still values
 _HEADER = LOCAL_OFFSET + LOCAL_FEATURES
 _PER_VEHICLE = NODE_FEATURES + RAW_FEATURES + 1

@@ -61,7 +61,7 @@ from sb3_corridor.envs.actions import (
     action_type,
 )
 from sb3_corridor.envs.maneuvers import LANE  # the ego's lane / lanes, local observation
-from sb3_corridor.envs.observation import EXITED_EGO, ObservationLayout
+from sb3_corridor.envs.observation import COMMITTED_DECISION, EXITED_EGO, ObservationLayout
 from sb3_corridor.graph.builder import GraphConfig
 from sb3_corridor.nn.value_norm import ValueNormalizer
 from sb3_corridor.policies.components import (
@@ -475,12 +475,15 @@ class CorridorPolicy(ActorCriticPolicy):
         acts = None
         if self.corridor_credit == "effect":  # the lanes the corridor's side acts on
             acts = obs[:, lay.local][:, LANE] * self.n_lanes > 0.5
+        decision = obs[:, lay.decision][:, 0]
         dist = HybridDistribution(
             *self.planner.plan_logits(emb, corridor_in),
-            obs[:, lay.decision][:, 0] > 0.5,
+            decision > 0.5,
             torch.cat([obs[:, lay.strategy], obs[:, lay.corridor]], dim=1),
             corridor_acts=acts,
             acting_strategies=YIELDS,
+            # the env's corridor_commit: a decision with the lane held reads 0.75, not 1
+            corridor_open=decision > 0.5 * (1.0 + COMMITTED_DECISION),
         )
 
         def controller(plan: torch.Tensor, rows: torch.Tensor | None = None) -> torch.Tensor:

@@ -42,6 +42,10 @@ class HybridDistribution:
         corridor's times the probability that the drawn strategy acts. ``None``: every
         decision row, as models saved before it
     :param acting_strategies: the strategy indices under which the corridor acts
+    :param corridor_open: (B,) bool or ``None``: decision rows whose corridor lane is drawn
+        (the env's ``corridor_commit`` holds it elsewhere: those rows keep the held lane,
+        and neither its log-probability nor its entropy counts). ``None``: every decision
+        row draws
     """
 
     def __init__(
@@ -52,9 +56,11 @@ class HybridDistribution:
         held: torch.Tensor | None = None,
         corridor_acts: torch.Tensor | None = None,
         acting_strategies: tuple[int, ...] = (),
+        corridor_open: torch.Tensor | None = None,
     ) -> None:
         self.discrete = strategy_logits is not None
         self.corridor_acts = corridor_acts
+        self.corridor_open = corridor_open
         self.acting_strategies = tuple(acting_strategies)
         if self.discrete:
             # argument validation off: on small batches it costs more than the sampling
@@ -78,6 +84,8 @@ class HybridDistribution:
             new = torch.stack([self.strategy.logits.argmax(-1), self.corridor.logits.argmax(-1)], 1)
         else:
             new = torch.stack([self.strategy.sample(), self._sample_corridor(corridor_group)], 1)
+        if self.corridor_open is not None:  # a held corridor lane stays (corridor_commit)
+            new[:, 1] = torch.where(self.corridor_open, new[:, 1], self.held[:, 1])
         return torch.where(self.decision[:, None], new, self.held)
 
     def _sample_corridor(self, group: torch.Tensor | None) -> torch.Tensor:
@@ -114,12 +122,22 @@ class HybridDistribution:
             s = plan[:, 0].clamp(0, self.strategy.logits.shape[-1] - 1)
             c = plan[:, 1].clamp(0, self.corridor.logits.shape[-1] - 1)
             corridor = self.corridor.log_prob(c)
+            counts = self._corridor_counts()
             if self.corridor_acts is not None:
-                acts = self.corridor_acts & torch.isin(s, self._acting(s.device))
-                corridor = torch.where(acts, corridor, torch.zeros_like(corridor))
+                counts = counts & torch.isin(s, self._acting(s.device))
+            corridor = torch.where(counts, corridor, torch.zeros_like(corridor))
             cat = self.strategy.log_prob(s) + corridor
             logp = logp + torch.where(self.decision, cat, torch.zeros_like(cat))
         return logp
+
+    def _corridor_counts(self) -> torch.Tensor:
+        """(B,) rows whose corridor draw can count: open, and where it acts on the lane."""
+        out = torch.ones_like(self.decision)
+        if self.corridor_open is not None:
+            out = out & self.corridor_open
+        if self.corridor_acts is not None:
+            out = out & self.corridor_acts
+        return out
 
     def _acting(self, device: torch.device) -> torch.Tensor:
         return torch.tensor(self.acting_strategies, dtype=torch.long, device=device)
@@ -128,10 +146,11 @@ class HybridDistribution:
         """(B,) exact entropy (categorical part on decision steps only)."""
         ent = self.gaussian.entropy().sum(-1)
         if self.discrete:
-            corridor = self.corridor.entropy()
+            corridor = self.corridor.entropy() * self._corridor_counts().to(
+                self.corridor.probs.dtype
+            )
             if self.corridor_acts is not None:
-                p_acts = self.strategy.probs[:, self._acting(corridor.device)].sum(-1)
-                corridor = corridor * p_acts * self.corridor_acts.to(corridor.dtype)
+                corridor = corridor * self.strategy.probs[:, self._acting(corridor.device)].sum(-1)
             cat = self.strategy.entropy() + corridor
             ent = ent + torch.where(self.decision, cat, torch.zeros_like(cat))
         return ent

@@ -190,3 +190,45 @@ def test_the_clearance_margin_counts_the_driver_s_blockers_and_zero_is_the_kerne
     consts = RewardConstants.from_any({"corridor_margin": 0.3, "corridor_capacity": 40})
     terms = reward_terms(snap, cfg, consts, stats)
     assert terms["corridor_clearance"] == pytest.approx(1 - wider / 40)
+
+
+def test_corridor_commit_needs_a_hierarchical_mode_and_is_saved_only_when_on():
+    with pytest.raises(ConfigError, match="corridor_commit needs a hierarchical action_mode"):
+        EnvConfig.from_kwargs(scenario="congested", action_mode="lateral", corridor_commit=True)
+    with pytest.raises(ConfigError, match="corridor_commit must be true or false"):
+        EnvConfig.from_kwargs(scenario="congested", action_mode="maneuver", corridor_commit=1)
+    on = EnvConfig.from_kwargs(scenario="congested", action_mode="maneuver", corridor_commit=True)
+    assert on.to_dict()["corridor_commit"] is True
+    assert "corridor_commit" not in on.replace(corridor_commit=False).to_dict()
+
+
+@pytest.mark.slow
+def test_a_committed_corridor_is_drawn_once_knowing_the_emv_and_then_held(make_env):
+    """``corridor_commit``: the first decision at which a CV knows the EMV fixes its lane
+    (at t = 0 none has its first V2X message yet: nothing is held); a later draw of the
+    other lane is ignored, and those decisions read 0.75."""
+    from sb3_corridor.envs.observation import COMMITTED_DECISION
+
+    env = make_env(EnvConfig.from_kwargs(scenario="congested", cv_rate=1.0,
+                                         action_mode="maneuver", corridor_commit=True))  # fmt: skip
+    lay = env.layout
+    obs, _ = env.reset(seed=3)
+    seen = []
+    for t in range(4 * env.config.planner_interval):
+        batch = np.stack([obs[a] for a in env.possible_agents])
+        seen.append(batch)
+        lane = 0.0 if t < 2 * env.config.planner_interval else 1.0  # draws 0, 0, then 1
+        obs, *_ = env.step({a: np.array([0.0, lane, 0.0, 0.0]) for a in env.agents})
+    start, second, later = (seen[i * env.config.planner_interval] for i in (0, 1, 3))
+
+    def on(batch):
+        return batch[:, lay.active][:, 0] > 0.5
+
+    assert not (start[on(start), lay.v2x_age][:, 0] < 1.0).any()  # no message yet at t = 0
+    np.testing.assert_array_equal(start[on(start), lay.decision][:, 0], 1.0)
+    np.testing.assert_array_equal(second[on(second), lay.decision][:, 0], 1.0)  # none held
+    knew = on(second) & (second[:, lay.v2x_age][:, 0] < 1.0)
+    held = knew & on(later)  # committed to lane 0 at the second decision
+    assert held.any()
+    np.testing.assert_array_equal(later[held, lay.corridor][:, 0], 0.0)
+    np.testing.assert_array_equal(later[held, lay.decision][:, 0], COMMITTED_DECISION)

@@ -202,3 +202,34 @@ def test_effect_credit_counts_the_corridor_only_where_it_acts(tmp_path):
         MAPPO("hier-gat", ScriptedVecEnv(np.ones((T + 1, SLOTS), bool), np.zeros((T, SLOTS)),
               np.zeros(T, bool), action_mode="hierarchical"),
               policy_kwargs={"corridor_credit": "effect"})  # fmt: skip
+
+
+def test_a_held_corridor_is_kept_and_not_credited():
+    """The env's ``corridor_commit``: a decision row whose lane is held (``decision``
+    0.75) chooses its strategy and keeps the held lane; its corridor log-probability and
+    entropy do not count; an open decision row (1.0) draws as before."""
+    from sb3_corridor.envs.observation import COMMITTED_DECISION
+
+    env = _env()
+    obs = torch.as_tensor(env.reset())
+    lay = env.layout
+    obs[:, lay.decision] = torch.tensor([[1.0], [COMMITTED_DECISION], [COMMITTED_DECISION]])
+    obs[:, lay.corridor] = 1.0  # the held lane
+    policy = MAPPO("hier-gat", env, n_steps=T, batch_size=T * SLOTS, seed=0,
+                   policy_kwargs=KWARGS).policy  # fmt: skip
+    with torch.no_grad():
+        drawn = torch.stack([policy(obs)[0][:, 1] for _ in range(64)])
+        dist, _ = policy._actor(obs)
+        actions = torch.tensor([[0.0, 0.0, 0.0, 0.0], [0.0, 1.0, 0.0, 0.0], [1.0, 1.0, 0.0, 0.0]])
+        _, logp, ent = policy.evaluate_actions(obs, actions)
+    assert set(drawn[:, 0].tolist()) == {0.0, 1.0}  # open: both lanes drawn
+    assert (drawn[:, 1:] == 1.0).all()  # held: kept
+    with torch.no_grad():
+        dist2, controller = policy._actor(obs)
+        dist2.set_control(controller(dist2.plan_from_actions(actions)), policy.log_std)
+    gauss = dist2.gaussian.log_prob(actions[:, 2:]).sum(-1)
+    strategy = dist.strategy.log_prob(actions[:, 0].long())
+    corridor = dist.corridor.log_prob(actions[:, 1].long()) * torch.tensor([1.0, 0.0, 0.0])
+    torch.testing.assert_close(logp, gauss + strategy + corridor)
+    h = dist.strategy.entropy() + dist.corridor.entropy() * torch.tensor([1.0, 0.0, 0.0])
+    torch.testing.assert_close(ent, dist2.gaussian.entropy().sum(-1) + h)
