@@ -52,7 +52,14 @@ def test_a_run_folder_model_gets_its_training_env(tmp_path):
     config_yml = {"algo": "mappo", "eval_env": trained.to_dict()}
     (tmp_path / "config.yml").write_text(yaml.safe_dump(config_yml))
     config = SavedModel.read(tmp_path / "best_model.zip").env_config()
-    assert config.scenario == trained.scenario
+    assert config.scenario == trained.scenario and not config.corridor_commit
+    # a model trained with its corridor committed is run so, on any scenario given
+    committed = trained.replace(action_mode="maneuver", corridor_commit=True)
+    config_yml["eval_env"] = committed.to_dict()
+    (tmp_path / "config.yml").write_text(yaml.safe_dump(config_yml))
+    saved = SavedModel.read(tmp_path / "best_model.zip")
+    assert saved.env_config().corridor_commit
+    assert saved.env_config(EnvConfig.from_kwargs(scenario="congested-heavy")).corridor_commit
 
 
 def test_predict_on_its_env_observations():
