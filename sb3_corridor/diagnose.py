@@ -78,6 +78,13 @@ def main(argv: list[str] | None = None) -> int:
         help="CV penetration, value or LO-HI (yield-signal: default 0.67-1.0; returns: the run's)",
     )
     p.add_argument("--n-envs", type=int, default=2, help="simulations, one process each (2)")
+    p.add_argument(
+        "--corridor",
+        type=int,
+        metavar="LANE",
+        help="plans: play with the planner's corridor lane fixed to LANE (the best constant "
+        "side against the learned one)",
+    )
     p.add_argument("--seed", type=seed, default=0, help="env seed (default 0)")
     p.add_argument("--json", type=output_file, metavar="FILE", help="also write the result as JSON")
     p.add_argument("--no-progress", action="store_true", help="hide the progress bar")
@@ -195,8 +202,9 @@ def _plans(p: argparse.ArgumentParser, args: argparse.Namespace) -> int:
                 from sb3_corridor.saved import SavedModel
 
                 config = SavedModel.read(model, args.allow_pickle).env_config(**given)
-            summary = plans.measure(model, config, episode_seeds(args.seed, args.episodes),
-                                    not args.no_progress, args.allow_pickle)  # fmt: skip
+            seeds = episode_seeds(args.seed, args.episodes)
+            summary = plans.measure(model, config, seeds, not args.no_progress,
+                                    args.allow_pickle, args.corridor)  # fmt: skip
         except (ConfigError, ValueError, FileNotFoundError) as err:
             p.error(str(err))
         print(plans.format_summary(summary) + "\n")

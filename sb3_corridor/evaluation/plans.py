@@ -10,6 +10,11 @@ behind the CV the EMV is (as the CV knows it: V2X; "unknown" where it has not he
 it). ``acts``: the share of those rows on which the corridor lane changes what the CV does
 under the ``maneuver`` mode (it is not in lane 0; ``CorridorPolicy``'s ``corridor_credit``).
 
+With ``corridor`` the model plays with its corridor entry fixed to that lane (the planner
+fixed to one side, everything else its own): T_EMV and the mean per-slot return under the
+env's reward (the team reward, the time penalty and ``path_shaping``: what training
+maximised) show which side the reward prefers and by how much.
+
 It is hand-written because SB3's evaluation reports returns only, not what a hybrid
 policy's discrete heads put their mass on.
 """
@@ -35,31 +40,44 @@ BIN_NAMES = ("passed", "0-10 m", "10-25 m", "25-50 m", "50-100 m", "100-200 m", 
 
 def measure(
     model: str, config: EnvConfig | None, seeds: list[int], progress: bool = True,
-    allow_pickle: bool = False,
+    allow_pickle: bool = False, corridor: int | None = None,
 ) -> dict[str, Any]:  # fmt: skip
-    """T_EMV of each episode and the planner's mean probabilities per distance group.
+    """T_EMV and per-slot return of each episode and the planner's mean probabilities per
+    distance group.
 
     :param config: the scenario (``None``: the one the model was trained on)
-    :raises ValueError: not a hierarchical (planner) model
+    :param corridor: play with the corridor entry fixed to this lane (``None``: the model's)
+    :raises ValueError: not a hierarchical (planner) model, or no such lane
     """
     runner = _PolicyRunner(model, allow_pickle)
     policy = getattr(runner._model, "policy", None)
     if not getattr(policy, "hierarchical", False):
         raise ValueError(f"plans: {model} has no planner (a hierarchical CorridorPolicy)")
     config = runner._saved.env_config(config)
-    env = CorridorParallelEnv(config)
     lanes = config.scenario.lanes
+    if corridor is not None and not 0 <= corridor < lanes:
+        raise ValueError(f"corridor: lane {corridor} is not one of the {lanes} lanes")
+    env = CorridorParallelEnv(config)
     groups: dict[str, list[np.ndarray]] = {name: [] for name in (*BIN_NAMES, "unknown")}
-    t_emv = []
+    t_emv, returns = [], []
     bar = progress_bar(total=len(seeds), desc="episodes", enabled=progress)
     try:
         for seed in seeds:
             obs, _ = env.reset(seed=seed)
             runner.reset()
+            ret: dict[str, float] = {}
             while env.agents:
                 _record(policy, env, obs, config, groups)
-                obs, *_ = env.step(runner.actions(env, obs))
+                actions = runner.actions(env, obs)
+                if corridor is not None:
+                    actions = {
+                        a: np.concatenate([[v[0], corridor], v[2:]]) for a, v in actions.items()
+                    }
+                obs, rewards, *_ = env.step(actions)
+                for agent, r in rewards.items():
+                    ret[agent] = ret.get(agent, 0.0) + float(r)
             t_emv.append(float(env.last_episode_metrics["t_emv"]))
+            returns.append(float(np.mean(list(ret.values()))) if ret else 0.0)
             bar.update(1)
     finally:
         bar.close()
@@ -79,7 +97,8 @@ def measure(
             "argmax_lane0": float((data[:, 4 : 4 + lanes].argmax(1) == 0).mean()),
             "acts": float(data[:, 3].mean()),
         })  # fmt: skip
-    return {"model": model, "t_emv": t_emv, "lanes": lanes, "rows": rows}
+    return {"model": model, "corridor": corridor, "t_emv": t_emv, "slot_return": returns,
+            "lanes": lanes, "rows": rows}  # fmt: skip
 
 
 def _record(policy, env, obs: dict, config: EnvConfig, groups: dict) -> None:
@@ -117,9 +136,12 @@ def format_summary(summary: dict[str, Any]) -> str:
     t = summary["t_emv"]
     lanes = summary["lanes"]
     head = " | ".join(f"P(lane {c})" for c in range(lanes))
+    fixed = summary.get("corridor")
+    how = "as evaluation plays it" if fixed is None else f"its corridor fixed to lane {fixed}"
+    ret = summary.get("slot_return") or [float("nan")]
     lines = [
-        f"{summary['model']}: T_EMV {np.mean(t):.2f} s over {len(t)} episodes "
-        "(deterministic, as evaluation plays it)",
+        f"{summary['model']}: T_EMV {np.mean(t):.2f} s, mean per-slot return "
+        f"{np.mean(ret):.1f}, over {len(t)} episodes (deterministic, {how})",
         "",
         f"| EMV behind | rows | P(yield) | P(hold) | P(accelerate) | {head} | argmax lane 0 "
         "| corridor acts |",

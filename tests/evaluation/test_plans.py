@@ -9,11 +9,14 @@ from sb3_corridor.evaluation import plans
 
 
 def test_the_table_names_every_lane_and_the_argmax_share():
-    summary = {"model": "m.zip", "t_emv": [20.0, 22.0], "lanes": 2, "rows": [
+    summary = {"model": "m.zip", "t_emv": [20.0, 22.0], "slot_return": [-70.0, -80.0],
+               "corridor": None, "lanes": 2, "rows": [
         {"emv_behind": "0-10 m", "rows": 5, "p_yield": 0.9, "p_hold": 0.05, "p_accelerate": 0.05,
          "p_corridor": [0.49, 0.51], "argmax_lane0": 0.0, "acts": 0.6}]}  # fmt: skip
     text = plans.format_summary(summary)
-    assert "T_EMV 21.00 s over 2 episodes" in text
+    assert "T_EMV 21.00 s, mean per-slot return -75.0, over 2 episodes" in text
+    assert "as evaluation plays it" in text
+    assert "its corridor fixed to lane 1" in plans.format_summary({**summary, "corridor": 1})
     assert "| P(lane 0) | P(lane 1) |" in text
     assert "| 0-10 m | 5 | 0.90 | 0.05 | 0.05 | 0.49 | 0.51 | 0 % | 60 % |" in text
 
@@ -35,3 +38,14 @@ def test_the_shipped_maneuver_model_s_heads_are_distributions():
         assert 0.0 <= r["argmax_lane0"] <= 1.0 and 0.0 <= r["acts"] <= 1.0
     with pytest.raises(ValueError, match="has no planner"):
         plans.measure("heuristic", None, [1], progress=False)
+    with pytest.raises(ValueError, match="lane 2 is not one of the 2 lanes"):
+        plans.measure("pretrained:congested-hier-gat", None, [1], progress=False, corridor=2)
+
+
+@pytest.mark.slow
+def test_fixing_the_corridor_to_no_rescue_lane_costs_time_and_return():
+    """On 2 lanes lane 1 sends every CV right: no rescue lane between the lanes."""
+    left = plans.measure("pretrained:congested-hier-gat", None, [10_001], False, corridor=0)
+    right = plans.measure("pretrained:congested-hier-gat", None, [10_001], False, corridor=1)
+    assert right["t_emv"][0] > left["t_emv"][0] + 5.0
+    assert right["slot_return"][0] < left["slot_return"][0]
