@@ -20,6 +20,7 @@ from __future__ import annotations
 import multiprocessing as mp
 import os
 import shutil
+import signal
 import socket
 import sys
 import time
@@ -138,8 +139,17 @@ def train_run(job: dict[str, Any], share: int | None = None) -> dict[str, Any]:
     return {"status": status, "error": error, "wall_s": wall}
 
 
+def _exit_on_term(signum: int, frame: Any) -> None:
+    raise SystemExit(128 + signum)
+
+
 def _train_process(job: dict[str, Any], share: int) -> None:
-    """A local worker process: one run, exit code 1 when it failed."""
+    """A local worker process: one run, exit code 1 when it failed.
+
+    SIGTERM (the grid stopping, :meth:`LocalBackend.close`) ends the run through its
+    ``finally`` blocks, which close its simulation processes and evaluation workers; the
+    default action would end this process alone and leave those running, orphaned."""
+    signal.signal(signal.SIGTERM, _exit_on_term)
     result = train_run(job, share)
     sys.exit(0 if result["status"] == "done" else 1)
 
@@ -250,6 +260,9 @@ class LocalBackend:
                 proc.terminate()
         for _, proc in self._procs.values():
             proc.join(timeout=30)
+            if proc.is_alive():  # its clean-up hangs: stop it
+                proc.kill()
+                proc.join()
         self._procs.clear()
 
 

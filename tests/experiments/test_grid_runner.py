@@ -3,6 +3,7 @@ local backend and on a two-node Ray cluster of this machine, and a killed grid r
 
 from __future__ import annotations
 
+import contextlib
 import importlib.util
 import json
 import os
@@ -486,6 +487,51 @@ def test_a_killed_grid_resumes_without_repeating_finished_runs(tmp_path):
     assert after["status"] == "done" and after["attempts"] == 2
     assert "resuming" in Path(after["log"]).read_text()
     assert _report(out)["runs"] == {"mlp": 2}
+
+
+@pytest.mark.slow
+def test_a_stopped_grid_leaves_no_process_behind(tmp_path):
+    """SIGTERM to the grid (a scheduler's stop, ``timeout``) while a run evaluates: the grid,
+    its run worker and the run's evaluation workers all end."""
+    import psutil
+
+    # periodic evaluations of 4 episodes each: the run's evaluation pool is up for a while
+    train = {**TINY["train"], "eval": {"freq": 48, "episodes": 4}}
+    spec = _spec(tmp_path, {**TINY, "train": train})
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "sb3_corridor.experiments", "grid", str(spec), "--no-progress"],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.STDOUT,
+        text=True,
+        start_new_session=True,  # its own process group: what is left of it can be found
+    )
+
+    def spawned(p: psutil.Process) -> bool:
+        return "spawn_main" in " ".join(p.cmdline())
+
+    try:
+        deadline = time.monotonic() + 300
+        while True:  # an evaluation worker: spawned by the (spawned) run worker
+            assert time.monotonic() < deadline and proc.poll() is None
+            with contextlib.suppress(psutil.Error):
+                runs = [c for c in psutil.Process(proc.pid).children() if spawned(c)]
+                if any(spawned(g) for r in runs for g in r.children()):
+                    break
+            time.sleep(0.1)
+        os.kill(proc.pid, signal.SIGTERM)
+        assert "interrupted" in proc.communicate(timeout=120)[0]
+        deadline = time.monotonic() + 60
+        while time.monotonic() < deadline:
+            try:
+                os.killpg(proc.pid, 0)  # anyone of the group still alive?
+            except ProcessLookupError:
+                break
+            time.sleep(0.5)
+        else:
+            pytest.fail("processes of the stopped grid are still running")
+    finally:
+        with contextlib.suppress(ProcessLookupError):
+            os.killpg(proc.pid, signal.SIGKILL)
 
 
 @pytest.mark.slow
