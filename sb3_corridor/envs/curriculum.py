@@ -120,7 +120,8 @@ def training_envs(
     :param action_mode: the mode the policy acts in; the env's unless ``env_kwargs`` names
         one and ``own_mode`` is false
     :param own_mode: the policy acts in ``action_mode`` only (a network of its own: a mode
-        in ``env_kwargs`` then comes from a block it shares, not from it)
+        in ``env_kwargs`` then comes from a block it shares, not from it, and so does a
+        ``corridor_commit``, which its modes have no corridor lane for)
     :param eval_kwargs: the validation env's options over the training env's
 
     With a curriculum, the first stage samples until the schedule file exists, and the
@@ -132,8 +133,9 @@ def training_envs(
         env_kwargs = {"scenario": scenario, **env_kwargs}
     base = EnvConfig.from_kwargs(**env_kwargs).scenario
     stages = resolve_curriculum(curriculum, base)
-    if own_mode:
+    if own_mode:  # and without a corridor lane to hold: not the shared block's commitment
         env_kwargs["action_mode"] = action_mode
+        env_kwargs.pop("corridor_commit", None)
     env_kwargs.setdefault("action_mode", action_mode)
     if stages:
         env_kwargs.setdefault("vehicles", list(stages[0].vehicles))

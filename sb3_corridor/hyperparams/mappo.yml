@@ -128,9 +128,28 @@ congested-maneuver: &maneuver
 # 30-minute time-to-quality target on 2 cores (issue 27); the curriculum keeps the medium
 # density (the third stage of the maneuver preset is where its runs wobbled), eval every
 # 50k agent-steps so that the time to 90 % of the rule is resolved to ~1 min.
+#
+# The platoon's corridor is one committed decision (issue 40, item 7): the CVs of an env
+# step draw their corridor lane together (shared_corridor), each holds it from its first
+# decision knowing the EMV on (corridor_commit), and the draw is credited only where it
+# acts (corridor_credit: effect). Without them the corridor head stayed at P(lane 0)
+# 0.48-0.58 and evaluation's argmax decided the seed (reports/findings.md, "Why seeds of
+# --preset quick fail": seeds-quick.yml against seeds-quick-shared.yml). The variants'
+# and the mixture's quick runs inherit it (not measured there yet).
 congested-quick:
   <<: *maneuver
   n_timesteps: 8.0e5
+  policy_kwargs:
+    action_mode: maneuver
+    local_context: true
+    control_log_std: [-1.2, -1.2]
+    shared_corridor: true
+    corridor_credit: effect
+  env_kwargs:
+    action_mode: maneuver
+    reward_weights: {path_shaping: 2.0}
+    reward_constants: {corridor_capacity: 12, corridor_margin: 0.3, shaping_gamma: 0.99}
+    corridor_commit: true
   curriculum:
     - {start: 0.0, density: 78-85, cv_rate: 0.67-1.0}
     - {start: 0.3, density: 78-85, cv_rate: 0.33-1.0}

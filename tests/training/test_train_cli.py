@@ -194,10 +194,12 @@ def test_congested_blocks_replace_the_paper_presets():
 
     quick = load_hyperparams("mappo", "quick", scenario="congested")
     assert all("density" in stage for stage in quick["curriculum"])
-    # congested-quick is the maneuver design (issue 27) at a shorter budget
+    # congested-quick is the maneuver design (issue 27) at a shorter budget, its corridor
+    # one committed platoon decision credited where it acts (issue 40, item 7)
     maneuver = load_hyperparams("mappo", "maneuver", scenario="congested")
-    assert quick["policy_kwargs"] == maneuver["policy_kwargs"]
-    assert quick["env_kwargs"]["action_mode"] == "maneuver"
+    platoon = {"shared_corridor": True, "corridor_credit": "effect"}
+    assert quick["policy_kwargs"] == {**maneuver["policy_kwargs"], **platoon}
+    assert quick["env_kwargs"] == {**maneuver["env_kwargs"], "corridor_commit": True}
     assert float(quick["n_timesteps"]) < float(maneuver["n_timesteps"])
     scenario = EnvConfig.from_kwargs(scenario="congested", lanes=3).scenario
     stages = parse_stages(quick["curriculum"], scenario)
@@ -246,6 +248,7 @@ def test_algorithms_with_their_own_networks_keep_their_action_mode(tmp_path, alg
     settings = build_settings(algo, "quick", "congested")
     assert settings.run["env_kwargs"]["action_mode"] == "maneuver"  # what they inherit
     assert settings.env.action_mode == mode
+    assert not settings.env.corridor_commit  # the MAPPO block's: no corridor lane here
 
 
 def test_the_agent_slots_hold_the_cvs_of_the_upstream_queue(tmp_path):

@@ -1,5 +1,7 @@
 # Every seed of the quick preset (issue 40, item 7): `--scenario congested --preset quick`,
-# the command make run trains, on 10 training seeds, evaluated on 100 shared held-out
+# the command make run trains, as the preset is at the commit it runs from (its first runs,
+# at 61dbb2b, were the design before the committed platoon corridor: reports/findings.md,
+# "Why seeds of --preset quick fail"), on 10 training seeds, evaluated on 100 shared held-out
 # episodes at 33 / 67 / 100 % CV beside the rule and the constant corridor. How many seeds
 # reach the rule, and each seed's curve (plot quality), before any fix is tried.
 #
