@@ -1,14 +1,6 @@
 """Curriculum over traffic density and CV penetration (paper Sec. III-E).
 
-The paper's three stages, by share of the training budget (10,000 episodes there):
-
-====  ==============  ===========  ============
-stage  budget share   vehicles     CV rate
-====  ==============  ===========  ============
-1     0 - 30 %        6 - 9        0.67 - 1.0
-2     30 - 70 %       9 - 12       0.33 - 0.67
-3     70 - 100 %      12 - 18      0.0 - 0.33
-====  ==============  ===========  ============
+The paper's three stages and their table: ``envs.curriculum`` (``PAPER_STAGES``).
 
 Stages are given as fractions of the run's timestep budget, so short runs scale them.
 The callback writes the active stage's ranges to the env's ``schedule_file`` (atomic

@@ -3,8 +3,6 @@
 from __future__ import annotations
 
 import json
-import subprocess
-import sys
 from pathlib import Path
 
 import pytest
@@ -14,6 +12,7 @@ import yaml
 from sb3_corridor.run_config import read_run_config, write_run_config
 from sb3_corridor.sim.config import ConfigError
 from sb3_corridor.training.settings import RunSettings, build_settings
+from tests.training.test_train_cli import _train
 
 
 @pytest.mark.parametrize(
@@ -70,15 +69,6 @@ def test_a_bad_config_file_is_one_line(tmp_path, text, needle):
         (tmp_path / "config.yml").write_text(text)
     with pytest.raises(ConfigError, match=needle):
         RunSettings.from_config(tmp_path)
-
-
-def _train(*args: str) -> subprocess.CompletedProcess:
-    return subprocess.run(
-        [sys.executable, "-m", "sb3_corridor.train", *args],
-        capture_output=True,
-        text=True,
-        timeout=600,
-    )
 
 
 @pytest.mark.parametrize(
