@@ -115,9 +115,13 @@ CONF = """default:
 """
 
 
-def _train_and_kill(tmp_path, limit: int) -> tuple[subprocess.CompletedProcess, list]:
+def _train_and_kill(
+    tmp_path, limit: int, steps: int = 6000
+) -> tuple[subprocess.CompletedProcess, list]:
+    """Train, and SIGKILL one simulation worker once the first checkpoint is written (the
+    run is then under way and, with ``steps`` well past ``save_freq``, not yet done)."""
     conf = tmp_path / "conf.yml"
-    conf.write_text(CONF.format(steps=6000, limit=limit))
+    conf.write_text(CONF.format(steps=steps, limit=limit))
     cmd = [sys.executable, "-m", "sb3_corridor.train", "--conf-file", str(conf),
            "--scenario", "paper", "--num-threads", "1", "--no-progress", "-v", "0",
            "-f", str(tmp_path)]  # fmt: skip
@@ -129,7 +133,10 @@ def _train_and_kill(tmp_path, limit: int) -> tuple[subprocess.CompletedProcess, 
         time.sleep(0.5)  # the simulations: forked children with the trainer's command line
         workers = [c for c in me.children() if c.cmdline() == me.cmdline()]
     assert len(workers) == 2, "the simulation workers did not start"
-    time.sleep(5)  # into the training
+    state = tmp_path / "mappo" / "default_1" / "run_state.json"
+    while time.monotonic() < deadline and not state.exists():
+        time.sleep(0.2)  # not a fixed sleep: a fast machine would finish the run first
+    assert state.exists(), "no checkpoint within 120 s"
     os.kill(workers[0].pid, signal.SIGKILL)
     out, err = proc.communicate(timeout=600)
     return subprocess.CompletedProcess(cmd, proc.returncode, out, err), workers
@@ -149,7 +156,7 @@ def test_a_training_whose_worker_is_killed_goes_on_to_its_end(tmp_path):
 
 @pytest.mark.slow
 def test_with_no_restart_allowed_a_killed_worker_stops_the_run_in_one_line(tmp_path):
-    res, _ = _train_and_kill(tmp_path, limit=0)
+    res, _ = _train_and_kill(tmp_path, limit=0, steps=200_000)  # ends at the kill
     assert res.returncode == 1 and "Traceback" not in res.stderr
     assert "continue it with --resume" in res.stderr.strip().splitlines()[-1]
 

@@ -27,7 +27,7 @@ methods:                    # preset quick on congested-* = hyperparams blocks c
     policy: flat-gat
     preset: quick
     label: "flat-gat (w/o hierarchy: lateral commands)"
-    env_kwargs: {action_mode: lateral}
+    env_kwargs: {action_mode: lateral, corridor_commit: false}  # no corridor lane to hold
     hyperparams: {policy_kwargs: {action_mode: lateral, local_context: true, control_log_std: null}}
   mlp: {algo: mappo, policy: mlp, preset: quick, label: "mlp (w/o graph)"}
   # one model for all three (issue 28): trained once on congested-mix (3 lanes, each

@@ -26,7 +26,7 @@ methods:                    # preset quick on congested = hyperparams blocks con
     policy: flat-gat
     preset: quick
     label: "flat-gat (w/o hierarchy: lateral commands)"
-    env_kwargs: {action_mode: lateral}
+    env_kwargs: {action_mode: lateral, corridor_commit: false}  # no corridor lane to hold
     hyperparams: {policy_kwargs: {action_mode: lateral, local_context: true, control_log_std: null}}
   gcn: {algo: mappo, policy: gcn, preset: quick, label: "gcn (w/o attention)"}
   mlp: {algo: mappo, policy: mlp, preset: quick, label: "mlp (w/o graph)"}
