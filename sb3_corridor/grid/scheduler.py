@@ -392,6 +392,45 @@ def run(argv: list[str]) -> int:
             folder.mkdir(parents=True, exist_ok=True)
         except OSError as err:
             parser.error(f"out: cannot create {str(folder)!r}: {err.strerror or err}")
+    lock = hold_folder(spec.out, spec.source)
+    if isinstance(lock, str):
+        print(lock, file=sys.stderr)
+        return 1
+    try:
+        return _run_locked(spec, jobs, cols, seeds, args, parser, argv)
+    finally:
+        lock.release()
+
+
+def hold_folder(out: Path, source: str) -> Any:
+    """Claim a grid's out folder for this process (its runs, logs and cell cache):
+    a ``filelock`` lock (an ``flock``: the kernel drops it when the holder dies, so a
+    killed grid never leaves it stale) plus ``grid.owner`` naming the holder. Returns the
+    held lock, or the one line that says who holds it (a second grid on the folder would
+    train the same run folders)."""
+    import json
+    import os
+
+    from filelock import FileLock, Timeout
+
+    lock, owner = FileLock(out / "grid.lock"), out / "grid.owner"
+    try:
+        lock.acquire(timeout=0)
+    except Timeout:
+        try:
+            who = json.loads(owner.read_text())
+            by = f"grid {who['spec']} (pid {who['pid']}, since {who['since']})"
+        except (OSError, ValueError, KeyError):
+            by = "another grid"
+        return (f"out: {out} is in use by {by}; wait for it to end, or give this grid "
+                "another --out")  # fmt: skip
+    since = time.strftime("%Y-%m-%d %H:%M:%S")
+    owner.write_text(json.dumps({"pid": os.getpid(), "spec": source, "since": since}))
+    return lock
+
+
+def _run_locked(spec, jobs, cols, seeds, args, parser, argv) -> int:
+    """Train, evaluate and report, holding the out folder (``run``)."""
     if args.ray:
         from sb3_corridor.grid.backends import RayBackend
 

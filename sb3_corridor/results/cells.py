@@ -5,16 +5,27 @@ per-episode data) is written to ``<out>/cells/<sha1>.json`` as soon as it finish
 key covers the policy (a baseline name, or a model path with its size and mtime), the
 source code the result depends on, the full env configuration and the seeds, so a
 retrained model, changed code or a changed scenario is evaluated again and nothing else.
+
+Several processes may share one cache folder (two grids, a grid and ``experiments
+benchmark``): a cell being evaluated is claimed with a file lock (``filelock``, an
+``flock`` the kernel drops when its holder dies, so a killed evaluation leaves nothing
+stale), and a second process that needs it waits for the result instead of computing it
+again; every writer's temporary file is its own.
 """
 
 from __future__ import annotations
 
+import contextlib
 import functools
 import hashlib
 import json
 import os
+import sys
+from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
+
+from filelock import FileLock, Timeout
 
 from sb3_corridor.envs.config import EnvConfig
 from sb3_corridor.evaluation.runner import METRIC_KEYS, evaluate_policies
@@ -58,7 +69,8 @@ def cell_key(policy: str, config: EnvConfig, seeds: list[int]) -> str:
 
 
 class CellCache:
-    """Cell results under ``root/cells`` (one JSON file per cell, written atomically)."""
+    """Cell results under ``root/cells`` (one JSON file per cell, written atomically;
+    ``claim`` while evaluating one, so that processes sharing the folder do not both)."""
 
     def __init__(self, root: str | Path) -> None:
         self.dir = Path(root) / "cells"
@@ -69,9 +81,25 @@ class CellCache:
         return json.loads(path.read_text()) if path.exists() else None
 
     def put(self, key: str, result: dict[str, Any]) -> None:
-        tmp = self.dir / f".{key}.tmp"
+        tmp = self.dir / f".{key}.{os.getpid()}.tmp"  # one per writer: never a shared one
         tmp.write_text(json.dumps(result))
         os.replace(tmp, self.dir / f"{key}.json")
+
+    @contextlib.contextmanager
+    def claim(self, key: str) -> Iterator[None]:
+        """Hold cell ``key`` for this process while it is evaluated; another process
+        holding it is waited for, with one line on stderr (then ``get`` has its result)."""
+        lock = FileLock(self.dir / f".{key}.lock")
+        try:
+            lock.acquire(timeout=0)
+        except Timeout:
+            print(f"cell {key[:10]}: another process is evaluating it; waiting for its result",
+                  file=sys.stderr, flush=True)  # fmt: skip
+            lock.acquire()
+        try:
+            yield
+        finally:
+            lock.release()
 
 
 def evaluate_cell(
@@ -88,10 +116,14 @@ def evaluate_cell(
     hit = cache.get(key)
     if hit is not None:
         return hit, True
-    result = evaluate_policies(
-        [policy], config, seeds, n_jobs=jobs, isolate=True, allow_pickle=allow_pickle
-    )[0]
-    cache.put(key, result)
+    with cache.claim(key):
+        hit = cache.get(key)  # written by the process this one waited for
+        if hit is not None:
+            return hit, True
+        result = evaluate_policies(
+            [policy], config, seeds, n_jobs=jobs, isolate=True, allow_pickle=allow_pickle
+        )[0]
+        cache.put(key, result)
     return result, False
 
 
