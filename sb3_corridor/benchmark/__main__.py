@@ -1,5 +1,6 @@
-"""``python -m sb3_corridor.benchmark {env,layers,policy,train,threads,contention} [--json FILE]``:
-speed."""
+"""``python -m sb3_corridor.benchmark {env,layers,policy,train,threads,contention,soak}
+[--json FILE]``: speed, and load held (``soak``: memory and processes left after many
+evaluation episodes through one worker)."""
 
 from __future__ import annotations
 
@@ -8,7 +9,7 @@ import json
 import sys
 
 from sb3_corridor.algos import ALGORITHM_NAMES
-from sb3_corridor.cli_args import output_file, size_threads
+from sb3_corridor.cli_args import add_allow_pickle, output_file, size_threads
 
 
 def check_scenario(parser: argparse.ArgumentParser, args: argparse.Namespace) -> None:
@@ -17,6 +18,11 @@ def check_scenario(parser: argparse.ArgumentParser, args: argparse.Namespace) ->
     from sb3_corridor.envs.scenarios import SCENARIOS
 
     if args.scenario is None:
+        return
+    if args.target == "soak":
+        if args.scenario not in SCENARIOS:
+            names = ", ".join(SCENARIOS)
+            parser.error(f"--scenario: unknown {args.scenario!r}; choose from {names}")
         return
     if args.target == "env":
         if args.scenario not in ("paper", "congested"):
@@ -37,7 +43,7 @@ def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(prog="python -m sb3_corridor.benchmark", description=__doc__)
     parser.add_argument(
         "target",
-        choices=["env", "layers", "policy", "train", "threads", "contention"],
+        choices=["env", "layers", "policy", "train", "threads", "contention", "soak"],
         help="what to benchmark",
     )
     parser.add_argument(
@@ -119,6 +125,20 @@ def main(argv: list[str] | None = None) -> int:
         "-n", "--n-timesteps", type=int, default=30_000,
         help="threads: agent-steps trained per measurement (default 30000)",
     )  # fmt: skip
+    parser.add_argument(
+        "--episodes", type=int, default=1000,
+        help="soak: evaluation episodes through the one worker (default 1000)",
+    )  # fmt: skip
+    parser.add_argument(
+        "--policy", default="heuristic",
+        help="soak: the policy played: a baseline, a saved .zip or pretrained:<name> "
+        "(default heuristic)",
+    )  # fmt: skip
+    parser.add_argument(
+        "--cv-rate", type=float, default=1.0,
+        help="soak: the share of CVs (default 1.0)",
+    )  # fmt: skip
+    add_allow_pickle(parser)
     args = parser.parse_args(argv)
     # not counted among the live tools: the measurements run in processes of their own,
     # which are (a benchmark of the layers or the env in this process is not a training)
@@ -155,6 +175,13 @@ def main(argv: list[str] | None = None) -> int:
         parser.error("--markdown needs --compare REF (the table is before / after)")
     if args.rounds is not None and not args.compare:
         parser.error("--rounds needs --compare REF")
+    if args.episodes < 1:
+        parser.error(f"--episodes must be >= 1, got {args.episodes}")
+    if not 0.0 <= args.cv_rate <= 1.0:
+        parser.error(f"--cv-rate must be in [0, 1], got {args.cv_rate}")
+    soak_only = (args.episodes != 1000, args.policy != "heuristic", args.cv_rate != 1.0)
+    if args.target != "soak" and any(soak_only):
+        parser.error("--episodes, --policy and --cv-rate apply to the soak target only")
     if args.n_timesteps < 1:
         parser.error(f"--n-timesteps must be >= 1, got {args.n_timesteps}")
     if any(t < 0 for t in args.threads):
@@ -207,6 +234,21 @@ def main(argv: list[str] | None = None) -> int:
             command = "python -m sb3_corridor.benchmark " + " ".join(argv or sys.argv[1:])
             for path in args.markdown:
                 write_table(path, bench.markdown(result, command), "benchmark-contention")
+    elif args.target == "soak":
+        from concurrent.futures.process import BrokenProcessPool
+
+        from sb3_corridor.benchmark import soak as bench
+        from sb3_corridor.sim.config import ConfigError
+
+        try:
+            bench.soak_config(args.policy, args.scenario, args.cv_rate, args.allow_pickle)
+        except (ConfigError, ValueError) as exc:
+            parser.error(str(exc))
+        try:
+            result = bench.run(args.episodes, args.scenario or "congested", args.policy,
+                               args.cv_rate, allow_pickle=args.allow_pickle)  # fmt: skip
+        except BrokenProcessPool:  # what a soak looks for: not re-run on a fresh worker
+            parser.exit(1, "error: the soak's worker died (a crash or the OOM killer)\n")
     else:
         from sb3_corridor.benchmark import threads as bench
 

@@ -288,3 +288,35 @@ def test_compare_exports_a_revision_s_package_and_refuses_an_unknown_one(tmp_pat
     assert len(rev) >= 7 and (tmp_path / "sb3_corridor" / "algos" / "__init__.py").exists()
     with pytest.raises(ValueError, match="not a revision"):
         train._export("no-such-revision-xyz", repo, tmp_path)
+
+
+@pytest.mark.parametrize(
+    ("args", "needle"),
+    [
+        (["soak", "--policy", "rule"], "policy: unknown 'rule'"),
+        (["soak", "--scenario", "jammed"], "--scenario: unknown 'jammed'"),
+        (["soak", "--episodes", "0"], "--episodes must be >= 1"),
+        (["soak", "--cv-rate", "1.5"], "--cv-rate must be in [0, 1]"),
+        (["env", "--episodes", "5"], "apply to the soak target only"),
+    ],
+)
+def test_soak_bad_arguments(args, needle, capsys):
+    with pytest.raises(SystemExit):
+        main(args)
+    assert needle in capsys.readouterr().err.strip().splitlines()[-1]
+
+
+@pytest.mark.slow  # real SUMO in a spawned worker
+def test_a_soak_reads_the_worker_s_memory_and_counts_what_it_left(tmp_path, monkeypatch):
+    from sb3_corridor.benchmark import soak
+
+    out = tmp_path / "soak.json"
+    assert main(["soak", "--episodes", "20", "--cv-rate", "0.5", "--json", str(out)]) == 0
+    res = json.loads(out.read_text())
+    assert [p["episode"] for p in res["rss_mb"]] == [1, 2, 4, 6, 8, 10, 12, 14, 16, 18, 20]
+    assert all(p["mb"] > 50 for p in res["rss_mb"])  # libsumo + torch loaded: the worker's
+    assert res["growth_mb"] == round(res["rss_mb"][-1]["mb"] - res["rss_mb"][0]["mb"], 1)
+    assert res["left_behind"] == {"children": [], "sumo": []}
+    # a process this one started and did not end is found (the check can fail)
+    monkeypatch.setattr(soak, "_cmdline", lambda pid: "not the resource tracker")
+    assert soak.left_behind(set())["children"]  # the resource tracker, counted now
