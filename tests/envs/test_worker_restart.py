@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import contextlib
 import json
 import os
 import signal
@@ -16,6 +17,8 @@ import pytest
 
 from sb3_corridor.envs.vec import CorridorVecEnv, WorkerFailure, WorkerRestarts
 from sb3_corridor.sim.config import ConfigError
+
+from ..workers import kill_a_simulation_worker
 
 
 class _Venv:
@@ -126,18 +129,8 @@ def _train_and_kill(
            "--scenario", "paper", "--num-threads", "1", "--no-progress", "-v", "0",
            "-f", str(tmp_path)]  # fmt: skip
     proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-    me = psutil.Process(proc.pid)
-    deadline = time.monotonic() + 120
-    workers: list[psutil.Process] = []
-    while time.monotonic() < deadline and len(workers) < 2:
-        time.sleep(0.5)  # the simulations: forked children with the trainer's command line
-        workers = [c for c in me.children() if c.cmdline() == me.cmdline()]
-    assert len(workers) == 2, "the simulation workers did not start"
-    state = tmp_path / "mappo" / "default_1" / "run_state.json"
-    while time.monotonic() < deadline and not state.exists():
-        time.sleep(0.2)  # not a fixed sleep: a fast machine would finish the run first
-    assert state.exists(), "no checkpoint within 120 s"
-    os.kill(workers[0].pid, signal.SIGKILL)
+    state = tmp_path / "mappo" / "default_1" / "run_state.json"  # not a fixed sleep: a
+    workers = kill_a_simulation_worker(proc.pid, state.exists)  # fast machine ends first
     out, err = proc.communicate(timeout=600)
     return subprocess.CompletedProcess(cmd, proc.returncode, out, err), workers
 
@@ -171,16 +164,18 @@ def test_an_evaluation_whose_worker_is_killed_gives_the_episodes_of_a_clean_one(
     from sb3_corridor.evaluation.runner import evaluate_policies
 
     config = EnvConfig.from_kwargs(vehicles=6, cv_rate=1.0)
-    seeds = list(range(8))
+    seeds = list(range(16))
     me = psutil.Process()
     killed = []
 
     def kill_one() -> None:
         deadline = time.monotonic() + 120
         while time.monotonic() < deadline and not killed:
-            workers = [c for c in me.children() if "spawn_main" in " ".join(c.cmdline())]
+            workers = []
+            with contextlib.suppress(psutil.Error):  # a child that has just ended
+                workers = [c for c in me.children() if "spawn_main" in " ".join(c.cmdline())]
             if len(workers) == 2:
-                time.sleep(3)  # into the episodes
+                time.sleep(1)  # into the episodes (16 take a few seconds)
                 os.kill(workers[0].pid, signal.SIGKILL)
                 killed.append(workers[0].pid)
             time.sleep(0.2)

@@ -19,6 +19,8 @@ import yaml
 from sb3_corridor.grid.spec import load_spec, parse_spec
 from sb3_corridor.sim.config import ConfigError
 
+from ..workers import kill_a_simulation_worker
+
 # a few hundred agent-steps of the smallest paper road, one simulation per run, one
 # evaluation episode at the end of training, two episodes per report cell
 TINY_HYPER = {"n_steps": 16, "batch_size": 48, "n_epochs": 1}
@@ -487,6 +489,32 @@ def test_a_killed_grid_resumes_without_repeating_finished_runs(tmp_path):
     assert after["status"] == "done" and after["attempts"] == 2
     assert "resuming" in Path(after["log"]).read_text()
     assert _report(out)["runs"] == {"mlp": 2}
+
+
+@pytest.mark.slow  # a real SUMO worker of a grid's run is killed
+def test_a_grid_run_whose_simulation_worker_is_killed_goes_on_to_its_end(tmp_path):
+    """The run's vec env restarts the worker (``envs.vec``): the grid's run ends in its
+    first attempt, with one line in its log, and the grid reports it."""
+    train = {**TINY["train"], "n_envs": 2}
+    spec = _spec(tmp_path, {**TINY, "seeds": [0], "budgets": [3000], "train": train})
+    out = tmp_path / "out"
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "sb3_corridor.experiments", "grid", str(spec), "--no-progress"],
+        stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, start_new_session=True,
+    )  # fmt: skip
+    try:
+        kill_a_simulation_worker(proc.pid, lambda: any((out / "runs").glob("*/run_state.json")))
+        text = proc.communicate(timeout=600)[0]
+    finally:
+        with contextlib.suppress(ProcessLookupError):
+            os.killpg(proc.pid, signal.SIGKILL)
+    assert proc.returncode == 0, text[-3000:]
+    (run,) = (out / "runs").glob("mlp_small_3e3_s0-*")
+    record = json.loads((run / "grid_run.json").read_text())
+    assert record["status"] == "done" and record["attempts"] == 1
+    assert Path(record["log"]).read_text().count("simulation worker died") == 1
+    assert json.loads((run / "run_state.json").read_text())["worker_restarts"] == 1
+    assert _report(out)["runs"] == {"mlp": 1}
 
 
 @pytest.mark.slow

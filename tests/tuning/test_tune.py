@@ -13,6 +13,8 @@ import time
 import optuna
 import pytest
 
+from ..workers import kill_a_simulation_worker
+
 # the paper's scenario: the study mechanics on the fastest episodes (congested is the default)
 TINY = ["--algo", "mappo", "--scenario", "paper", "--preset", "quick", "-n", "600",
         "--eval-freq", "600", "--eval-episodes", "1", "--n-envs", "1", "--no-progress"]  # fmt: skip
@@ -63,6 +65,50 @@ def test_two_workers_share_an_embedded_study_and_export(tmp_path):
     assert weights["emv_progress"] == pytest.approx(best["w_emv_progress"])
     assert float(tuned["n_timesteps"]) == 4.0e5  # the quick block it was tuned from
     assert "default:" in yml.read_text() and "# MAPPO hyperparameters" in yml.read_text()
+
+
+@pytest.mark.slow  # a real SUMO worker of a trial is killed
+def test_a_trial_whose_simulation_worker_is_killed_completes(tmp_path):
+    """The trial's vec env restarts the worker (``envs.vec``): the trial is COMPLETE, not
+    failed and replaced, and the study says it once."""
+    cmd = [
+        sys.executable,
+        "-m",
+        "sb3_corridor.tune",
+        *TINY,
+        "-n",
+        "20000",
+        "--n-envs",
+        "2",
+        "--eval-freq",
+        "10000",
+        "--n-trials",
+        "1",
+        "--pruner",
+        "none",
+        "-f",
+        str(tmp_path),
+    ]
+    proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    seen: list[float] = []
+
+    def under_way() -> bool:  # the workers have stepped for 2 s (the run takes ~20 s)
+        seen.append(time.monotonic())
+        return seen[-1] - seen[0] > 2
+
+    try:
+        kill_a_simulation_worker(proc.pid, under_way)
+        text = proc.communicate(timeout=600)[0]
+    finally:
+        proc.kill()
+    assert proc.returncode == 0, text[-3000:]
+    assert text.count("simulation worker died") == 1
+    from optuna.storages.journal import JournalFileBackend
+
+    journal = tmp_path / "tune" / "mappo" / "mappo_quick" / "journal.log"
+    storage = optuna.storages.JournalStorage(JournalFileBackend(str(journal)))
+    trials = optuna.load_study(study_name="mappo_quick", storage=storage).get_trials()
+    assert [t.state for t in trials] == [optuna.trial.TrialState.COMPLETE]
 
 
 @pytest.mark.slow
