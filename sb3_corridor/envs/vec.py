@@ -124,7 +124,12 @@ class CorridorVecEnv(SB3VecEnvWrapper):
         seed, self._pending_seed = self._pending_seed, None
         if seed is not None:
             self._base_seed = seed
-        observations, self.reset_infos = self.venv.reset(seed=seed, options=options)
+        try:
+            observations, self.reset_infos = self.venv.reset(seed=seed, options=options)
+        except Exception as err:  # a simulation that died between episodes: the same
+            if self._rebuild is None or not _is_worker_death(err):
+                raise
+            observations = self._restart(err)[0]
         return observations
 
     def step_async(self, actions: np.ndarray) -> None:
@@ -169,7 +174,7 @@ class CorridorVecEnv(SB3VecEnvWrapper):
             self.venv.close()
         self.venv = self._rebuild()
         seed = None if self._base_seed is None else self._base_seed + 7919 * self.restart_count
-        observations, _ = self.venv.reset(seed=seed)
+        observations, self.reset_infos = self.venv.reset(seed=seed)
         rewards = np.zeros(self.num_envs, dtype=np.float32)
         dones = np.ones(self.num_envs, dtype=bool)
         return observations, rewards, dones, [dict(RESTART_INFO) for _ in range(self.num_envs)]

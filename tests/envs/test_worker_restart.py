@@ -29,10 +29,12 @@ class _Venv:
         self.observation_space = gymnasium.spaces.Box(-1, 1, (3,))
         self.action_space = gymnasium.spaces.Box(-1, 1, (2,))
         self.seeds: list[int | None] = []
-        self.closed = False
+        self.closed, self.fail_reset = False, False
 
     def reset(self, seed=None, options=None):
         self.seeds.append(seed)
+        if self.fail is not None and self.fail_reset:
+            raise self.fail
         return np.full((4, 3), 0.5, np.float32), [{}] * 4
 
     def step_async(self, actions) -> None:
@@ -70,6 +72,15 @@ def test_a_dead_worker_is_replaced_and_the_step_ends_every_episode(capsys):
     assert built[0].seeds == [3 + 7919]  # a fresh, deterministic reset
     assert "simulation worker died (BrokenPipeError" in capsys.readouterr().err
     assert np.all(vec.step(np.zeros((4, 2)))[1] == 1)  # the new simulations step on
+
+
+def test_a_worker_dead_at_a_reset_is_replaced_too(capsys):
+    vec, built = _wrapped(EOFError())
+    vec.venv.fail_reset = True  # e.g. killed while SB3's learn() resets the env
+    obs = vec.reset(seed=11)
+    assert vec.venv is built[0] and vec.restart_count == 1 and np.all(obs == 0.5)
+    assert built[0].seeds == [11 + 7919] and "simulation worker died" in capsys.readouterr().err
+    assert np.all(vec.step(np.zeros((4, 2)))[1] == 1)
 
 
 def test_past_the_limit_the_run_stops_naming_resume():

@@ -90,11 +90,10 @@ def test_a_trial_whose_simulation_worker_is_killed_completes(tmp_path):
         str(tmp_path),
     ]
     proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
-    seen: list[float] = []
+    monitor = tmp_path / "tune" / "mappo" / "mappo_quick" / "trial_0" / "monitor.csv"
 
-    def under_way() -> bool:  # the workers have stepped for 2 s (the run takes ~20 s)
-        seen.append(time.monotonic())
-        return seen[-1] - seen[0] > 2
+    def under_way() -> bool:  # the trial's first episodes are logged: it trains
+        return monitor.exists() and len(monitor.read_text().splitlines()) > 3
 
     try:
         kill_a_simulation_worker(proc.pid, under_way)
