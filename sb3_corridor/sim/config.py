@@ -159,6 +159,11 @@ class ScenarioConfig:
     sublane: bool = False  # SUMO's sublane model with lateral_resolution (also on with bluelight)
     vehicle_width: float = 1.8  # [m] background vehicles (SUMO's passenger default)
     min_gap_lat: float = 0.6  # [m] SUMO minGapLat of every vehicle (sublane model)
+    # [m] the human drivers' own minGapLat; None: min_gap_lat. With 0.3 m SL2015 lets a
+    # human driver pass a CV standing at the other edge of their shared lane, 0.1 m
+    # overlapping (2 x 1.8 m > 3.5 m), a collision no CV command causes; SUMO's default
+    # 0.6 m keeps them behind it (reports/findings.md, "Phantom collisions")
+    hv_min_gap_lat: float | None = None
     max_speed_lat: float = 1.0  # [m/s] SUMO maxSpeedLat of background vehicles
     # "lane": the EMV keeps the centre of its lane (paper); "gap": it steers to the
     # lateral position with the longest free distance ahead (a cleared lane or a rescue
@@ -360,6 +365,10 @@ class ScenarioConfig:
             "a number in [0, 1]",
             self.hv_sigma,
         )
+        if self.hv_min_gap_lat is not None:
+            _check(_is_number(self.hv_min_gap_lat) and math.isfinite(self.hv_min_gap_lat)
+                   and self.hv_min_gap_lat >= 0, "hv_min_gap_lat", "null or a number >= 0",
+                   self.hv_min_gap_lat)  # fmt: skip
         if self.hv_speed_gain is not None:
             _check(self.hv_speed_gain >= 0, "hv_speed_gain", "null or a number >= 0",
                    self.hv_speed_gain)  # fmt: skip

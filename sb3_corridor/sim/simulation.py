@@ -251,6 +251,8 @@ class CorridorSimulation:
             vt.setMinGapLat("hv", cfg.min_gap_lat)
             vt.setMaxSpeedLat("hv", cfg.max_speed_lat)
         vt.copy("hv", "cv")
+        if cfg.sublane and cfg.hv_min_gap_lat is not None:  # the humans' own, not the CVs'
+            vt.setMinGapLat("hv", cfg.hv_min_gap_lat)
         vt.setAccel("cv", cfg.cv_accel)
         vt.setMaxSpeed("cv", cfg.cv_speed_cap)
         vt.setDecel("cv", cfg.cv_decel)

@@ -211,19 +211,37 @@ def test_the_informed_rule_passes_where_the_rules_corridor_runs_into_the_inciden
 
 
 @pytest.mark.slow
-def test_human_drivers_without_speed_gain_moves_do_not_brush_the_rules_cvs():
-    """Two episodes (middle lane closed, 33 % CV) where SL2015 lets a human driver pass a CV
-    standing at the other edge of its lane with 0.1 m of overlap; ``hv_speed_gain: 0``
-    removes those moves and the collisions (reports/findings.md)."""
+@pytest.mark.parametrize("option", [{"hv_min_gap_lat": 0.6}, {"hv_speed_gain": 0.0}])
+def test_human_drivers_who_keep_their_lateral_gap_do_not_brush_the_rules_cvs(option):
+    """Two episodes (middle lane closed, 33 % CV) where SL2015, with the humans' minGapLat
+    at the CVs' 0.3 m, lets a human driver pass a CV standing at the other edge of its
+    lane with 0.1 m of overlap; SUMO's default 0.6 m for the humans (the congested
+    presets' since issue 42), or no speed-gain moves, removes the collisions."""
     from sb3_corridor.evaluation.runner import evaluate_policies
     from sb3_corridor.sim.collisions import summarize_collisions
 
     seeds = [1189033389, 3549136632]
     rates, patterns = [], []
-    for gain in (None, 0.0):
-        cfg = incident(incident_lane=1, cv_rate=0.33, hv_speed_gain=gain)
+    for kw in ({"hv_min_gap_lat": 0.3}, {"hv_min_gap_lat": 0.3, **option}):
+        cfg = incident(incident_lane=1, cv_rate=0.33, **kw)
         (rule,) = evaluate_policies(["heuristic"], cfg, seeds, n_jobs=1, progress=False)
         rates.append(rule["collision_rate"])
         patterns.append(set(summarize_collisions(rule["per_episode"])))
     assert rates == [1.0, 0.0]
     assert patterns == [{"hv -> cv, same lane", "cv -> hv, same lane"}, set()]
+
+
+@pytest.mark.slow  # SUMO's vehicle types
+def test_the_human_drivers_keep_their_own_lateral_gap_and_the_cvs_theirs():
+    from sb3_corridor.sim.simulation import CorridorSimulation
+
+    cfg = incident(hv_min_gap_lat=0.6, min_gap_lat=0.3).scenario
+    sim = CorridorSimulation(cfg)
+    try:
+        sim.reset(sample_episode(cfg, np.random.default_rng(3)), seed=3)
+        vt = sim.api.vehicletype
+        assert vt.getMinGapLat("hv") == pytest.approx(0.6)
+        assert vt.getMinGapLat("cv") == pytest.approx(0.3)
+        assert vt.getMinGapLat("emv") == pytest.approx(0.3)
+    finally:
+        sim.close()
