@@ -2,6 +2,7 @@
 
     python tools/figures.py --tests            # test counts + the fast tier's time (~1 min)
     python tools/figures.py --tests --full     # + the whole suite's time (~20 min)
+    python tools/figures.py --tests --counts   # the counts only (a busy machine's times lie)
     python tools/figures.py --run              # `make run` on a fresh clone of HEAD (~18 min)
     python tools/figures.py --render           # README's marked figures from docs/figures.json
     python tools/figures.py --all              # all of the above, then --render
@@ -95,13 +96,15 @@ def timed(cmd: list[str], cwd: Path = ROOT, log: Path | None = None) -> float:
     return time.monotonic() - start
 
 
-def measure_tests(figures: dict[str, Any], full: bool) -> None:
+def measure_tests(figures: dict[str, Any], full: bool, timed_too: bool = True) -> None:
     py = sys.executable
     figures["tests.count"] = {"value": collected(), **stamp("pytest --collect-only -q")}
     figures["tests.fast_count"] = {
         "value": collected("not slow"),
         **stamp('pytest --collect-only -q -m "not slow"'),
     }
+    if not timed_too:
+        return
     print("figures: timing the fast tier", flush=True)
     seconds = timed([py, "-m", "pytest", "-q", "-m", "not slow", "-p", "no:cacheprovider"])
     figures["tests.fast_seconds"] = {"value": round(seconds), **stamp("make test-fast")}
@@ -267,6 +270,7 @@ def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     p.add_argument("--tests", action="store_true", help="test counts and the fast tier's time")
     p.add_argument("--full", action="store_true", help="with --tests: the whole suite's time")
+    p.add_argument("--counts", action="store_true", help="with --tests: the counts, no times")
     p.add_argument("--run", action="store_true", help="make run on a fresh clone of HEAD")
     p.add_argument("--render", action="store_true", help="write the figures into README.md")
     p.add_argument("--all", action="store_true", help="--tests --full --run --render")
@@ -278,7 +282,7 @@ def main(argv: list[str] | None = None) -> int:
         p.error("nothing to do: give --tests, --run, --render, --all or --check")
     figures = load()
     if args.tests or args.all:
-        measure_tests(figures, args.full or args.all)
+        measure_tests(figures, args.full or args.all, timed_too=not args.counts)
         save(figures)
     if args.run or args.all:
         measure_run(figures)
