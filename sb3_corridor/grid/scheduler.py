@@ -429,7 +429,10 @@ def hold_folder(out: Path, source: str) -> Any:
     return lock
 
 
-def _run_locked(spec, jobs, cols, seeds, args, parser, argv) -> int:
+def _run_locked(
+    spec: Any, jobs: list, cols: list, seeds: list[int], args: argparse.Namespace,
+    parser: argparse.ArgumentParser, argv: list[str],
+) -> int:  # fmt: skip
     """Train, evaluate and report, holding the out folder (``run``)."""
     if args.ray:
         from sb3_corridor.grid.backends import RayBackend
