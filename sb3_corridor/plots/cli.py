@@ -195,7 +195,8 @@ def plot_episode(args: argparse.Namespace, out: Path) -> list[Path]:
     made.append(figures.birds_eye_gif(traj, out / "episode.gif"))
     if args.compare:
         other = record_episode(args.compare, config, args.seed, args.allow_pickle)
-        made.append(figures.lateral_compare({name: traj, _name(args.compare): other},
+        first, second = panel_names(args.policy, args.compare)
+        made.append(figures.lateral_compare({first: traj, second: other},
                                             out / "lateral.png", args.seed))  # fmt: skip
     return made
 
@@ -203,6 +204,15 @@ def plot_episode(args: argparse.Namespace, out: Path) -> list[Path]:
 def _name(policy: str) -> str:
     """A policy's label: a model file's stem, else the name as given."""
     return Path(policy).stem if policy.endswith(".zip") else policy
+
+
+def panel_names(policy: str, compare: str) -> tuple[str, str]:
+    """The two panels' labels of ``--compare``: the policies' names, with their folders when
+    the names are equal (two runs' ``best_model.zip``), which would otherwise be one panel."""
+    first, second = _name(policy), _name(compare)
+    if first != second:
+        return first, second
+    return f"{Path(policy).parent.name}/{first}", f"{Path(compare).parent.name}/{second}"
 
 
 def main(argv: list[str] | None = None) -> int:

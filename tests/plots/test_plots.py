@@ -128,3 +128,12 @@ def test_learning_curves_split_compared_algorithms_from_ablations(tmp_path):
     made = plot_curves(str(tmp_path / "runs"), tmp_path / "out")
     assert [p.name for p in made] == ["learning_curves.png", "learning_curves_ablation.png"]
     assert all(p.stat().st_size > 1000 for p in made)
+
+
+def test_compare_panels_of_two_runs_best_models_are_two():
+    from sb3_corridor.plots.cli import panel_names
+
+    a = "logs/grids/x/runs/run_s0/best_model.zip"
+    b = "logs/grids/x/runs/run_s9/best_model.zip"
+    assert panel_names(a, b) == ("run_s0/best_model", "run_s9/best_model")
+    assert panel_names(a, "heuristic") == ("best_model", "heuristic")
