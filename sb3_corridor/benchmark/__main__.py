@@ -126,16 +126,16 @@ def main(argv: list[str] | None = None) -> int:
         help="threads: agent-steps trained per measurement (default 30000)",
     )  # fmt: skip
     parser.add_argument(
-        "--episodes", type=int, default=1000,
+        "--episodes", type=int, default=None,
         help="soak: evaluation episodes through the one worker (default 1000)",
     )  # fmt: skip
     parser.add_argument(
-        "--policy", default="heuristic",
+        "--policy", default=None,
         help="soak: the policy played: a baseline, a saved .zip or pretrained:<name> "
         "(default heuristic)",
     )  # fmt: skip
     parser.add_argument(
-        "--cv-rate", type=float, default=1.0,
+        "--cv-rate", type=float, default=None,
         help="soak: the share of CVs (default 1.0)",
     )  # fmt: skip
     add_allow_pickle(parser)
@@ -175,13 +175,16 @@ def main(argv: list[str] | None = None) -> int:
         parser.error("--markdown needs --compare REF (the table is before / after)")
     if args.rounds is not None and not args.compare:
         parser.error("--rounds needs --compare REF")
-    if args.episodes < 1:
-        parser.error(f"--episodes must be >= 1, got {args.episodes}")
-    if not 0.0 <= args.cv_rate <= 1.0:
-        parser.error(f"--cv-rate must be in [0, 1], got {args.cv_rate}")
-    soak_only = (args.episodes != 1000, args.policy != "heuristic", args.cv_rate != 1.0)
-    if args.target != "soak" and any(soak_only):
+    soak_only = (args.episodes, args.policy, args.cv_rate)
+    if args.target != "soak" and any(v is not None for v in soak_only):
         parser.error("--episodes, --policy and --cv-rate apply to the soak target only")
+    episodes = 1000 if args.episodes is None else args.episodes
+    policy = args.policy or "heuristic"
+    cv_rate = 1.0 if args.cv_rate is None else args.cv_rate
+    if episodes < 1:
+        parser.error(f"--episodes must be >= 1, got {episodes}")
+    if not 0.0 <= cv_rate <= 1.0:
+        parser.error(f"--cv-rate must be in [0, 1], got {cv_rate}")
     if args.n_timesteps < 1:
         parser.error(f"--n-timesteps must be >= 1, got {args.n_timesteps}")
     if any(t < 0 for t in args.threads):
@@ -240,13 +243,14 @@ def main(argv: list[str] | None = None) -> int:
         from sb3_corridor.benchmark import soak as bench
         from sb3_corridor.sim.config import ConfigError
 
-        try:
-            bench.soak_config(args.policy, args.scenario, args.cv_rate, args.allow_pickle)
+        scenario = args.scenario or "congested"
+        try:  # checked here, so that a bad --policy is one line before any worker starts
+            config = bench.soak_config(policy, scenario, cv_rate, args.allow_pickle)
         except (ConfigError, ValueError) as exc:
             parser.error(str(exc))
         try:
-            result = bench.run(args.episodes, args.scenario or "congested", args.policy,
-                               args.cv_rate, allow_pickle=args.allow_pickle)  # fmt: skip
+            result = bench.run(episodes, scenario, policy, cv_rate,
+                               allow_pickle=args.allow_pickle, config=config)  # fmt: skip
         except BrokenProcessPool:  # what a soak looks for: not re-run on a fresh worker
             parser.exit(1, "error: the soak's worker died (a crash or the OOM killer)\n")
     else:

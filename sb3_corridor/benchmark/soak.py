@@ -86,11 +86,14 @@ def soak_config(
 def run(
     episodes: int = 1000, scenario: str = "congested", policy: str = "heuristic",
     cv_rate: float = 1.0, progress: bool = True, allow_pickle: bool = False,
+    config: EnvConfig | None = None,
 ) -> dict[str, Any]:  # fmt: skip
     """Run ``episodes`` episodes of ``policy`` on ``scenario`` through one worker; returns
     the memory curve (episode, MB), the growth from the first episode to the last, the
-    wall time per episode at the start and the end, and the processes left behind."""
-    config = soak_config(policy, scenario, cv_rate, allow_pickle)
+    wall time per episode at the start and the end, and the processes left behind.
+    ``config``: the :func:`soak_config` of these arguments when the caller checked them."""
+    if config is None:
+        config = soak_config(policy, scenario, cv_rate, allow_pickle)
     config_json = json.dumps(config.to_dict())
     sumo_before = {p for p, _, n in _processes() if n.startswith("sumo")}
     marks = sorted({1, *(round(episodes * k / POINTS) for k in range(1, POINTS + 1))} - {0})

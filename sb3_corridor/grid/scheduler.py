@@ -30,7 +30,10 @@ import signal
 import sys
 import time
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
+
+if TYPE_CHECKING:
+    from filelock import FileLock
 
 from sb3_corridor.cli_args import add_allow_pickle, output_folder, positive_int
 from sb3_corridor.sim.config import ConfigError
@@ -402,7 +405,7 @@ def run(argv: list[str]) -> int:
         lock.release()
 
 
-def hold_folder(out: Path, source: str) -> Any:
+def hold_folder(out: Path, source: str) -> FileLock | str:
     """Claim a grid's out folder for this process (its runs, logs and cell cache):
     a ``filelock`` lock (an ``flock``: the kernel drops it when the holder dies, so a
     killed grid never leaves it stale) plus ``grid.owner`` naming the holder. Returns the

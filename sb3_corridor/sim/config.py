@@ -366,8 +366,7 @@ class ScenarioConfig:
             self.hv_sigma,
         )
         if self.hv_min_gap_lat is not None:
-            _check(_is_number(self.hv_min_gap_lat) and math.isfinite(self.hv_min_gap_lat)
-                   and self.hv_min_gap_lat >= 0, "hv_min_gap_lat", "null or a number >= 0",
+            _check(self.hv_min_gap_lat >= 0, "hv_min_gap_lat", "null or a number >= 0",
                    self.hv_min_gap_lat)  # fmt: skip
         if self.hv_speed_gain is not None:
             _check(self.hv_speed_gain >= 0, "hv_speed_gain", "null or a number >= 0",

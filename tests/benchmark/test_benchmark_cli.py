@@ -298,6 +298,10 @@ def test_compare_exports_a_revision_s_package_and_refuses_an_unknown_one(tmp_pat
         (["soak", "--episodes", "0"], "--episodes must be >= 1"),
         (["soak", "--cv-rate", "1.5"], "--cv-rate must be in [0, 1]"),
         (["env", "--episodes", "5"], "apply to the soak target only"),
+        (
+            ["env", "--episodes", "5", "--policy", "heuristic", "--cv-rate", "0.5"],
+            "apply to the soak target only",
+        ),
     ],
 )
 def test_soak_bad_arguments(args, needle, capsys):
