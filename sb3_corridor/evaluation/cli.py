@@ -30,7 +30,11 @@ from sb3_corridor.envs.options import load_preset, parse_env_kwargs
 from sb3_corridor.envs.scenarios import DEFAULT_SCENARIO, SCENARIOS
 from sb3_corridor.evaluation.stats import delay_removed, paired_difference
 from sb3_corridor.sim.backend import BACKENDS
-from sb3_corridor.sim.collisions import summarize_collisions
+from sb3_corridor.sim.collisions import (
+    base_rate_note,
+    format_collision_rate,
+    summarize_collisions,
+)
 from sb3_corridor.sim.config import ConfigError
 
 DEFAULT_POLICIES = ("nocontrol", "siren", "bluelight", "throttle", "heuristic", "empty")
@@ -168,8 +172,10 @@ def format_table(results: list[dict[str, Any]]) -> str:
         rem = f"{100 * share[r['policy']]:.0f} %" if r["policy"] in share else "n/a"
         lines.append(
             f"| {labels[r['policy']]} | {_fmt(r['t_emv'])} | {_fmt(r['t_corridor'])} | "
-            f"{100 * r['collision_rate']:.1f} % | {eff} | {rem} | {r['unfinished']} |"
+            f"{format_collision_rate(r)} | {eff} | {rem} | {r['unfinished']} |"
         )
+    if note := base_rate_note(results):
+        lines += ["", note]
     if all("t_emv_2" in r for r in results):  # two EMVs: T_EMV above is the pair's mean
         lines += ["", "| policy | first EMV [s] | second EMV [s] | slower of the two [s] |",
                   "|---|---|---|---|"]  # fmt: skip

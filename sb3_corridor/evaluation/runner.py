@@ -29,6 +29,7 @@ from sb3_corridor.evaluation.stats import summarize
 from sb3_corridor.pretrained import is_pretrained
 from sb3_corridor.progress import progress_bar
 from sb3_corridor.saved import SavedModel
+from sb3_corridor.sim.collisions import collision_rates
 from sb3_corridor.threads import configure as configure_threads
 
 METRIC_KEYS = (
@@ -267,6 +268,7 @@ def summarize_policy(
             out[key] = summarize(ep.get(key) for ep in episodes)
     out["traffic_efficiency"] = out["traffic_efficiency"]["mean"]
     out["collision_rate"] = float(np.mean([ep["collided"] for ep in episodes]))
+    out["collision_cause"] = collision_rates(episodes)  # a CV's action / other
     out["unfinished"] = int(sum(not ep["emv_finished"] for ep in episodes))
     out["floor_t_emv"] = config.scenario.emv_floor_time
     out["per_episode"] = episodes

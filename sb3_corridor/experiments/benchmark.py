@@ -29,6 +29,7 @@ from sb3_corridor.evaluation.runner import check_policy
 from sb3_corridor.evaluation.stats import delay_removed, episode_seeds, paired_difference
 from sb3_corridor.experiments.columns import (
     HEADROOM_SCENARIOS,
+    base_rate_lines,
     column_table,
     evaluate_columns,
     fmt_ci,
@@ -136,7 +137,8 @@ def render(results: list[dict[str, Any]], args: argparse.Namespace, prov: dict[s
         # the other reports' rows join the column's table; their notes follow it
         notes = [line for line in extra if line.startswith("\n")]
         rows = [line for line in extra if not line.startswith("\n")]
-        lines += [f"### {col['label']}", "", *column_table(col), *rows, *notes]
+        lines += [f"### {col['label']}", "", *column_table(col), *rows, *base_rate_lines(col),
+                  *notes]  # fmt: skip
         if room:
             lines += ["", *headroom_table(col)]
         lines += [""]

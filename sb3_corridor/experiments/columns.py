@@ -17,6 +17,7 @@ from sb3_corridor.evaluation.stats import delay_removed, paired_difference
 from sb3_corridor.progress import progress_bar
 from sb3_corridor.results.cells import RULE, CellCache, cell_key
 from sb3_corridor.results.report import fmt_paired
+from sb3_corridor.sim.collisions import base_rate_note, format_collision_rate
 
 # the policies of experiments.headroom's columns (also in the benchmark's)
 HEADROOM_POLICIES = ("empty", "nocontrol", "bluelight", "throttle", "yield-always", "heuristic",
@@ -60,13 +61,20 @@ def column_table(col: dict[str, Any]) -> list[str]:
         rate /= len(eps)
         line = (
             f"| {r['policy']} | {fmt_ci(r['t_emv'])} | {rem} | {r['t_corridor']['mean']:.2f} "
-            f"| {100 * r['collision_rate']:.0f} % | {rate:.2f} | {r['unfinished']} |"
+            f"| {format_collision_rate(r, 0)} | {rate:.2f} | {r['unfinished']} |"
         )
         if rule:
             vs = "" if r is rule else fmt_paired(paired_difference(eps, rule["per_episode"]))
             line += f" {vs} |"
         lines.append(line)
     return lines
+
+
+def base_rate_lines(col: dict[str, Any]) -> list[str]:
+    """The line under a column's table (after any rows other reports add to it) that
+    names the simulator's base collision rate (``sim.collisions.base_rate_note``)."""
+    note = base_rate_note(col["rows"])
+    return ["", note] if note else []
 
 
 def runs_on(policy: str, config: EnvConfig, allow_pickle: bool = False) -> bool:

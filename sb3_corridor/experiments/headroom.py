@@ -27,6 +27,7 @@ from sb3_corridor.cli_args import output_folder, seed, size_threads
 from sb3_corridor.evaluation.stats import episode_seeds, paired_difference, summarize
 from sb3_corridor.experiments.columns import (
     HEADROOM_SCENARIOS,
+    base_rate_lines,
     column_table,
     evaluate_columns,
     headroom_policies,
@@ -139,7 +140,8 @@ def render(results: list[dict[str, Any]], prov: dict[str, Any], episodes: int, s
             section = col["section"]
             lines += [f"## {section}", "", *small_note([c for c in results
                                                         if c["section"] == section])]  # fmt: skip
-        lines += [f"### {col['label']}", "", *column_table(col), "", *headroom_table(col), ""]
+        lines += [f"### {col['label']}", "", *column_table(col), *base_rate_lines(col), "",
+                  *headroom_table(col), ""]  # fmt: skip
     return "\n".join(lines)
 
 

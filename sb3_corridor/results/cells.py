@@ -31,6 +31,7 @@ from sb3_corridor.envs.config import EnvConfig
 from sb3_corridor.evaluation.runner import METRIC_KEYS, evaluate_policies
 from sb3_corridor.evaluation.stats import paired_difference, summarize
 from sb3_corridor.pretrained import is_pretrained, model_file
+from sb3_corridor.sim.collisions import collision_rates
 
 # the code a cell's result depends on: the simulation and env for every cell, plus the
 # networks and algorithms for trained models
@@ -152,6 +153,7 @@ def pooled(results: list[dict[str, Any]]) -> dict[str, Any]:
     out: dict[str, Any] = {key: summarize(ep[key] for ep in episodes) for key in METRIC_KEYS}
     out["traffic_efficiency"] = out["traffic_efficiency"]["mean"]
     out["collision_rate"] = sum(bool(ep["collided"]) for ep in episodes) / len(episodes)
+    out["collision_cause"] = collision_rates(episodes)
     out["unfinished"] = sum(not ep["emv_finished"] for ep in episodes)
     out["episodes"] = len(episodes)
     out["runs"] = len(results)

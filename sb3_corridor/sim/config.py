@@ -164,6 +164,10 @@ class ScenarioConfig:
     # overlapping (2 x 1.8 m > 3.5 m), a collision no CV command causes; SUMO's default
     # 0.6 m keeps them behind it (reports/findings.md, "Phantom collisions")
     hv_min_gap_lat: float | None = None
+    # the CVs' safety layer (sim.safety): a speed command is capped behind every vehicle
+    # ahead whose body overlaps the CV's laterally (SL2015 misses overlaps of less than a
+    # sublane), a lateral move stops min_gap_lat short of a vehicle beside it
+    cv_safety: bool = True
     max_speed_lat: float = 1.0  # [m/s] SUMO maxSpeedLat of background vehicles
     # "lane": the EMV keeps the centre of its lane (paper); "gap": it steers to the
     # lateral position with the longest free distance ahead (a cleared lane or a rescue
@@ -297,7 +301,7 @@ class ScenarioConfig:
                 )
             elif f.type == "str":
                 _check(isinstance(value, str), f.name, "a string", value)
-        for name in ("bluelight", "sublane", "v2x"):
+        for name in ("bluelight", "sublane", "v2x", "cv_safety"):
             value = getattr(self, name)
             _check(isinstance(value, bool), name, "true or false", value)
         for name in ("hv_compliance", "v2x_loss"):

@@ -55,6 +55,7 @@ class GapSeekingDriver:
         self.candidates = np.unique(np.round(np.concatenate([grid, marks]), 6))
         self.target = float("nan")
         self._limited = False
+        self._moving = False  # a lateral move was sent and may still be under way
         self.turn_lanes: list[int] | None = None  # set by the simulation at a junction
 
     def free_distance(self, snap, centres: np.ndarray | None = None, row: int = 0) -> np.ndarray:
@@ -118,12 +119,19 @@ class GapSeekingDriver:
         free = np.where(self.reachable(snap, row) & self._on_route(snap, row),
                         everywhere[:-1], -1.0)  # fmt: skip
         here = everywhere[-1]
-        if free.max() >= 0:  # else boxed in beside other vehicles: hold the lateral position
+        # boxed in beside other vehicles: hold the lateral position where it is
+        choice = y
+        if free.max() >= 0:
             good = free >= free.max() - TIE_MARGIN
             choice = self.candidates[good][np.argmin(np.abs(self.candidates[good] - y))]
             self.target = float(choice)
-            if abs(choice - y) > DEADBAND:
-                api.vehicle.changeSublane(emv_id, float(choice - y))
+        # SUMO goes on with a changeSublane request over the next steps until it has moved
+        # the whole distance, so a target reached (or one to hold) is sent too, once, or
+        # the EMV overshoots it into what it steered around (measured: 3 EMV-blocker
+        # collisions in 100 heuristic episodes, congested-incident at 33 % CV)
+        if abs(choice - y) > DEADBAND or self._moving:
+            api.vehicle.changeSublane(emv_id, float(choice - y))
+            self._moving = abs(choice - y) > DEADBAND
         # speed guard: able to stop before the first vehicle closer than min_gap_lat to
         # the EMV's path; SUMO 1.28's car following misses such leaders and then reports
         # a collision when they are side by side (measured: 3 in 100 heuristic episodes

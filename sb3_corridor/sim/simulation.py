@@ -40,6 +40,7 @@ from __future__ import annotations
 
 import math
 import warnings
+from collections import deque
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -51,10 +52,11 @@ from sb3_corridor.sim.backend import (
     traci_constants,
     traci_errors,
 )
-from sb3_corridor.sim.collisions import collision_record
+from sb3_corridor.sim.collisions import LATERAL_WINDOW, collision_record
 from sb3_corridor.sim.config import INCIDENT_VEHICLE_LENGTH, ScenarioConfig
 from sb3_corridor.sim.emv_driver import GapSeekingDriver
 from sb3_corridor.sim.network import UPSTREAM_EDGE, build_network, emv_route_edges, route_edges
+from sb3_corridor.sim.safety import lateral_room, speed_caps
 from sb3_corridor.sim.scenario import EpisodeSpec
 from sb3_corridor.sim.signal import ApproachSignal, turn_lanes
 from sb3_corridor.sim.siren import SirenResponse
@@ -153,6 +155,12 @@ class CorridorSimulation:
         # this episode's collisions, the first report of each pair (``sim.collisions``)
         self.collision_log: list[dict] = []
         self._logged_pairs: set[tuple[str, str]] = set()
+        # what a collision record says each side did before it: every vehicle's lateral
+        # position over the last LATERAL_WINDOW seconds, each CV's last lateral or lane
+        # command (episode time, NaN: none yet; kind "lateral" / "lane")
+        self._y_hist: deque[np.ndarray] = deque()
+        self._move_t: np.ndarray = np.zeros(0)
+        self._move_kind: list[str] = []
         self._snap: Snapshot | None = None
 
     # ------------------------------------------------------------------ lifecycle
@@ -235,6 +243,7 @@ class CorridorSimulation:
         cfg, api = self.config, self.api
         self._spec = spec
         self.collision_log, self._logged_pairs = [], set()
+        self._y_hist = deque(maxlen=max(1, round(LATERAL_WINDOW / cfg.step_length)) + 1)
         edges = route_edges(cfg)
         api.route.add("r_bg", edges)
         api.route.add("r_emv", emv_route_edges(cfg, spec.emv_turn))
@@ -413,6 +422,7 @@ class CorridorSimulation:
             is_emv=is_emv,
             obstacle=obstacle,
         )
+        self._move_t, self._move_kind = np.full(n, np.nan), [""] * n
         self._read_state()
 
     def _read_state(self) -> None:
@@ -448,18 +458,40 @@ class CorridorSimulation:
         if self._signal is not None:
             snap.signal, snap.signal_left = self._signal.read()
             snap.preempted = self._signal.preempted
+        self._y_hist.append(y.copy())
         collisions = self.api.simulation.getCollisions()
         snap.collisions = [(c.collider, c.victim) for c in collisions]
         for c in collisions:
             if (c.collider, c.victim) not in self._logged_pairs:
                 self._logged_pairs.add((c.collider, c.victim))
-                self.collision_log.append(collision_record(self.api, c, snap.time))
+                self.collision_log.append(
+                    collision_record(self.api, c, snap.time, self._collision_context(c))
+                )
         for collider, victim in snap.collisions:
             warnings.warn(
                 f"collision at t={snap.time:.1f}s: {collider} hit {victim}",
                 CollisionWarning,
                 stacklevel=3,
             )
+
+    def _collision_context(self, c) -> dict:
+        """Per side of collision ``c``: its lateral move over the last LATERAL_WINDOW
+        seconds (m, > 0 left), the lateral gap between the two bodies (m, < 0: they
+        overlap) and, for a CV, its last lateral or lane command."""
+        snap, out = self._snap, {}
+        rows = {vid: self._ids.index(vid) for vid in (c.collider, c.victim) if vid in self._ids}
+        if len(rows) < 2:  # a vehicle that is not ours (none so far): nothing to add
+            return out
+        a, b = rows[c.collider], rows[c.victim]
+        gap = abs(snap.y[a] - snap.y[b]) - (snap.width[a] + snap.width[b]) / 2
+        old, out["lateral_gap"] = self._y_hist[0], round(float(gap), 3)
+        for role, row in (("collider", a), ("victim", b)):
+            side: dict = {"moved_lat": round(float(snap.y[row] - old[row]), 3)}
+            if self._move_kind[row]:
+                side["command"] = {"kind": self._move_kind[row],
+                                   "t": round(float(self._move_t[row]), 2)}  # fmt: skip
+            out[role] = side
+        return out
 
     @property
     def cv_rows(self) -> np.ndarray:
@@ -527,8 +559,10 @@ class CorridorSimulation:
         r = self._emv_rows[1]
         if not (snap.x[0] >= self.config.road_length or not snap.present[0]):
             return
-        for arr in (snap.x, snap.y, snap.speed, snap.accel, snap.lane, snap.lat, snap.present):
+        for arr in (snap.x, snap.y, snap.speed, snap.accel, snap.lane, snap.lat, snap.present,
+                    self._move_t, *self._y_hist):  # fmt: skip
             arr[[0, r]] = arr[[r, 0]]
+        self._move_kind[0], self._move_kind[r] = self._move_kind[r], self._move_kind[0]
         self._ids[0], self._ids[r] = self._ids[r], self._ids[0]
         self._emv_rows = [r, 0]  # the drivers stay in EMV order, as emv_rows
         self._swapped = self.swapped_now = True
@@ -566,23 +600,41 @@ class CorridorSimulation:
         act_list = None if active is None else np.asarray(active, dtype=bool).tolist()
         lateral = lat_cmd is not None and cfg.uses_sublanes
         lat_list = np.asarray(lat_cmd, dtype=float).tolist() if lateral else None
+        safe = cfg.cv_safety
+        caps = (
+            speed_caps(snap.x, snap.y, speed, snap.length, snap.width, lane, present,
+                       self._cv_rows, cfg.cv_decel, dt, cfg.min_gap, cfg.lane_width).tolist()
+            if safe else None
+        )  # fmt: skip
         for k, row in enumerate(self._cv_rows.tolist()):
             if not present[row] or (act_list is not None and not act_list[k]):
                 continue
             a = acc_list[k]
             if a == a:  # NaN = no speed command for this CV this step
                 target = speed[row] + min(max(a, lo), hi) * dt
+                if caps is not None and target > caps[k]:
+                    target = caps[k]  # the safety layer (sim.safety.speed_caps)
                 veh.setSpeed(ids[row], min(max(target, 0.0), vmax[row]))
             cmd = lane_list[k] if lane_list is not None else 0.0  # NaN: no lane change
             if cmd > LANE_COMMAND_THRESHOLD or cmd < -LANE_COMMAND_THRESHOLD:
                 target_lane = int(lane[row]) + (1 if cmd > 0 else -1)
                 if 0 <= target_lane < lanes:
                     veh.changeLane(ids[row], target_lane, dt)
+                    self._move_t[row], self._move_kind[row] = snap.time, "lane"
                 continue  # a lane change this step takes precedence over a lateral move
             if lat_list is not None and lat_list[k] == lat_list[k]:  # NaN keeps the offset
                 err = min(max(lat_list[k], -1.0), 1.0) * room - snap.lat[row]
-                if abs(err) > LATERAL_DEADBAND:
+                clamped = False
+                if abs(err) > LATERAL_DEADBAND and safe:  # (sim.safety.lateral_room)
+                    free = lateral_room(snap.x, snap.y, snap.length, snap.width, present,
+                                        row, err, cfg.min_gap_lat)  # fmt: skip
+                    if abs(err) > free:
+                        err, clamped = math.copysign(free, err), True
+                # a clamped move is sent even when short: SUMO would otherwise go on with
+                # the last request's (sim.emv_driver says the same of the EMV's)
+                if abs(err) > LATERAL_DEADBAND or clamped:
                     veh.changeSublane(ids[row], err)
+                    self._move_t[row], self._move_kind[row] = snap.time, "lateral"
 
     def _die(self) -> None:
         """Forget a SUMO that failed so the next reset starts a fresh one."""

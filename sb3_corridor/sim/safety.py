@@ -1,0 +1,102 @@
+"""The CVs' safety layer: no speed or lateral command may drive a CV into another vehicle.
+
+SUMO keeps a commanded vehicle safe behind the leader its car-following model sees, and
+checks a TraCI lane change against the target lane (``sim.simulation``). In the sublane
+model (SL2015) that is not enough: a vehicle is a leader only if it occupies one of the
+ego's sublanes (``lateral_resolution`` wide), so two cars at opposite edges of one lane
+whose bodies overlap by less than a sublane do not see each other, and a CV commanded to
+speed up drives through a human ahead of it (``reports/findings.md``, "Phantom
+collisions": a CV at 6.8 m/s into a human at the other edge of its lane, 0.1 m of
+overlap), and a human who aborts a lane change back to the far edge of the CV's lane
+cuts in just as blind. SUMO exposes no switch for that check, so the executor does it on
+the snapshot's geometry before it passes the command on:
+
+* :func:`speed_caps`: the fastest speed each CV may be commanded this step so that it can
+  still stop behind every vehicle ahead in its own lane or whose body overlaps its own
+  laterally (Krauss's safe speed with the CV's own deceleration and a reaction time of one
+  step): a CV does not overtake inside its lane, where two cars at opposite edges of a
+  3.5 m lane always overlap;
+* :func:`lateral_room`: how far each CV may move sideways this step without coming closer
+  than ``min_gap_lat`` to a vehicle beside it.
+
+Both are pure functions of arrays, so they are tested without SUMO
+(``tests/sim/test_safety.py``) and checked in a real episode by the slow tier.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+# [m] lateral bodies closer than this count as overlapping: SUMO's lateral positions are
+# read once a step and a lateral move can still be going on
+LATERAL_MARGIN = 0.1
+# [m] longitudinal slack on each side of a vehicle beside the CV for the lateral check
+ALONGSIDE_MARGIN = 1.0
+
+
+def speed_caps(
+    x: np.ndarray,
+    y: np.ndarray,
+    speed: np.ndarray,
+    length: np.ndarray,
+    width: np.ndarray,
+    lane: np.ndarray,
+    present: np.ndarray,
+    rows: np.ndarray,
+    decel: float,
+    dt: float,
+    min_gap: float,
+    lane_width: float,
+) -> np.ndarray:
+    """[m/s] The highest safe speed of each vehicle in ``rows`` (``inf`` when nothing
+    overlapping is ahead).
+
+    ``x`` is the front bumper along the road, ``y`` the lateral centre; a vehicle counts
+    when it is present, its rear is ahead of the row's front, and it is in the row's lane
+    (``lane``, less than ``lane_width`` away sideways, so that a vehicle of another road
+    at a junction does not count) or the two bodies are less than :data:`LATERAL_MARGIN`
+    apart laterally. The cap is Krauss's safe speed
+    ``-b dt + sqrt((b dt)^2 + v_l^2 + 2 b g)`` with the gap ``g`` less ``min_gap``:
+    at that speed the CV can stop (at ``decel``) behind a leader that brakes as hard.
+    """
+    rows = np.asarray(rows, dtype=int)
+    caps = np.full(len(rows), np.inf)
+    if not len(rows):
+        return caps
+    gap = (x - length)[None, :] - x[rows][:, None]  # row's front to each rear
+    dy = np.abs(y[None, :] - y[rows][:, None])
+    lateral = dy - (width[None, :] + width[rows][:, None]) / 2
+    same_lane = (lane[None, :] == lane[rows][:, None]) & (dy < lane_width)
+    ahead = (gap >= 0.0) & ((lateral < LATERAL_MARGIN) | same_lane) & present[None, :]
+    ahead[np.arange(len(rows)), rows] = False
+    if not ahead.any():
+        return caps
+    g = np.maximum(gap - min_gap, 0.0)
+    bt = decel * dt
+    safe = -bt + np.sqrt(bt * bt + speed[None, :] ** 2 + 2.0 * decel * g)
+    return np.where(ahead, safe, np.inf).min(axis=1)
+
+
+def lateral_room(
+    x: np.ndarray,
+    y: np.ndarray,
+    length: np.ndarray,
+    width: np.ndarray,
+    present: np.ndarray,
+    row: int,
+    direction: float,
+    min_gap_lat: float,
+) -> float:
+    """[m] How far vehicle ``row`` may move sideways in ``direction`` (> 0 left) before it
+    is closer than ``min_gap_lat`` to a vehicle beside it (``inf`` when none is); never
+    negative, so a CV already too close stays where it is rather than being pushed."""
+    sign = 1.0 if direction > 0 else -1.0
+    front, rear = x[row] + ALONGSIDE_MARGIN, x[row] - length[row] - ALONGSIDE_MARGIN
+    beside = present & (x - length < front) & (x > rear)
+    beside[row] = False
+    side = sign * (y - y[row]) > 0
+    mask = beside & side
+    if not mask.any():
+        return float("inf")
+    clearance = np.abs(y[mask] - y[row]) - (width[mask] + width[row]) / 2
+    return float(max(clearance.min() - min_gap_lat, 0.0))
