@@ -33,6 +33,10 @@ DEADBAND = 0.05  # [m] lateral errors below this are not corrected
 GUARD_DECEL = 4.5  # [m/s^2] braking the speed guard plans with (SUMO's default decel)
 GUARD_GAP = 2.0  # [m] stop this far behind the first vehicle in the EMV's path
 SIDE_AHEAD = 2.0  # [m] a vehicle whose rear is less than this ahead counts as beside
+# [m/s] the guard lets the EMV crawl at up to this past a vehicle beside its path that is
+# closer than min_gap_lat but does not touch it: a human waiting to merge there would
+# otherwise wait for the EMV and the EMV for it, for the rest of the episode
+CREEP_SPEED = 2.0
 TURN_DISTANCE = 60.0  # [m] from the stop line on, only the lanes of the EMV's turn
 TURN_MARGIN = -0.01  # [m] the centre this far inside a turning lane (< 0: its edges count)
 
@@ -58,11 +62,14 @@ class GapSeekingDriver:
         self._moving = False  # a lateral move was sent and may still be under way
         self.turn_lanes: list[int] | None = None  # set by the simulation at a junction
 
-    def free_distance(self, snap, centres: np.ndarray | None = None, row: int = 0) -> np.ndarray:
+    def free_distance(
+        self, snap, centres: np.ndarray | None = None, row: int = 0, gap_lat: float | None = None
+    ) -> np.ndarray:
         """Free distance ahead [m] of every candidate lateral centre (or of ``centres``)
-        of the EMV in snapshot ``row``, keeping ``min_gap_lat`` to the side of other
-        vehicles."""
+        of the EMV in snapshot ``row``, keeping ``gap_lat`` (default ``min_gap_lat``) to
+        the side of other vehicles."""
         cfg = self.config
+        gap_lat = cfg.min_gap_lat if gap_lat is None else gap_lat
         centres = self.candidates if centres is None else centres
         x_e = snap.x[row]
         rear = snap.x - snap.length
@@ -72,7 +79,7 @@ class GapSeekingDriver:
         if not ahead.any():
             return np.full(len(centres), cfg.emv_lookahead)
         dist = np.maximum(rear[ahead] - x_e, 0.0)
-        half = (snap.width[ahead] + cfg.emv_width) / 2 + cfg.min_gap_lat
+        half = (snap.width[ahead] + cfg.emv_width) / 2 + gap_lat
         overlap = np.abs(centres[:, None] - snap.y[ahead][None, :]) < half[None, :]
         return np.where(overlap, dist[None, :], cfg.emv_lookahead).min(axis=1)
 
@@ -137,6 +144,10 @@ class GapSeekingDriver:
         # a collision when they are side by side (measured: 3 in 100 heuristic episodes
         # at 33 % CV with a 0.1 m guard clearance)
         v_safe = math.sqrt(2.0 * GUARD_DECEL * max(here - GUARD_GAP, 0.0))
+        if v_safe < CREEP_SPEED:  # past a vehicle closer than min_gap_lat, at a crawl
+            body = self.free_distance(snap, np.array([y]), row, gap_lat=0.0)[0]
+            creep = math.sqrt(2.0 * GUARD_DECEL * max(body - GUARD_GAP, 0.0))
+            v_safe = max(v_safe, min(creep, CREEP_SPEED))
         limited = v_safe < self.config.emv_speed
         if limited or self._limited:
             api.vehicle.setSpeed(emv_id, v_safe if limited else -1.0)  # -1: back to SUMO

@@ -245,3 +245,39 @@ def test_the_human_drivers_keep_their_own_lateral_gap_and_the_cvs_theirs():
         assert vt.getMinGapLat("emv") == pytest.approx(0.3)
     finally:
         sim.close()
+
+
+@pytest.mark.slow
+def test_the_safety_layer_keeps_a_cv_from_overtaking_inside_its_lane():
+    """The episode (right lane closed, 33 % CV, humans at 0.6 m) where a rule CV at the
+    right edge of its lane drove at 11 m/s past a human at the left edge, who aborted a
+    lane change back in front of it (0.1 m of overlap, which SL2015 does not see). With
+    the safety layer the CV stays behind; without it the collision comes back, and its
+    record says who moved: the human, 0.9 m towards the CV, so its cause is "other"."""
+    from sb3_corridor.evaluation.runner import evaluate_policies
+
+    records = []
+    for safe in (False, True):
+        cfg = incident(cv_rate=0.33, hv_min_gap_lat=0.6, cv_safety=safe)
+        (rule,) = evaluate_policies(["heuristic"], cfg, [49018332], n_jobs=1, progress=False)
+        records.append(rule["per_episode"][0].get("collisions", []))
+    unsafe, safe = records
+    assert safe == []
+    (rec,) = unsafe
+    assert (rec["collider"]["kind"], rec["victim"]["kind"]) == ("cv", "hv")
+    assert rec["victim"]["moved_lat"] < -0.5 and rec["lateral_gap"] < 0
+    assert rec["collider"]["command"]["kind"] == "lateral" and rec["cause"] == "other"
+
+
+@pytest.mark.slow
+def test_the_emv_does_not_carry_a_lateral_move_on_into_a_stopped_vehicle():
+    """Two episodes (middle lane closed, 33 % CV) where SUMO carried the EMV's last lateral
+    move on past the target its driver had reached, into the incident's stopped vehicle;
+    the driver now sends the reached target too."""
+    from sb3_corridor.evaluation.runner import evaluate_policies
+
+    cfg = incident(cv_rate=0.33, hv_min_gap_lat=0.6)
+    (rule,) = evaluate_policies(["heuristic"], cfg, [715150840, 2162122506], n_jobs=1,
+                                progress=False)  # fmt: skip
+    assert [ep.get("incident_lane") for ep in rule["per_episode"]] == [1, 1]
+    assert rule["collision_rate"] == 0.0 and rule["unfinished"] == 0
