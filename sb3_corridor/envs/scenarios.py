@@ -73,6 +73,9 @@ _CONGESTED: dict[str, Any] = {
     "lateral_resolution": 0.25,
     "vehicle_width": 1.8,
     "min_gap_lat": 0.3,
+    # the human drivers keep SUMO's own 0.6 m: at 0.3 m SL2015 lets them pass a CV at the
+    # far edge of their lane, bodies overlapping (reports/findings.md, "Phantom collisions")
+    "hv_min_gap_lat": 0.6,
     "emv_lateral": "gap",
     "hv_compliance": 0.5,
     "siren_range": 25.0,

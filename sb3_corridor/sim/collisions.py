@@ -136,7 +136,7 @@ def format_collision_rate(summary: dict[str, Any], digits: int = 1) -> str:
 def base_rate_note(summaries: list[dict[str, Any]]) -> str:
     """The line printed under a table with a ``nocontrol`` row: its collisions, which no
     CV caused, are the simulator's base rate (``""`` without that row)."""
-    rows = [r for r in summaries if r.get("policy") == "nocontrol"]
+    rows = [r for r in summaries if r.get("policy") == "nocontrol" and "collision_rate" in r]
     if not rows:
         return ""
     return (
