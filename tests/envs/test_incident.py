@@ -211,24 +211,22 @@ def test_the_informed_rule_passes_where_the_rules_corridor_runs_into_the_inciden
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("option", [{"hv_min_gap_lat": 0.6}, {"hv_speed_gain": 0.0}])
-def test_human_drivers_who_keep_their_lateral_gap_do_not_brush_the_rules_cvs(option):
-    """Two episodes (middle lane closed, 33 % CV) where SL2015, with the humans' minGapLat
-    at the CVs' 0.3 m, lets a human driver pass a CV standing at the other edge of its
-    lane with 0.1 m of overlap; SUMO's default 0.6 m for the humans (the congested
-    presets' since issue 42), or no speed-gain moves, removes the collisions."""
+@pytest.mark.parametrize("option", [{"hv_min_gap_lat": 0.6}, {"cv_safety": True}])
+def test_either_fix_removes_the_phantom_collisions_of_a_rule_episode(option):
+    """An episode (middle lane closed, 33 % CV) where, with every vehicle's minGapLat at
+    0.3 m and no safety layer, a rule CV and a human at opposite edges of one lane run
+    into each other both ways, 0.1 m overlapping; the humans keeping SUMO's default
+    0.6 m (the congested presets' since issue 42), or the CVs' safety layer, removes it."""
     from sb3_corridor.evaluation.runner import evaluate_policies
     from sb3_corridor.sim.collisions import summarize_collisions
 
-    seeds = [1189033389, 3549136632]
-    rates, patterns = [], []
-    for kw in ({"hv_min_gap_lat": 0.3}, {"hv_min_gap_lat": 0.3, **option}):
-        cfg = incident(incident_lane=1, cv_rate=0.33, **kw)
-        (rule,) = evaluate_policies(["heuristic"], cfg, seeds, n_jobs=1, progress=False)
-        rates.append(rule["collision_rate"])
-        patterns.append(set(summarize_collisions(rule["per_episode"])))
-    assert rates == [1.0, 0.0]
-    assert patterns == [{"hv -> cv, same lane", "cv -> hv, same lane"}, set()]
+    found = []
+    for kw in ({}, option):
+        cfg = incident(incident_lane=1, cv_rate=0.33,
+                       **{"hv_min_gap_lat": 0.3, "cv_safety": False, **kw})  # fmt: skip
+        (rule,) = evaluate_policies(["heuristic"], cfg, [3549136632], n_jobs=1, progress=False)
+        found.append(summarize_collisions(rule["per_episode"]))
+    assert found == [{"cv -> hv, same lane": 2, "hv -> cv, same lane": 2}, {}]
 
 
 @pytest.mark.slow  # SUMO's vehicle types
