@@ -205,6 +205,39 @@ def test_emv_driver_never_moves_into_a_vehicle_beside_it():
     assert ok[driver.candidates < snap.y[0]].all()  # moving away stays possible
 
 
+def test_emv_driver_sends_a_reached_target_once_so_sumo_stops_the_last_move():
+    cfg = congested().scenario
+    snap = make_snapshot([0.0, 20.0, 22.0], [0, 0, 1], lat=[0.0, -0.85, 0.85],
+                         width=[cfg.emv_width, 1.8, 1.8])  # fmt: skip
+    driver, api = GapSeekingDriver(cfg), _Recorder()
+    driver.step(api, "emv", snap)  # far from the boundary: a move is sent
+    moves = lambda: [c for c in api.calls if c[0] == "changeSublane"]  # noqa: E731
+    assert len(moves()) == 1
+    snap.y[0] = driver.target + 0.02  # within the dead band of the target
+    driver.step(api, "emv", snap)
+    driver.step(api, "emv", snap)
+    # once, to end SUMO's request there (it would carry the rest of the first one on)
+    assert len(moves()) == 2 and abs(moves()[1][2] + 0.02) < 1e-9
+
+
+def test_emv_driver_crawls_past_a_vehicle_closer_than_its_gap_that_it_does_not_touch():
+    cfg = congested().scenario
+    # a human 2 m ahead whose body is 0.15 m clear of the EMV's: inside min_gap_lat
+    y_h = 1.8 / 2 + cfg.emv_width / 2 + 0.15
+    snap = make_snapshot([100.0, 106.5], [1, 1], lat=[0.0, -y_h], speed=[0.0, 0.0],
+                         length=[6.5, 4.5], width=[cfg.emv_width, 1.8])  # fmt: skip
+    driver, api = GapSeekingDriver(cfg), _Recorder()
+    driver.step(api, "emv", snap)
+    speeds = [c[2] for c in api.calls if c[0] == "setSpeed"]
+    assert speeds and 0.0 < speeds[-1] <= 2.0  # crawls instead of waiting for it
+    touching = make_snapshot([100.0, 106.5], [1, 1], lat=[0.0, -(y_h - 0.2)],
+                             speed=[0.0, 0.0], length=[6.5, 4.5],
+                             width=[cfg.emv_width, 1.8])  # fmt: skip
+    driver, api = GapSeekingDriver(cfg), _Recorder()
+    driver.step(api, "emv", touching)
+    assert [c[2] for c in api.calls if c[0] == "setSpeed"][-1] == 0.0  # bodies overlap
+
+
 def test_siren_response_waits_for_range_and_reaction_time_then_returns():
     cfg = congested().scenario
     resp = SirenResponse(cfg, np.array([1, 2]))
