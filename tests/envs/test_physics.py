@@ -87,18 +87,25 @@ def test_nocontrol_has_no_collisions_and_is_slower_than_the_floor(make_env):
     assert np.mean(times) > env.config.scenario.emv_floor_time + 2.0
 
 
-def test_collision_is_reported_warned_and_penalised(make_env):
-    """Disable a CV's safety checks and ram it into its leader."""
-    env = make_env(vehicles=12, cv_rate=1.0, lanes=1, emv_lane=0, time_limit=30.0)
+def _ram(env) -> dict:
+    """Turn SUMO's safety checks of every CV off (speed mode 0); the leading CV brakes,
+    every other one accelerates into it."""
     env.reset(seed=0)
     sim = env.simulation
     for row in sim.cv_rows:
         sim.api.vehicle.setSpeedMode(sim._ids[row], 0)
     lead = int(np.argmax(env.episode_spec.front))  # CV slot k = background vehicle k here
-    ram = {
+    return {
         a: np.array([-4.0 if k == lead else 4.0, 0.0], np.float32)
         for k, a in enumerate(env.possible_agents)
     }
+
+
+def test_collision_is_reported_warned_and_penalised(make_env):
+    """Without the safety layer, ram a CV whose SUMO checks are off into its leader."""
+    env = make_env(vehicles=12, cv_rate=1.0, lanes=1, emv_lane=0, time_limit=30.0,
+                   cv_safety=False)  # fmt: skip
+    ram = _ram(env)
     seen_penalty = False
     with pytest.warns(CollisionWarning):
         while env.agents:
@@ -109,6 +116,20 @@ def test_collision_is_reported_warned_and_penalised(make_env):
     assert m["collided"] and m["n_collisions"] > 0 and seen_penalty
     # collision.action=warn: nobody is teleported away
     assert env.simulation.snapshot.present[1:].sum() >= 1
+
+
+def test_the_safety_layer_stops_a_ram_even_with_sumos_checks_off(make_env):
+    """The same commands with the CVs' safety layer (the default): no contact, and the
+    rammers still follow (they are capped, not stopped)."""
+    env = make_env(vehicles=12, cv_rate=1.0, lanes=1, emv_lane=0, time_limit=30.0)
+    ram = _ram(env)
+    moved = 0.0
+    while env.agents:
+        env.step(ram)
+        moved = max(moved, float(env.simulation.snapshot.speed[1:].max()))
+    m = env.last_episode_metrics
+    assert not m["collided"] and m["n_collisions"] == 0
+    assert moved > 1.0
 
 
 def test_sumo_death_raises_and_reset_recovers(make_env, small_config):
