@@ -7,15 +7,17 @@ ego's sublanes (``lateral_resolution`` wide), so two cars at opposite edges of o
 whose bodies overlap by less than a sublane do not see each other, and a CV commanded to
 speed up drives through a human ahead of it (``reports/findings.md``, "Phantom
 collisions": a CV at 6.8 m/s into a human at the other edge of its lane, 0.1 m of
-overlap), and a human who aborts a lane change back to the far edge of the CV's lane
-cuts in just as blind. SUMO exposes no switch for that check, so the executor does it on
-the snapshot's geometry before it passes the command on:
+overlap). SUMO exposes no switch for that check, so the executor does it on the
+snapshot's geometry before it passes the command on:
 
 * :func:`speed_caps`: the fastest speed each CV may be commanded this step so that it can
-  still stop behind every vehicle ahead in its own lane or whose body overlaps its own
-  laterally (Krauss's safe speed with the CV's own deceleration and a reaction time of one
-  step): a CV does not overtake inside its lane, where two cars at opposite edges of a
-  3.5 m lane always overlap;
+  still stop behind every vehicle ahead whose body overlaps its own laterally (Krauss's
+  safe speed with the CV's own deceleration and a reaction time of one step). Not every
+  vehicle ahead in the CV's lane: a human at the far edge of a lane, often straddling its
+  boundary, would then hold every CV behind it, and on ``congested-junction`` that left
+  the EMV stuck at the stop line in 13-17 of 100 rule episodes at 67-100 % CV (measured
+  with such a lane rule, issue 42). A human who cuts in from beside, less than a step
+  ahead, is not foreseen either (that collision's cause is "other", ``sim.collisions``);
 * :func:`lateral_room`: how far each CV may move sideways this step without coming closer
   than ``min_gap_lat`` to a vehicle beside it.
 
@@ -40,22 +42,18 @@ def speed_caps(
     speed: np.ndarray,
     length: np.ndarray,
     width: np.ndarray,
-    lane: np.ndarray,
     present: np.ndarray,
     rows: np.ndarray,
     decel: float,
     dt: float,
     min_gap: float,
-    lane_width: float,
 ) -> np.ndarray:
     """[m/s] The highest safe speed of each vehicle in ``rows`` (``inf`` when nothing
     overlapping is ahead).
 
     ``x`` is the front bumper along the road, ``y`` the lateral centre; a vehicle counts
-    when it is present, its rear is ahead of the row's front, and it is in the row's lane
-    (``lane``, less than ``lane_width`` away sideways, so that a vehicle of another road
-    at a junction does not count) or the two bodies are less than :data:`LATERAL_MARGIN`
-    apart laterally. The cap is Krauss's safe speed
+    when it is present, its rear is ahead of the row's front, and the two bodies are less
+    than :data:`LATERAL_MARGIN` apart laterally. The cap is Krauss's safe speed
     ``-b dt + sqrt((b dt)^2 + v_l^2 + 2 b g)`` with the gap ``g`` less ``min_gap``:
     at that speed the CV can stop (at ``decel``) behind a leader that brakes as hard.
     """
@@ -64,10 +62,8 @@ def speed_caps(
     if not len(rows):
         return caps
     gap = (x - length)[None, :] - x[rows][:, None]  # row's front to each rear
-    dy = np.abs(y[None, :] - y[rows][:, None])
-    lateral = dy - (width[None, :] + width[rows][:, None]) / 2
-    same_lane = (lane[None, :] == lane[rows][:, None]) & (dy < lane_width)
-    ahead = (gap >= 0.0) & ((lateral < LATERAL_MARGIN) | same_lane) & present[None, :]
+    lateral = np.abs(y[None, :] - y[rows][:, None]) - (width[None, :] + width[rows][:, None]) / 2
+    ahead = (gap >= 0.0) & (lateral < LATERAL_MARGIN) & present[None, :]
     ahead[np.arange(len(rows)), rows] = False
     if not ahead.any():
         return caps

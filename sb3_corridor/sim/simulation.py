@@ -602,8 +602,8 @@ class CorridorSimulation:
         lat_list = np.asarray(lat_cmd, dtype=float).tolist() if lateral else None
         safe = cfg.cv_safety
         caps = (
-            speed_caps(snap.x, snap.y, speed, snap.length, snap.width, lane, present,
-                       self._cv_rows, cfg.cv_decel, dt, cfg.min_gap, cfg.lane_width).tolist()
+            speed_caps(snap.x, snap.y, speed, snap.length, snap.width, present,
+                       self._cv_rows, cfg.cv_decel, dt, cfg.min_gap).tolist()
             if safe else None
         )  # fmt: skip
         for k, row in enumerate(self._cv_rows.tolist()):

@@ -211,12 +211,12 @@ def test_the_informed_rule_passes_where_the_rules_corridor_runs_into_the_inciden
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("option", [{"hv_min_gap_lat": 0.6}, {"cv_safety": True}])
+@pytest.mark.parametrize("option", [{"hv_min_gap_lat": 0.6}, {"hv_speed_gain": 0.0}])
 def test_either_fix_removes_the_phantom_collisions_of_a_rule_episode(option):
     """An episode (middle lane closed, 33 % CV) where, with every vehicle's minGapLat at
-    0.3 m and no safety layer, a rule CV and a human at opposite edges of one lane run
-    into each other both ways, 0.1 m overlapping; the humans keeping SUMO's default
-    0.6 m (the congested presets' since issue 42), or the CVs' safety layer, removes it."""
+    0.3 m, a rule CV and a human at opposite edges of one lane run into each other both
+    ways, 0.1 m overlapping; the humans keeping SUMO's default 0.6 m (the congested
+    presets' since issue 42), or making no speed-gain moves, removes it."""
     from sb3_corridor.evaluation.runner import evaluate_policies
     from sb3_corridor.sim.collisions import summarize_collisions
 
@@ -246,25 +246,23 @@ def test_the_human_drivers_keep_their_own_lateral_gap_and_the_cvs_theirs():
 
 
 @pytest.mark.slow
-def test_the_safety_layer_keeps_a_cv_from_overtaking_inside_its_lane():
+def test_a_humans_cut_in_in_front_of_a_cv_is_recorded_as_not_the_cvs():
     """The episode (right lane closed, 33 % CV, humans at 0.6 m) where a rule CV at the
-    right edge of its lane drove at 11 m/s past a human at the left edge, who aborted a
-    lane change back in front of it (0.1 m of overlap, which SL2015 does not see). With
-    the safety layer the CV stays behind; without it the collision comes back, and its
-    record says who moved: the human, 0.9 m towards the CV, so its cause is "other"."""
+    right edge of its lane drives at 11 m/s past a human at the left edge, who aborts a
+    lane change back in front of it 5 m ahead (0.1 m of overlap, which SL2015 does not
+    see). The record says who moved: the human, 0.9 m towards the CV in the 1.5 s
+    before, so its cause is "other", with or without the safety layer (which cannot
+    foresee a cut-in less than a step ahead)."""
     from sb3_corridor.evaluation.runner import evaluate_policies
 
-    records = []
     for safe in (False, True):
         cfg = incident(cv_rate=0.33, hv_min_gap_lat=0.6, cv_safety=safe)
         (rule,) = evaluate_policies(["heuristic"], cfg, [49018332], n_jobs=1, progress=False)
-        records.append(rule["per_episode"][0].get("collisions", []))
-    unsafe, safe = records
-    assert safe == []
-    (rec,) = unsafe
-    assert (rec["collider"]["kind"], rec["victim"]["kind"]) == ("cv", "hv")
-    assert rec["victim"]["moved_lat"] < -0.5 and rec["lateral_gap"] < 0
-    assert rec["collider"]["command"]["kind"] == "lateral" and rec["cause"] == "other"
+        (rec,) = rule["per_episode"][0]["collisions"]
+        assert (rec["collider"]["kind"], rec["victim"]["kind"]) == ("cv", "hv")
+        assert rec["victim"]["moved_lat"] < -0.5 and rec["lateral_gap"] < 0
+        assert rec["collider"]["command"]["kind"] == "lateral" and rec["cause"] == "other"
+    assert rule["collision_cause"] == {"cv": 0.0, "other": 1.0}
 
 
 @pytest.mark.slow

@@ -12,19 +12,18 @@ from sb3_corridor.sim.safety import LATERAL_MARGIN, lateral_room, speed_caps
 
 
 def road(x, y, speed=None, length=5.0, width=1.8, lane=None):
-    """Arrays of vehicles at fronts ``x`` and lateral centres ``y``, all present (lanes
-    3.5 m wide: lane ``y // 3.5`` unless given)."""
+    """Arrays of vehicles at fronts ``x`` and lateral centres ``y``, all present (``lane``
+    only documents the case: the layer reads bodies, not lane indices)."""
     n = len(x)
-    lanes = np.asarray(y, float) // 3.5 if lane is None else np.asarray(lane)
-    return dict(x=np.asarray(x, float), y=np.asarray(y, float), lane=lanes.astype(int),
+    return dict(x=np.asarray(x, float), y=np.asarray(y, float),
                 speed=np.asarray(speed if speed is not None else [0.0] * n, float),
                 length=np.full(n, length), width=np.full(n, width),
                 present=np.ones(n, dtype=bool))  # fmt: skip
 
 
 def caps(v, rows=(0,), decel=4.5, dt=0.5, min_gap=2.5):
-    return speed_caps(v["x"], v["y"], v["speed"], v["length"], v["width"], v["lane"],
-                      v["present"], np.asarray(rows), decel, dt, min_gap, 3.5)  # fmt: skip
+    return speed_caps(v["x"], v["y"], v["speed"], v["length"], v["width"], v["present"],
+                      np.asarray(rows), decel, dt, min_gap)  # fmt: skip
 
 
 def test_a_vehicle_overlapping_by_a_tenth_of_a_metre_ahead_caps_the_cv():
@@ -37,13 +36,11 @@ def test_a_vehicle_overlapping_by_a_tenth_of_a_metre_ahead_caps_the_cv():
     assert cap * 0.5 + cap**2 / (2 * 4.5) <= g + 2.0**2 / (2 * 4.5) + 1e-9
 
 
-def test_a_vehicle_ahead_in_the_cvs_lane_caps_it_even_without_overlap():
-    # a human at the far edge of the CV's lane, bodies 0.1 m apart: no overtaking in a lane
+def test_a_vehicle_ahead_in_the_cvs_lane_that_does_not_overlap_it_does_not_cap_it():
+    # a human at the far edge of the CV's lane, bodies 0.2 m apart: the CV may pass (a
+    # lane rule held CVs behind such humans and jammed the junction, sim.safety)
     v = road([100.0, 112.0], [4.40, 4.40 + 1.8 + LATERAL_MARGIN + 0.1], lane=[1, 1])
-    assert caps(v)[0] < np.inf
-    # the same lane index on another road (a junction's side road, far off sideways)
-    far = road([100.0, 112.0], [4.40, 40.0], lane=[1, 1])
-    assert caps(far)[0] == np.inf
+    assert caps(v)[0] == np.inf
 
 
 def test_what_does_not_overlap_or_is_behind_does_not_cap():
