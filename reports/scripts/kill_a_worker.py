@@ -25,8 +25,19 @@ from tests.workers import kill_a_simulation_worker  # noqa: E402
 
 def main(which: str, out_root: str) -> int:
     out = Path(out_root) / which
-    cmd = [sys.executable, "-m", "sb3_corridor.train", "--algo", "mappo", "--scenario",
-           "congested", "--preset", "quick", "--seed", "3", "-n", "4e5", "-f", str(out)]  # fmt: skip
+    train = [
+        "--algo",
+        "mappo",
+        "--scenario",
+        "congested",
+        "--preset",
+        "quick",
+        "--seed",
+        "3",
+        "-n",
+        "4e5",
+    ]
+    cmd = [sys.executable, "-m", "sb3_corridor.train", *train, "-f", str(out)]
     start = time.time()
     with open(Path(out_root) / f"{which}.log", "w") as log:
         proc = subprocess.Popen(cmd, cwd=ROOT, stdout=log, stderr=subprocess.STDOUT)
