@@ -28,6 +28,10 @@ Control of connected vehicles (``cv_mode="controlled"``):
   the current lane, ``lat`` x the room to the lane edge ((lane_width - width) / 2; > 0 is
   left), reached with ``changeSublane`` at SUMO's lateral speed; NaN keeps the offset.
 
+* the safety layer (``cv_safety``, ``sim.safety``) caps a speed command behind a vehicle
+  whose body overlaps the CV's (SL2015 misses overlaps under a sublane) and stops a
+  lateral move ``min_gap_lat`` short of a vehicle beside it.
+
 With ``cv_mode="sumo"`` CVs are left to SUMO exactly like human-driven vehicles (and
 answer the siren like them, ``sim.siren``).
 
