@@ -11,9 +11,9 @@ import pytest
 from sb3_corridor.sim.safety import LATERAL_MARGIN, lateral_room, speed_caps
 
 
-def road(x, y, speed=None, length=5.0, width=1.8, lane=None):
-    """Arrays of vehicles at fronts ``x`` and lateral centres ``y``, all present (``lane``
-    only documents the case: the layer reads bodies, not lane indices)."""
+def road(x, y, speed=None, length=5.0, width=1.8):
+    """Arrays of vehicles at fronts ``x`` and lateral centres ``y`` (from the road's right
+    edge; 3.5 m lanes), all present: the layer reads bodies, not lane indices."""
     n = len(x)
     return dict(x=np.asarray(x, float), y=np.asarray(y, float),
                 speed=np.asarray(speed if speed is not None else [0.0] * n, float),
@@ -32,6 +32,9 @@ def test_a_vehicle_overlapping_by_a_tenth_of_a_metre_ahead_caps_the_cv():
     (cap,) = caps(v)
     g = 112.0 - 5.0 - 100.0 - 2.5
     assert cap == pytest.approx(-2.25 + np.sqrt(2.25**2 + 2.0**2 + 2 * 4.5 * g))
+    # bodies that do not touch but are closer than the margin count too (a move under way)
+    close = road([100.0, 112.0], [4.40, 4.40 + 1.8 + LATERAL_MARGIN - 0.05], speed=[11.0, 2.0])
+    assert caps(close)[0] == pytest.approx(cap)
     # stopping from the cap at 4.5 m/s^2 (one step's reaction) ends behind the human
     assert cap * 0.5 + cap**2 / (2 * 4.5) <= g + 2.0**2 / (2 * 4.5) + 1e-9
 
@@ -39,12 +42,12 @@ def test_a_vehicle_overlapping_by_a_tenth_of_a_metre_ahead_caps_the_cv():
 def test_a_vehicle_ahead_in_the_cvs_lane_that_does_not_overlap_it_does_not_cap_it():
     # a human at the far edge of the CV's lane, bodies 0.2 m apart: the CV may pass (a
     # lane rule held CVs behind such humans and jammed the junction, sim.safety)
-    v = road([100.0, 112.0], [4.40, 4.40 + 1.8 + LATERAL_MARGIN + 0.1], lane=[1, 1])
+    v = road([100.0, 112.0], [4.40, 4.40 + 1.8 + LATERAL_MARGIN + 0.1])
     assert caps(v)[0] == np.inf
 
 
 def test_what_does_not_overlap_or_is_behind_does_not_cap():
-    beside = road([100.0, 112.0], [4.40, 4.40 + 1.8 + LATERAL_MARGIN + 0.01], lane=[1, 2])
+    beside = road([100.0, 112.0], [4.40, 4.40 + 1.8 + LATERAL_MARGIN + 0.01])
     behind = road([100.0, 90.0], [4.40, 4.40])
     gone = road([100.0, 112.0], [4.40, 4.40])
     gone["present"][1] = False
