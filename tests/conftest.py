@@ -98,6 +98,17 @@ def rollout(env: CorridorParallelEnv, seed: int, policy=None, record=None) -> di
     return env.last_episode_metrics
 
 
+class TraciRecorder:
+    """A stand-in for the TraCI vehicle domain that records commands."""
+
+    def __init__(self):
+        self.calls = []
+        self.vehicle = self
+
+    def __getattr__(self, name):
+        return lambda *a: self.calls.append((name, *a))
+
+
 def make_snapshot(
     x,
     lane,

@@ -12,7 +12,12 @@ paper's corridor) and a rescue lane between lanes are both found.
 At a junction (``junction``) the EMV keeps to the lanes it can make its turn from once
 it is within ``TURN_DISTANCE`` of the stop line (its centre inside one of them), like a
 driver who knows the route; SUMO would otherwise stop it at the end of a lane without
-the connection.
+the connection. Near the stop line it does not enter the junction beside a moving
+vehicle on its turn side (``turn_guard``): that vehicle's link leaves from the same lane,
+so SUMO's junction model does not see the EMV's turn cross it (measured at 100 episodes
+per cell: 1 EMV-CV collision for the informed rule at 67 % CV and 1 for ``preempt`` at
+33 %, both a right turn from the left part of lane 0 across a CV going straight at its
+right edge).
 
 A lateral move never sweeps through a vehicle beside the EMV (its body widened by
 ``min_gap_lat``): SUMO checks TraCI sublane changes for safety, but measured with SUMO
@@ -39,6 +44,8 @@ SIDE_AHEAD = 2.0  # [m] a vehicle whose rear is less than this ahead counts as b
 CREEP_SPEED = 2.0
 TURN_DISTANCE = 60.0  # [m] from the stop line on, only the lanes of the EMV's turn
 TURN_MARGIN = -0.01  # [m] the centre this far inside a turning lane (< 0: its edges count)
+MOVING = 0.5  # [m/s] a vehicle beside the EMV's turn this fast may still cross it
+STOP_MARGIN = 1.0  # [m] the turn guard stops the EMV this far before the stop line
 
 
 class GapSeekingDriver:
@@ -61,6 +68,7 @@ class GapSeekingDriver:
         self._limited = False
         self._moving = False  # a lateral move was sent and may still be under way
         self.turn_lanes: list[int] | None = None  # set by the simulation at a junction
+        self.turn = 0  # the EMV's turn there (-1 right, 0 straight, +1 left)
 
     def free_distance(
         self, snap, centres: np.ndarray | None = None, row: int = 0, gap_lat: float | None = None
@@ -117,6 +125,24 @@ class GapSeekingDriver:
         c = self.candidates[:, None]
         return ((c >= lo) & (c <= lo + cfg.lane_width - 2 * TURN_MARGIN)).any(axis=1)
 
+    def turn_guard(self, snap, row: int = 0) -> float:
+        """The speed [m/s] from which the EMV in ``row`` stops before the stop line while a
+        moving vehicle beside it on its turn side would cross its turn (``inf`` if none,
+        when it goes straight, or past the line)."""
+        cfg = self.config
+        to_line = cfg.road_length - snap.x[row]
+        if self.turn == 0 or self.turn_lanes is None or not 0.0 <= to_line <= TURN_DISTANCE:
+            return math.inf
+        x_e, len_e, y = snap.x[row], snap.length[row], snap.y[row]
+        others = snap.present.copy()
+        others[row] = False
+        side = (snap.y - y) * self.turn > 0  # y grows to the left; a right turn is -1
+        # beside as for a lateral move: alongside, just ahead, or closing in from behind
+        near = (snap.x > x_e - len_e - 2.0 - snap.speed) & (snap.x - snap.length < x_e + SIDE_AHEAD)
+        if not (others & side & near & (snap.speed > MOVING)).any():
+            return math.inf
+        return math.sqrt(2.0 * GUARD_DECEL * max(to_line - STOP_MARGIN, 0.0))
+
     def step(self, api, emv_id: str, snap, row: int = 0) -> None:
         """Steer the EMV ``emv_id`` (snapshot ``row``) towards the freest lateral position
         (before ``simulation.step``)."""
@@ -148,6 +174,7 @@ class GapSeekingDriver:
             body = self.free_distance(snap, np.array([y]), row, gap_lat=0.0)[0]
             creep = math.sqrt(2.0 * GUARD_DECEL * max(body - GUARD_GAP, 0.0))
             v_safe = max(v_safe, min(creep, CREEP_SPEED))
+        v_safe = min(v_safe, self.turn_guard(snap, row))
         limited = v_safe < self.config.emv_speed
         if limited or self._limited:
             api.vehicle.setSpeed(emv_id, v_safe if limited else -1.0)  # -1: back to SUMO

@@ -16,8 +16,14 @@ snapshot's geometry before it passes the command on:
   vehicle ahead in the CV's lane: a human at the far edge of a lane, often straddling its
   boundary, would then hold every CV behind it, and on ``congested-junction`` that left
   the EMV stuck at the stop line in 13-17 of 100 rule episodes at 67-100 % CV (measured
-  with such a lane rule, issue 42). A human who cuts in from beside, less than a step
-  ahead, is not foreseen either (that collision's cause is "other", ``sim.collisions``);
+  with such a lane rule, issue 42). A vehicle that overlapped the CV's path in the last
+  seconds (``y_lo``/``y_hi``: its lateral band over the simulation's collision window)
+  still counts, as a driver does not overtake a car that has just begun to leave the
+  lane and may come back: a human aborting a lane change 5 m in front of a rule CV that
+  had sped up to 11 m/s the moment the human's body left its path was the last rule
+  collision on ``congested-incident`` (seed 49018332, 33 % CV). A human who cuts in from
+  beside without having been in the CV's path, less than a step ahead, is not foreseen
+  (that collision's cause is "other", ``sim.collisions``);
 * :func:`lateral_room`: how far each CV may move sideways this step without coming closer
   than ``min_gap_lat`` to a vehicle beside it.
 
@@ -47,13 +53,17 @@ def speed_caps(
     decel: float,
     dt: float,
     min_gap: float,
+    y_lo: np.ndarray | None = None,
+    y_hi: np.ndarray | None = None,
 ) -> np.ndarray:
     """[m/s] The highest safe speed of each vehicle in ``rows`` (``inf`` when nothing
     overlapping is ahead).
 
-    ``x`` is the front bumper along the road, ``y`` the lateral centre; a vehicle counts
-    when it is present, its rear is ahead of the row's front, and the two bodies are less
-    than :data:`LATERAL_MARGIN` apart laterally. The cap is Krauss's safe speed
+    ``x`` is the front bumper along the road, ``y`` the lateral centre, ``y_lo``/``y_hi``
+    the lowest and highest lateral centre of each vehicle over the last seconds (default
+    ``y``); a vehicle counts when it is present, its rear is ahead of the row's front, and
+    the row's body is less than :data:`LATERAL_MARGIN` from the band the other's body
+    swept over those seconds. The cap is Krauss's safe speed
     ``-b dt + sqrt((b dt)^2 + v_l^2 + 2 b g)`` with the gap ``g`` less ``min_gap``:
     at that speed the CV can stop (at ``decel``) behind a leader that brakes as hard.
     """
@@ -62,7 +72,11 @@ def speed_caps(
     if not len(rows):
         return caps
     gap = (x - length)[None, :] - x[rows][:, None]  # row's front to each rear
-    lateral = np.abs(y[None, :] - y[rows][:, None]) - (width[None, :] + width[rows][:, None]) / 2
+    y_lo = y if y_lo is None else y_lo
+    y_hi = y if y_hi is None else y_hi
+    half = (width[None, :] + width[rows][:, None]) / 2
+    y_row = y[rows][:, None]
+    lateral = np.maximum(y_lo[None, :] - y_row, y_row - y_hi[None, :]) - half
     ahead = (gap >= 0.0) & (lateral < LATERAL_MARGIN) & present[None, :]
     ahead[np.arange(len(rows)), rows] = False
     if not ahead.any():

@@ -408,7 +408,7 @@ class CorridorSimulation:
             self._signal = ApproachSignal(api, cfg, lanes[0], spec.emv_turn)
             self._signal.start(spec.red_remaining)
             for driver in self._emv_drivers:  # keep to the lanes it can turn from
-                driver.turn_lanes = lanes
+                driver.turn_lanes, driver.turn = lanes, spec.emv_turn
         self._snap = Snapshot(
             time=0.0,
             x=np.zeros(n),
@@ -605,11 +605,12 @@ class CorridorSimulation:
         lateral = lat_cmd is not None and cfg.uses_sublanes
         lat_list = np.asarray(lat_cmd, dtype=float).tolist() if lateral else None
         safe = cfg.cv_safety
-        caps = (
-            speed_caps(snap.x, snap.y, speed, snap.length, snap.width, present,
-                       self._cv_rows, cfg.cv_decel, dt, cfg.min_gap).tolist()
-            if safe else None
-        )  # fmt: skip
+        caps = None
+        if safe:  # each vehicle's lateral band over the collision window counts
+            hist = np.stack(self._y_hist)
+            caps = speed_caps(snap.x, snap.y, speed, snap.length, snap.width, present,
+                              self._cv_rows, cfg.cv_decel, dt, cfg.min_gap,
+                              hist.min(axis=0), hist.max(axis=0)).tolist()  # fmt: skip
         for k, row in enumerate(self._cv_rows.tolist()):
             if not present[row] or (act_list is not None and not act_list[k]):
                 continue

@@ -16,7 +16,7 @@ from sb3_corridor.sim.config import ConfigError, ScenarioConfig
 from sb3_corridor.sim.emv_driver import GapSeekingDriver
 from sb3_corridor.sim.scenario import sample_drivers, sample_episode
 from sb3_corridor.sim.siren import SirenResponse
-from tests.conftest import make_snapshot, rollout
+from tests.conftest import TraciRecorder, make_snapshot, rollout
 
 
 def congested(**kw) -> EnvConfig:
@@ -171,24 +171,13 @@ def test_v2x_apply_overwrites_only_the_emv_fields():
 
 
 # ------------------------------------------------------------------ EMV driver, siren
-class _Recorder:
-    """A stand-in for the TraCI vehicle domain that records commands."""
-
-    def __init__(self):
-        self.calls = []
-        self.vehicle = self
-
-    def __getattr__(self, name):
-        return lambda *a: self.calls.append((name, *a))
-
-
 def test_emv_driver_steers_into_a_rescue_lane_between_edge_aligned_cars():
     cfg = congested().scenario
     # EMV in lane 0's centre; ahead: lane 0 car at its right edge, lane 1 car at its left
     snap = make_snapshot([0.0, 20.0, 22.0], [0, 0, 1], lat=[0.0, -0.85, 0.85],
                          width=[cfg.emv_width, 1.8, 1.8])  # fmt: skip
     driver = GapSeekingDriver(cfg)
-    api = _Recorder()
+    api = TraciRecorder()
     driver.step(api, "emv", snap)
     assert abs(driver.target - cfg.lane_width) < 0.3  # the lane boundary
     assert api.calls[0][0] == "changeSublane" and api.calls[0][2] > 0
@@ -209,7 +198,7 @@ def test_emv_driver_sends_a_reached_target_once_so_sumo_stops_the_last_move():
     cfg = congested().scenario
     snap = make_snapshot([0.0, 20.0, 22.0], [0, 0, 1], lat=[0.0, -0.85, 0.85],
                          width=[cfg.emv_width, 1.8, 1.8])  # fmt: skip
-    driver, api = GapSeekingDriver(cfg), _Recorder()
+    driver, api = GapSeekingDriver(cfg), TraciRecorder()
     driver.step(api, "emv", snap)  # far from the boundary: a move is sent
     moves = lambda: [c for c in api.calls if c[0] == "changeSublane"]  # noqa: E731
     assert len(moves()) == 1
@@ -226,14 +215,14 @@ def test_emv_driver_crawls_past_a_vehicle_closer_than_its_gap_that_it_does_not_t
     y_h = 1.8 / 2 + cfg.emv_width / 2 + 0.15
     snap = make_snapshot([100.0, 106.5], [1, 1], lat=[0.0, -y_h], speed=[0.0, 0.0],
                          length=[6.5, 4.5], width=[cfg.emv_width, 1.8])  # fmt: skip
-    driver, api = GapSeekingDriver(cfg), _Recorder()
+    driver, api = GapSeekingDriver(cfg), TraciRecorder()
     driver.step(api, "emv", snap)
     speeds = [c[2] for c in api.calls if c[0] == "setSpeed"]
     assert speeds and 0.0 < speeds[-1] <= 2.0  # crawls instead of waiting for it
     touching = make_snapshot([100.0, 106.5], [1, 1], lat=[0.0, -(y_h - 0.2)],
                              speed=[0.0, 0.0], length=[6.5, 4.5],
                              width=[cfg.emv_width, 1.8])  # fmt: skip
-    driver, api = GapSeekingDriver(cfg), _Recorder()
+    driver, api = GapSeekingDriver(cfg), TraciRecorder()
     driver.step(api, "emv", touching)
     assert [c[2] for c in api.calls if c[0] == "setSpeed"][-1] == 0.0  # bodies overlap
 
@@ -241,7 +230,7 @@ def test_emv_driver_crawls_past_a_vehicle_closer_than_its_gap_that_it_does_not_t
 def test_siren_response_waits_for_range_and_reaction_time_then_returns():
     cfg = congested().scenario
     resp = SirenResponse(cfg, np.array([1, 2]))
-    api = _Recorder()
+    api = TraciRecorder()
     ids = ["emv", "a", "b"]
     snap = make_snapshot([0.0, 40.0, 30.0], [0, 0, 1], length=[6.5, 4.5, 4.5])
     for t, x_emv in ((0.0, 0.0), (0.5, 10.0), (1.0, 10.0), (1.5, 10.0)):

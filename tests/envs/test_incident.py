@@ -246,23 +246,25 @@ def test_the_human_drivers_keep_their_own_lateral_gap_and_the_cvs_theirs():
 
 
 @pytest.mark.slow
-def test_a_humans_cut_in_in_front_of_a_cv_is_recorded_as_not_the_cvs():
+def test_a_humans_aborted_lane_change_is_recorded_as_not_the_cvs_and_the_layer_foresees_it():
     """The episode (right lane closed, 33 % CV, humans at 0.6 m) where a rule CV at the
-    right edge of its lane drives at 11 m/s past a human at the left edge, who aborts a
-    lane change back in front of it 5 m ahead (0.1 m of overlap, which SL2015 does not
-    see). The record says who moved: the human, 0.9 m towards the CV in the 1.5 s
-    before, so its cause is "other", with or without the safety layer (which cannot
-    foresee a cut-in less than a step ahead)."""
+    right edge of its lane sped up to 11 m/s the moment the human ahead of it, at the left
+    edge, moved out of its path, and the human aborted the lane change back in front of it
+    5 m ahead (0.1 m of overlap, which SL2015 does not see). Without the safety layer the
+    record says who moved (the human, 0.9 m towards the CV in the 1.5 s before: "other");
+    with it the human's band over that window still caps the CV, and nothing collides."""
     from sb3_corridor.evaluation.runner import evaluate_policies
 
+    found = {}
     for safe in (False, True):
         cfg = incident(cv_rate=0.33, hv_min_gap_lat=0.6, cv_safety=safe)
         (rule,) = evaluate_policies(["heuristic"], cfg, [49018332], n_jobs=1, progress=False)
-        (rec,) = rule["per_episode"][0]["collisions"]
-        assert (rec["collider"]["kind"], rec["victim"]["kind"]) == ("cv", "hv")
-        assert rec["victim"]["moved_lat"] < -0.5 and rec["lateral_gap"] < 0
-        assert rec["collider"]["command"]["kind"] == "lateral" and rec["cause"] == "other"
-    assert rule["collision_cause"] == {"cv": 0.0, "other": 1.0}
+        found[safe] = rule["per_episode"][0].get("collisions", [])
+    (rec,) = found[False]
+    assert (rec["collider"]["kind"], rec["victim"]["kind"]) == ("cv", "hv")
+    assert rec["victim"]["moved_lat"] < -0.5 and rec["lateral_gap"] < 0
+    assert rec["collider"]["command"]["kind"] == "lateral" and rec["cause"] == "other"
+    assert found[True] == []
 
 
 @pytest.mark.slow

@@ -17,7 +17,7 @@ from sb3_corridor.sim.config import ConfigError
 from sb3_corridor.sim.emv_driver import TURN_DISTANCE, GapSeekingDriver
 from sb3_corridor.sim.scenario import draw_junction
 from sb3_corridor.sim.signal import GREEN, RED
-from tests.conftest import make_snapshot, rescue_lane_laterals, rollout
+from tests.conftest import TraciRecorder, make_snapshot, rescue_lane_laterals, rollout
 
 
 def junction(**kw) -> EnvConfig:
@@ -115,6 +115,31 @@ def test_near_the_stop_line_the_emv_keeps_to_the_lanes_of_its_turn():
     assert (driver.candidates[~ok] > cfg.lane_width).all()
 
 
+def test_emv_driver_does_not_turn_across_a_moving_vehicle_beside_it_on_its_turn_side():
+    cfg = junction().scenario
+    # the traced case (seed 2206408994): the EMV at the left part of lane 0, 5 m before the
+    # stop line, turning right; a CV at lane 0's right edge beside it going straight
+    to_line = 5.0
+    x = cfg.road_length - to_line
+    snap = make_snapshot([x, x - 0.3], [0, 0], lat=[1.63, -0.85], speed=[8.0, 9.7],
+                         length=[6.5, 4.5], width=[cfg.emv_width, 1.8])  # fmt: skip
+    driver, api = GapSeekingDriver(cfg), TraciRecorder()
+    driver.turn_lanes, driver.turn = [0], -1
+    stop = np.sqrt(2 * 4.5 * (to_line - 1.0))  # stops 1 m before the line
+    assert driver.turn_guard(snap) == pytest.approx(stop)
+    driver.step(api, "emv", snap)
+    assert [c[2] for c in api.calls if c[0] == "setSpeed"][-1] <= stop
+    driver.turn = 1  # a left turn does not cross a vehicle on its right
+    assert driver.turn_guard(snap) == np.inf
+    driver.turn = 0
+    assert driver.turn_guard(snap) == np.inf
+    driver.turn = -1
+    snap.speed[1] = 0.0  # a vehicle that stands beside the stop line crosses nothing
+    assert driver.turn_guard(snap) == np.inf
+    snap.speed[1], snap.x[:] = 9.7, snap.x + 10.0  # past the stop line: too late to stop
+    assert driver.turn_guard(snap) == np.inf
+
+
 # ------------------------------------------------------------------ real SUMO
 @pytest.mark.slow
 def test_the_stop_line_is_the_segment_end_and_each_turn_has_its_lanes(make_env):
@@ -207,3 +232,34 @@ def test_headroom_has_a_row_per_turn_and_the_pre_emption_column(monkeypatch):
     monkeypatch.setattr(module, "column_table", lambda col: [])  # the policies' table
     text = render([{**col, "policy_labels": {}}], prov, 3, 1)
     assert "EMV turns right" in text and "pre-emption over the rule" in text
+
+
+@pytest.mark.slow
+def test_the_emv_waits_at_the_stop_line_for_a_cv_going_straight_beside_its_turn(monkeypatch):
+    """The two episodes (100 per cell, issue 42) where the EMV turned right from the left
+    part of lane 0 across a CV going straight at its right edge: the informed rule at 67 %
+    CV, ``preempt`` at 33 %. SUMO does not see the crossing (both links leave lane 0);
+    with the CVs' layer as it was then and without the turn guard they collide, with the
+    guard neither does."""
+    from sb3_corridor.evaluation.runner import evaluate_policies
+
+    cases = (("informed", {"cv_rate": 0.67}, 2206408994),
+             ("preempt", {"cv_rate": 0.33, "preempt_distance": 150.0}, 3577416257))  # fmt: skip
+
+    def run():
+        out = []
+        for policy, kw, seed in cases:
+            (r,) = evaluate_policies([policy], junction(**kw), [seed], n_jobs=1, progress=False)
+            out.append([(c["collider"]["kind"], c["victim"]["kind"], c["type"])
+                        for c in r["per_episode"][0].get("collisions", [])])  # fmt: skip
+        return out
+
+    from sb3_corridor.sim import safety, simulation
+
+    assert run() == [[], []]
+    # the CVs' layer on positions alone (as when the collisions were found): the guard
+    # alone keeps them apart, and without it they collide
+    monkeypatch.setattr(simulation, "speed_caps", lambda *a: safety.speed_caps(*a[:10]))
+    assert run() == [[], []]
+    monkeypatch.setattr(GapSeekingDriver, "turn_guard", lambda self, snap, row=0: np.inf)
+    assert run() == [[("emv", "cv", "junction")]] * 2

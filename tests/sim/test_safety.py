@@ -46,6 +46,23 @@ def test_a_vehicle_ahead_in_the_cvs_lane_that_does_not_overlap_it_does_not_cap_i
     assert caps(v)[0] == np.inf
 
 
+def test_a_vehicle_that_overlapped_the_cvs_path_in_the_window_still_caps_it():
+    # the traced case (seed 49018332): a human leaving the CV's path, 0.3 m clear of it
+    # now, its centre 0.25 m further right 1 s ago; it may abort and come back
+    v = road([92.7, 112.5], [4.40, 6.50], speed=[9.0, 4.7])
+    assert caps(v)[0] == np.inf  # on positions alone the CV may speed past
+    lo, hi = np.array([4.40, 6.25]), np.array([4.40, 6.50])
+    (cap,) = speed_caps(v["x"], v["y"], v["speed"], v["length"], v["width"], v["present"],
+                        np.array([0]), 4.5, 0.5, 2.5, lo, hi)  # fmt: skip
+    g = 112.5 - 5.0 - 92.7 - 2.5
+    assert cap == pytest.approx(-2.25 + np.sqrt(2.25**2 + 4.7**2 + 2 * 4.5 * g))
+    # a band that never came within the margin of the CV's body does not count
+    far = np.array([4.40, 6.50 - 0.1])
+    (free,) = speed_caps(v["x"], v["y"], v["speed"], v["length"], v["width"], v["present"],
+                         np.array([0]), 4.5, 0.5, 2.5, far, hi)  # fmt: skip
+    assert free == np.inf
+
+
 def test_what_does_not_overlap_or_is_behind_does_not_cap():
     beside = road([100.0, 112.0], [4.40, 4.40 + 1.8 + LATERAL_MARGIN + 0.01])
     behind = road([100.0, 90.0], [4.40, 4.40])
