@@ -12,12 +12,14 @@ paper's corridor) and a rescue lane between lanes are both found.
 At a junction (``junction``) the EMV keeps to the lanes it can make its turn from once
 it is within ``TURN_DISTANCE`` of the stop line (its centre inside one of them), like a
 driver who knows the route; SUMO would otherwise stop it at the end of a lane without
-the connection. Near the stop line it does not enter the junction beside a moving
-vehicle on its turn side (``turn_guard``): that vehicle's link leaves from the same lane,
-so SUMO's junction model does not see the EMV's turn cross it (measured at 100 episodes
-per cell: 1 EMV-CV collision for the informed rule at 67 % CV and 1 for ``preempt`` at
-33 %, both a right turn from the left part of lane 0 across a CV going straight at its
-right edge).
+the connection. Near the stop line it does not enter the junction beside a vehicle on
+its turn side that will cross its turn (``turn_guard``): a human driver that is moving, or
+a CV beside it still faster than the EMV (the CVs' safety layer keeps those behind it
+from coming up beside it, ``sim.safety.turn_holds``). Both links leave from the same
+lane, so SUMO's junction model does not see the EMV's turn cross them (measured at 100
+episodes per cell: 1 EMV-CV collision for the informed rule at 67 % CV and 1 for
+``preempt`` at 33 %, both a right turn from the left part of lane 0 across a CV going
+straight at its right edge).
 
 A lateral move never sweeps through a vehicle beside the EMV (its body widened by
 ``min_gap_lat``): SUMO checks TraCI sublane changes for safety, but measured with SUMO
@@ -69,6 +71,9 @@ class GapSeekingDriver:
         self._moving = False  # a lateral move was sent and may still be under way
         self.turn_lanes: list[int] | None = None  # set by the simulation at a junction
         self.turn = 0  # the EMV's turn there (-1 right, 0 straight, +1 left)
+        # CVs that stop at the line for the EMV's turn (set by the simulation when the CVs'
+        # safety layer drives them): the guard waits only for those too fast to stop
+        self.cvs_hold = False
 
     def free_distance(
         self, snap, centres: np.ndarray | None = None, row: int = 0, gap_lat: float | None = None
@@ -127,8 +132,9 @@ class GapSeekingDriver:
 
     def turn_guard(self, snap, row: int = 0) -> float:
         """The speed [m/s] from which the EMV in ``row`` stops before the stop line while a
-        moving vehicle beside it on its turn side would cross its turn (``inf`` if none,
-        when it goes straight, or past the line)."""
+        vehicle beside it on its turn side would cross its turn (``inf`` if none, when it
+        goes straight, or past the line): a moving human driver, or a CV that the safety
+        layer drives but that is passing the EMV."""
         cfg = self.config
         to_line = cfg.road_length - snap.x[row]
         if self.turn == 0 or self.turn_lanes is None or not 0.0 <= to_line <= TURN_DISTANCE:
@@ -139,7 +145,9 @@ class GapSeekingDriver:
         side = (snap.y - y) * self.turn > 0  # y grows to the left; a right turn is -1
         # beside as for a lateral move: alongside, just ahead, or closing in from behind
         near = (snap.x > x_e - len_e - 2.0 - snap.speed) & (snap.x - snap.length < x_e + SIDE_AHEAD)
-        if not (others & side & near & (snap.speed > MOVING)).any():
+        held = snap.is_cv if self.cvs_hold else np.zeros_like(snap.is_cv)
+        crosses = (snap.speed > MOVING) & (~held | (snap.speed > snap.speed[row]))
+        if not (others & side & near & crosses).any():
             return math.inf
         return math.sqrt(2.0 * GUARD_DECEL * max(to_line - STOP_MARGIN, 0.0))
 

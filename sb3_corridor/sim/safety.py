@@ -25,7 +25,19 @@ snapshot's geometry before it passes the command on:
   beside without having been in the CV's path, less than a step ahead, is not foreseen
   (that collision's cause is "other", ``sim.collisions``);
 * :func:`lateral_room`: how far each CV may move sideways this step without coming closer
-  than ``min_gap_lat`` to a vehicle beside it.
+  than ``min_gap_lat`` to a vehicle beside it;
+* :func:`turn_holds`: approaching a junction, a CV behind an EMV that turns towards the
+  CV's side does not come up beside it (it keeps behind the EMV's rear as behind a
+  leader) until the EMV has crossed the stop line. Holding every CV beside or behind the
+  EMV at the stop line instead cost the informed rule 1.8 s at 100 % CV (8 right-turn
+  episodes), and holding them behind the EMV's rear, one beside it included, left one of
+  those episodes stuck: SUMO makes a turning EMV beside a lane's head vehicle at the line
+  wait for it to move. Both links leave from
+  the same lane, so SUMO's junction model does not see the EMV's turn cross the CV's
+  straight path: a CV going straight at 9.7 m/s at lane 0's right edge was hit by an EMV
+  turning right from the lane's left part (1 in 100 informed-rule episodes at 67 % CV).
+  The EMV waiting for such CVs instead (``sim.emv_driver``) cost the informed rule 7 s at
+  100 % CV, where a stream of CVs passes it on the right at green.
 
 Both are pure functions of arrays, so they are tested without SUMO
 (``tests/sim/test_safety.py``) and checked in a real episode by the slow tier.
@@ -81,10 +93,16 @@ def speed_caps(
     ahead[np.arange(len(rows)), rows] = False
     if not ahead.any():
         return caps
-    g = np.maximum(gap - min_gap, 0.0)
-    bt = decel * dt
-    safe = -bt + np.sqrt(bt * bt + speed[None, :] ** 2 + 2.0 * decel * g)
+    safe = krauss(speed[None, :], np.maximum(gap - min_gap, 0.0), decel, dt)
     return np.where(ahead, safe, np.inf).min(axis=1)
+
+
+def krauss(leader_speed, gap, decel: float, dt: float):
+    """[m/s] Krauss's safe speed ``-b dt + sqrt((b dt)^2 + v_l^2 + 2 b g)``: from it a
+    vehicle that reacts after one step ``dt`` and brakes at ``decel`` stops behind a leader
+    ``gap`` ahead (beyond the minimum gap) that brakes as hard from ``leader_speed``."""
+    bt = decel * dt
+    return -bt + np.sqrt(bt * bt + leader_speed**2 + 2.0 * decel * gap)
 
 
 def lateral_room(
@@ -110,3 +128,34 @@ def lateral_room(
         return float("inf")
     clearance = np.abs(y[mask] - y[row]) - (width[mask] + width[row]) / 2
     return float(max(clearance.min() - min_gap_lat, 0.0))
+
+
+def turn_holds(
+    x: np.ndarray,
+    y: np.ndarray,
+    speed: np.ndarray,
+    length: np.ndarray,
+    present: np.ndarray,
+    rows: np.ndarray,
+    emv: int,
+    turn: int,
+    line: float,
+    decel: float,
+    dt: float,
+    min_gap: float,
+    distance: float,
+) -> np.ndarray:
+    """[m/s] The highest safe speed of each vehicle in ``rows`` behind EMV ``emv``'s rear,
+    for those on the EMV's turn side (``turn``: -1 right, +1 left; ``y`` grows to the
+    left) whose front is behind that rear, while the EMV is within ``distance`` of the stop
+    line at ``line``: they do not come up beside it there. ``inf`` for every other vehicle
+    (one already beside it is the EMV's to wait for, ``sim.emv_driver``), once the EMV has
+    crossed the line, and when it goes straight on."""
+    rows = np.asarray(rows, dtype=int)
+    caps = np.full(len(rows), np.inf)
+    if turn == 0 or not present[emv] or not 0.0 <= line - x[emv] <= distance:
+        return caps
+    rear = x[emv] - length[emv]
+    held = ((y[rows] - y[emv]) * turn > 0) & (x[rows] <= rear) & present[rows]
+    gap = np.maximum(rear - x[rows] - min_gap, 0.0)
+    return np.where(held, krauss(speed[emv], gap, decel, dt), caps)

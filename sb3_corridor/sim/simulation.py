@@ -58,9 +58,9 @@ from sb3_corridor.sim.backend import (
 )
 from sb3_corridor.sim.collisions import LATERAL_WINDOW, collision_record
 from sb3_corridor.sim.config import INCIDENT_VEHICLE_LENGTH, ScenarioConfig
-from sb3_corridor.sim.emv_driver import GapSeekingDriver
+from sb3_corridor.sim.emv_driver import TURN_DISTANCE, GapSeekingDriver
 from sb3_corridor.sim.network import UPSTREAM_EDGE, build_network, emv_route_edges, route_edges
-from sb3_corridor.sim.safety import lateral_room, speed_caps
+from sb3_corridor.sim.safety import lateral_room, speed_caps, turn_holds
 from sb3_corridor.sim.scenario import EpisodeSpec
 from sb3_corridor.sim.signal import ApproachSignal, turn_lanes
 from sb3_corridor.sim.siren import SirenResponse
@@ -150,6 +150,7 @@ class CorridorSimulation:
         self._siren: SirenResponse | None = None
         self._emv_drivers: list[GapSeekingDriver] = []  # one per EMV, in emv_rows order
         self._signal: ApproachSignal | None = None  # the junction's (``junction``)
+        self._emv_turn = 0  # the EMV's turn at the junction (-1 right, +1 left; 0 none)
         self._emv_rows: list[int] = [0]
         self._swapped = False
         self.swapped_now = False  # the first EMV left the segment this step (two EMVs)
@@ -407,8 +408,10 @@ class CorridorSimulation:
             lanes = turn_lanes(api, cfg, spec.emv_turn)
             self._signal = ApproachSignal(api, cfg, lanes[0], spec.emv_turn)
             self._signal.start(spec.red_remaining)
+            holds = cfg.cv_safety and self.cv_mode == "controlled"  # (sim.safety.turn_holds)
             for driver in self._emv_drivers:  # keep to the lanes it can turn from
-                driver.turn_lanes, driver.turn = lanes, spec.emv_turn
+                driver.turn_lanes, driver.turn, driver.cvs_hold = lanes, spec.emv_turn, holds
+        self._emv_turn = spec.emv_turn if cfg.junction else 0
         self._snap = Snapshot(
             time=0.0,
             x=np.zeros(n),
@@ -610,7 +613,25 @@ class CorridorSimulation:
             hist = np.stack(self._y_hist)
             caps = speed_caps(snap.x, snap.y, speed, snap.length, snap.width, present,
                               self._cv_rows, cfg.cv_decel, dt, cfg.min_gap,
-                              hist.min(axis=0), hist.max(axis=0)).tolist()  # fmt: skip
+                              hist.min(axis=0), hist.max(axis=0))  # fmt: skip
+            if self._emv_turn:  # hold at the stop line beside the EMV's turn
+                holds = turn_holds(
+                    snap.x,
+                    snap.y,
+                    speed,
+                    snap.length,
+                    present,
+                    self._cv_rows,
+                    0,
+                    self._emv_turn,
+                    cfg.road_length,
+                    cfg.cv_decel,
+                    dt,
+                    cfg.min_gap,
+                    TURN_DISTANCE,
+                )
+                caps = np.minimum(caps, holds)  # fmt: skip
+            caps = caps.tolist()
         for k, row in enumerate(self._cv_rows.tolist()):
             if not present[row] or (act_list is not None and not act_list[k]):
                 continue

@@ -136,6 +136,14 @@ def test_emv_driver_does_not_turn_across_a_moving_vehicle_beside_it_on_its_turn_
     driver.turn = -1
     snap.speed[1] = 0.0  # a vehicle that stands beside the stop line crosses nothing
     assert driver.turn_guard(snap) == np.inf
+    # CVs the safety layer drives: only one beside the EMV and faster than it counts
+    snap.is_cv[1], driver.cvs_hold = True, True
+    snap.speed[1] = 9.7
+    assert driver.turn_guard(snap) == pytest.approx(stop)
+    snap.speed[1] = 7.0  # slower than the EMV: falling back
+    assert driver.turn_guard(snap) == np.inf
+    snap.is_cv[1] = False  # a human at that speed still may cross
+    assert driver.turn_guard(snap) == pytest.approx(stop)
     snap.speed[1], snap.x[:] = 9.7, snap.x + 10.0  # past the stop line: too late to stop
     assert driver.turn_guard(snap) == np.inf
 
@@ -238,9 +246,7 @@ def test_headroom_has_a_row_per_turn_and_the_pre_emption_column(monkeypatch):
 def test_the_emv_waits_at_the_stop_line_for_a_cv_going_straight_beside_its_turn(monkeypatch):
     """The two episodes (100 per cell, issue 42) where the EMV turned right from the left
     part of lane 0 across a CV going straight at its right edge: the informed rule at 67 %
-    CV, ``preempt`` at 33 %. SUMO does not see the crossing (both links leave lane 0);
-    with the CVs' layer as it was then and without the turn guard they collide, with the
-    guard neither does."""
+    CV, ``preempt`` at 33 %. SUMO does not see the crossing (both links leave lane 0)."""
     from sb3_corridor.evaluation.runner import evaluate_policies
 
     cases = (("informed", {"cv_rate": 0.67}, 2206408994),
@@ -257,9 +263,10 @@ def test_the_emv_waits_at_the_stop_line_for_a_cv_going_straight_beside_its_turn(
     from sb3_corridor.sim import safety, simulation
 
     assert run() == [[], []]
-    # the CVs' layer on positions alone (as when the collisions were found): the guard
-    # alone keeps them apart, and without it they collide
+    # the CVs' layer as it was when the collisions were found (on positions alone, no
+    # holding behind the EMV): the EMV's guard alone keeps them apart, without it they hit
     monkeypatch.setattr(simulation, "speed_caps", lambda *a: safety.speed_caps(*a[:10]))
+    monkeypatch.setattr(simulation, "turn_holds", lambda *a: np.full(len(a[5]), np.inf))
     assert run() == [[], []]
     monkeypatch.setattr(GapSeekingDriver, "turn_guard", lambda self, snap, row=0: np.inf)
     assert run() == [[("emv", "cv", "junction")]] * 2

@@ -8,7 +8,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from sb3_corridor.sim.safety import LATERAL_MARGIN, lateral_room, speed_caps
+from sb3_corridor.sim.safety import LATERAL_MARGIN, krauss, lateral_room, speed_caps, turn_holds
 
 
 def road(x, y, speed=None, length=5.0, width=1.8):
@@ -98,3 +98,30 @@ def test_a_lateral_move_stops_min_gap_lat_short_of_a_vehicle_beside():
     assert room(ahead) == np.inf
     behind = road([100.0, 94.5], [4.0, 6.5])  # its front 0.5 m behind the CV's rear
     assert room(behind) == pytest.approx(0.4)
+
+
+def holds(v, emv_x, turn=-1, emv_speed=8.0, line=200.0):
+    """``turn_holds`` for the CVs of ``v`` (rows 1..) behind an EMV (row 0, 6.5 m long)
+    at the left part of lane 0 (y 3.38), ``emv_x`` its front."""
+    x = np.concatenate([[emv_x], v["x"]])
+    y = np.concatenate([[3.38], v["y"]])
+    speed = np.concatenate([[emv_speed], v["speed"]])
+    length = np.concatenate([[6.5], v["length"]])
+    present = np.ones(len(x), dtype=bool)
+    rows = np.arange(1, len(x))
+    return turn_holds(x, y, speed, length, present, rows, 0, turn, line, 4.5, 0.5, 2.5, 60.0)
+
+
+def test_a_cv_behind_an_emv_that_turns_towards_it_does_not_come_up_beside_it():
+    # CVs at lane 0's right edge (y 0.9) 5 m behind the EMV's rear, beside it, ahead of
+    # it; one at the left of the EMV (y 5.3)
+    v = road([183.5 - 5.0, 190.0, 199.0, 180.0], [0.9, 0.9, 0.9, 5.3], speed=[9.7] * 4)
+    cap = holds(v, emv_x=190.0)
+    g = 190.0 - 6.5 - 178.5 - 2.5
+    assert cap[0] == pytest.approx(krauss(8.0, g, 4.5, 0.5))
+    assert cap[0] == pytest.approx(-2.25 + np.sqrt(2.25**2 + 8.0**2 + 2 * 4.5 * g))
+    # beside or ahead: the EMV's to wait for (sim.emv_driver); on the other side: free
+    assert list(cap[1:]) == [np.inf] * 3
+    assert holds(v, emv_x=190.0, turn=1)[3] < np.inf  # a left turn holds the left one
+    for kw in ({"emv_x": 190.0, "turn": 0}, {"emv_x": 130.0}, {"emv_x": 201.0}):
+        assert (holds(v, **kw) == np.inf).all()  # straight on, far from the line, past it
