@@ -130,6 +130,18 @@ class GapSeekingDriver:
         c = self.candidates[:, None]
         return ((c >= lo) & (c <= lo + cfg.lane_width - 2 * TURN_MARGIN)).any(axis=1)
 
+    def in_turn_lanes(self, snap, row: int = 0) -> bool:
+        """Whether SUMO has the EMV in ``row`` in a lane it can make its turn from, within
+        ``TURN_DISTANCE`` of the stop line (False without a junction, when it goes
+        straight on, or elsewhere). SUMO's lane, not the driver's lateral band: an EMV
+        centred on the boundary of its turn lane can still be in the lane beside it, from
+        which it cannot turn."""
+        if self.turn == 0 or self.turn_lanes is None:
+            return False
+        if not 0.0 <= self.config.road_length - snap.x[row] <= TURN_DISTANCE:
+            return False
+        return int(snap.lane[row]) in self.turn_lanes
+
     def turn_guard(self, snap, row: int = 0) -> float:
         """The speed [m/s] from which the EMV in ``row`` stops before the stop line while a
         vehicle beside it on its turn side would cross its turn (``inf`` if none, when it

@@ -150,7 +150,6 @@ class CorridorSimulation:
         self._siren: SirenResponse | None = None
         self._emv_drivers: list[GapSeekingDriver] = []  # one per EMV, in emv_rows order
         self._signal: ApproachSignal | None = None  # the junction's (``junction``)
-        self._emv_turn = 0  # the EMV's turn at the junction (-1 right, +1 left; 0 none)
         self._emv_rows: list[int] = [0]
         self._swapped = False
         self.swapped_now = False  # the first EMV left the segment this step (two EMVs)
@@ -411,7 +410,6 @@ class CorridorSimulation:
             holds = cfg.cv_safety and self.cv_mode == "controlled"  # (sim.safety.turn_holds)
             for driver in self._emv_drivers:  # keep to the lanes it can turn from
                 driver.turn_lanes, driver.turn, driver.cvs_hold = lanes, spec.emv_turn, holds
-        self._emv_turn = spec.emv_turn if cfg.junction else 0
         self._snap = Snapshot(
             time=0.0,
             x=np.zeros(n),
@@ -614,7 +612,11 @@ class CorridorSimulation:
             caps = speed_caps(snap.x, snap.y, speed, snap.length, snap.width, present,
                               self._cv_rows, cfg.cv_decel, dt, cfg.min_gap,
                               hist.min(axis=0), hist.max(axis=0))  # fmt: skip
-            if self._emv_turn:  # hold at the stop line beside the EMV's turn
+            # CVs behind the EMV on its turn side stay there once it is in its turn lane;
+            # before, they must pass to make room for it to get there (held behind it, an
+            # EMV in the wrong lane waited at the stop line for the CVs it held)
+            driver = self._emv_drivers[0] if self._emv_drivers else None
+            if driver is not None and driver.in_turn_lanes(snap, 0):
                 holds = turn_holds(
                     snap.x,
                     snap.y,
@@ -623,7 +625,7 @@ class CorridorSimulation:
                     present,
                     self._cv_rows,
                     0,
-                    self._emv_turn,
+                    driver.turn,
                     cfg.road_length,
                     cfg.cv_decel,
                     dt,

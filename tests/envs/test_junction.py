@@ -148,6 +148,22 @@ def test_emv_driver_does_not_turn_across_a_moving_vehicle_beside_it_on_its_turn_
     assert driver.turn_guard(snap) == np.inf
 
 
+def test_the_cvs_hold_behind_the_emv_only_once_sumo_has_it_in_its_turn_lane():
+    cfg = junction().scenario
+    driver = GapSeekingDriver(cfg)
+    driver.turn_lanes, driver.turn = [2], 1  # a left turn from lane 2
+    # centred on the boundary of lanes 1 and 2: the driver's band counts it, SUMO has it in
+    # lane 1 (held CVs behind it kept it from getting into lane 2: stuck at the line)
+    snap = make_snapshot([195.0], [1], lat=[cfg.lane_width / 2])
+    assert not driver.in_turn_lanes(snap)
+    snap.lane[0] = 2
+    assert driver.in_turn_lanes(snap)
+    snap.x[0] = 200.0 - TURN_DISTANCE - 1.0  # too far from the line
+    assert not driver.in_turn_lanes(snap)
+    snap.x[0], driver.turn = 195.0, 0  # straight on: nothing to hold for
+    assert not driver.in_turn_lanes(snap)
+
+
 # ------------------------------------------------------------------ real SUMO
 @pytest.mark.slow
 def test_the_stop_line_is_the_segment_end_and_each_turn_has_its_lanes(make_env):
