@@ -71,8 +71,8 @@ class GapSeekingDriver:
         self._moving = False  # a lateral move was sent and may still be under way
         self.turn_lanes: list[int] | None = None  # set by the simulation at a junction
         self.turn = 0  # the EMV's turn there (-1 right, 0 straight, +1 left)
-        # CVs that stop at the line for the EMV's turn (set by the simulation when the CVs'
-        # safety layer drives them): the guard waits only for those too fast to stop
+        # whether the CVs' safety layer keeps CVs behind the EMV on its turn side (set by
+        # the simulation, sim.safety.turn_holds): the guard then waits only for CVs passing it
         self.cvs_hold = False
 
     def free_distance(
@@ -100,12 +100,8 @@ class GapSeekingDriver:
         """Candidates the EMV in ``row`` can move to without sweeping through a vehicle
         beside it."""
         cfg = self.config
-        x_e, len_e, y = snap.x[row], snap.length[row], snap.y[row]
-        others = snap.present.copy()
-        others[row] = False
-        # beside: alongside, just ahead, or a follower within 1 s + 2 m of the EMV's rear
-        reach_back = x_e - len_e - 2.0 - snap.speed
-        beside = others & (snap.x > reach_back) & (snap.x - snap.length < x_e + SIDE_AHEAD)
+        y = snap.y[row]
+        beside = self._beside(snap, row)
         if not beside.any():
             return np.ones(len(self.candidates), dtype=bool)
         half = (snap.width[beside] + cfg.emv_width) / 2 + cfg.min_gap_lat
@@ -119,6 +115,24 @@ class GapSeekingDriver:
         towards = np.where(y_j < y, c < y, c > y)
         blocked = np.where(inside, towards, sweeps)
         return ~blocked.any(axis=1)
+
+    @staticmethod
+    def _beside(snap, row: int) -> np.ndarray:
+        """The other vehicles beside the EMV in ``row``: alongside, just ahead, or a
+        follower within 1 s + 2 m of its rear."""
+        x_e, len_e = snap.x[row], snap.length[row]
+        near = (snap.x > x_e - len_e - 2.0 - snap.speed) & (snap.x - snap.length < x_e + SIDE_AHEAD)
+        near &= snap.present
+        near[row] = False
+        return near
+
+    def _to_line(self, snap, row: int) -> float | None:
+        """Metres from the EMV in ``row`` to the stop line while it turns and is within
+        ``TURN_DISTANCE`` of it, else None."""
+        if self.turn == 0 or self.turn_lanes is None:
+            return None
+        to_line = self.config.road_length - snap.x[row]
+        return float(to_line) if 0.0 <= to_line <= TURN_DISTANCE else None
 
     def _on_route(self, snap, row: int) -> np.ndarray:
         """Candidates whose centre lies in a lane the EMV can turn from (all of them far
@@ -136,30 +150,20 @@ class GapSeekingDriver:
         straight on, or elsewhere). SUMO's lane, not the driver's lateral band: an EMV
         centred on the boundary of its turn lane can still be in the lane beside it, from
         which it cannot turn."""
-        if self.turn == 0 or self.turn_lanes is None:
-            return False
-        if not 0.0 <= self.config.road_length - snap.x[row] <= TURN_DISTANCE:
-            return False
-        return int(snap.lane[row]) in self.turn_lanes
+        return self._to_line(snap, row) is not None and int(snap.lane[row]) in self.turn_lanes
 
     def turn_guard(self, snap, row: int = 0) -> float:
         """The speed [m/s] from which the EMV in ``row`` stops before the stop line while a
         vehicle beside it on its turn side would cross its turn (``inf`` if none, when it
         goes straight, or past the line): a moving human driver, or a CV that the safety
         layer drives but that is passing the EMV."""
-        cfg = self.config
-        to_line = cfg.road_length - snap.x[row]
-        if self.turn == 0 or self.turn_lanes is None or not 0.0 <= to_line <= TURN_DISTANCE:
+        to_line = self._to_line(snap, row)
+        if to_line is None:
             return math.inf
-        x_e, len_e, y = snap.x[row], snap.length[row], snap.y[row]
-        others = snap.present.copy()
-        others[row] = False
-        side = (snap.y - y) * self.turn > 0  # y grows to the left; a right turn is -1
-        # beside as for a lateral move: alongside, just ahead, or closing in from behind
-        near = (snap.x > x_e - len_e - 2.0 - snap.speed) & (snap.x - snap.length < x_e + SIDE_AHEAD)
+        side = (snap.y - snap.y[row]) * self.turn > 0  # y grows to the left; right is -1
         held = snap.is_cv if self.cvs_hold else np.zeros_like(snap.is_cv)
         crosses = (snap.speed > MOVING) & (~held | (snap.speed > snap.speed[row]))
-        if not (others & side & near & crosses).any():
+        if not (self._beside(snap, row) & side & crosses).any():
             return math.inf
         return math.sqrt(2.0 * GUARD_DECEL * max(to_line - STOP_MARGIN, 0.0))
 
