@@ -15,6 +15,7 @@ if TYPE_CHECKING:
     from sb3_corridor.envs.observation import ObservationLayout
 
 EXITED_SLOTS = ("stop", "team")  # an exited CV's slot: paid nothing / the team reward
+CV_TERM_CREDIT = ("team", "own")  # the CV-mean reward terms: the team's mean / the slot's CV
 
 
 @dataclass(frozen=True)
@@ -66,6 +67,16 @@ class EnvConfig:
         policy knows its corridor draw does nothing there. ``False`` (as before): the lane
         is drawn afresh on every decision step, so a side is held for one planner interval
         (2.5 s) of a 20-40 s approach and a committed alternative is never sampled
+    :param cv_term_credit: how the two reward terms that are means over the CVs
+        (``traffic_efficiency``, ``smoothness``) reach each slot: ``"team"`` (the paper's,
+        default) the mean, the same for every slot; ``"own"`` the slot's own CV's term (its
+        speed / ``normal_speed``, its ``-smoothness_scale |a|``). The slots' sum is the
+        same at every step (the mean times the CVs present), so the platoon's total is
+        unchanged; what changes is the credit: a CV that slows down for nothing pays for
+        it itself, instead of a 1/N share of it lost in the other CVs' noise. With the
+        team mean the per-slot return cannot tell an aggressive yield (slow to 1 m/s) from
+        a normal one (reports/findings.md, "Seeds that stop"). What the mean would also
+        carry and this drops: the speed a CV's braking costs the CVs behind it
     """
 
     scenario: ScenarioConfig = field(default_factory=ScenarioConfig)
@@ -82,6 +93,7 @@ class EnvConfig:
     mixture: tuple[str, ...] = ()
     exited_slots: str = "stop"
     corridor_commit: bool = False
+    cv_term_credit: str = "team"
 
     def __post_init__(self) -> None:
         self._set_mixture()
@@ -125,6 +137,11 @@ class EnvConfig:
         if self.exited_slots not in EXITED_SLOTS:
             raise ConfigError(
                 f"exited_slots must be one of {', '.join(EXITED_SLOTS)}, got {self.exited_slots!r}"
+            )
+        if self.cv_term_credit not in CV_TERM_CREDIT:
+            raise ConfigError(
+                f"cv_term_credit must be one of {', '.join(CV_TERM_CREDIT)}, got "
+                f"{self.cv_term_credit!r}"
             )
         scenarios = [self.scenario, *self._variants.values()]
         need = max(scen.max_rows for scen in scenarios)
@@ -300,4 +317,6 @@ class EnvConfig:
             out["exited_slots"] = self.exited_slots
         if self.corridor_commit:  # likewise
             out["corridor_commit"] = True
+        if self.cv_term_credit != "team":  # likewise
+            out["cv_term_credit"] = self.cv_term_credit
         return out

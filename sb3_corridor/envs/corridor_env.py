@@ -6,7 +6,8 @@ agent set. Slot k holds the episode's k-th CV; a slot without a CV, or whose CV 
 the network, is *inactive*: zero observation, zero reward, actions ignored (see
 ``envs.observation`` for the ``active`` flag). All slots stay in ``agents`` until the
 episode ends, and every active slot receives the shared team reward plus its own
-``path_shaping`` term (``envs.reward``; weight 0 by default). With ``exited_slots:
+``path_shaping`` term (``envs.reward``; weight 0 by default; with ``cv_term_credit: own``
+the CV-mean terms are its own CV's). With ``exited_slots:
 team`` a slot whose CV has left keeps the team reward to the episode's end, and the
 global fields of its observation (``EnvConfig.exited_slots``).
 
@@ -49,6 +50,7 @@ from sb3_corridor.envs.observation import (
     junction_features,
 )
 from sb3_corridor.envs.reward import (
+    own_cv_terms,
     path_potential,
     reward_terms,
     step_statistics,
@@ -302,6 +304,20 @@ class CorridorParallelEnv(ParallelEnv):
             phi[: len(rows)] = path_potential(snap, self.config.scenario, rows)
         gamma = self.config.reward_constants.shaping_gamma
         out, self._potential = gamma * phi - self._potential, phi
+        return out
+
+    def _own_credit(self, snap: Snapshot, rows: np.ndarray, terms: dict[str, float]) -> np.ndarray:
+        """Per slot, what ``cv_term_credit: own`` adds to the team reward: each CV-mean
+        term's weight times (the slot's own CV's value - the team mean); 0 for slots whose
+        CV is not present (they keep the mean) and with ``team``."""
+        out = np.zeros(len(self.possible_agents))
+        if self.config.cv_term_credit == "team" or not len(rows):
+            return out
+        present = snap.present[rows]
+        weights = self.config.reward_weights
+        for name, own in own_cv_terms(snap, rows, self.config.reward_constants).items():
+            diff = np.where(present, own - terms[name], 0.0)
+            out[: len(rows)] += getattr(weights, name) * diff
         return out
 
     def held_plan(self, k: int) -> tuple[np.ndarray, np.ndarray]:

@@ -230,6 +230,22 @@ def reward_terms(
     }
 
 
+CV_MEAN_TERMS = ("traffic_efficiency", "smoothness")  # team terms that are means over CVs
+
+
+def own_cv_terms(
+    snap: Snapshot, rows: np.ndarray, consts: RewardConstants
+) -> dict[str, np.ndarray]:
+    """Per CV row, its own value of each of :data:`CV_MEAN_TERMS` (``EnvConfig``'s
+    ``cv_term_credit: own``): speed / ``normal_speed`` and ``-smoothness_scale |a|``.
+    Their mean over the present rows is the team term of :func:`reward_terms`."""
+    rows = np.asarray(rows, dtype=int)
+    return {
+        "traffic_efficiency": snap.speed[rows] / consts.normal_speed,
+        "smoothness": -consts.smoothness_scale * np.abs(snap.accel[rows]),
+    }
+
+
 def team_reward(terms: dict[str, float], weights: RewardWeights) -> float:
     """Weighted sum of the named terms."""
     return float(sum(getattr(weights, name) * terms[name] for name in TERMS))

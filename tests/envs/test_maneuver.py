@@ -232,3 +232,60 @@ def test_a_committed_corridor_is_drawn_once_knowing_the_emv_and_then_held(make_e
     assert held.any()
     np.testing.assert_array_equal(later[held, lay.corridor][:, 0], 0.0)
     np.testing.assert_array_equal(later[held, lay.decision][:, 0], COMMITTED_DECISION)
+
+
+def test_own_cv_terms_average_to_the_team_terms_and_a_bad_credit_is_one_line():
+    from sb3_corridor.envs.reward import own_cv_terms, reward_terms, step_statistics
+
+    cfg = EnvConfig.from_kwargs(scenario="congested").scenario
+    consts = RewardConstants()
+    snap = make_snapshot(
+        x=[40.0, 60.0, 80.0, 90.0],
+        lane=[0, 0, 1, 1],
+        speed=[10.0, 2.0, 5.0, 0.5],
+        accel=[0.0, -2.0, 1.0, 0.0],
+        is_cv=[False, True, True, True],
+    )
+    rows = np.array([1, 2, 3])
+    terms = reward_terms(snap, cfg, consts, step_statistics(snap, cfg, rows, 50.0))
+    own = own_cv_terms(snap, rows, consts)
+    np.testing.assert_allclose(own["traffic_efficiency"], np.array([2.0, 5.0, 0.5]) / 4.5)
+    np.testing.assert_allclose(own["smoothness"], [-0.2, -0.1, 0.0])
+    for name, values in own.items():
+        assert values.mean() == pytest.approx(terms[name])
+    with pytest.raises(ConfigError, match="cv_term_credit must be one of team, own"):
+        EnvConfig.from_kwargs(scenario="congested", cv_term_credit="mine")
+    on = EnvConfig.from_kwargs(scenario="congested", cv_term_credit="own")
+    assert on.to_dict()["cv_term_credit"] == "own"
+    assert EnvConfig.from_kwargs(**on.to_dict()).cv_term_credit == "own"
+    assert "cv_term_credit" not in on.replace(cv_term_credit="team").to_dict()
+
+
+@pytest.mark.slow
+def test_own_cv_credit_moves_reward_between_slots_and_keeps_their_sum(make_env):
+    """``cv_term_credit: own``: per step the slots' rewards sum to the team credit's sum,
+    and a slot whose CV is slower than the mean is paid less than the team's reward."""
+    paid = {}
+    for credit in ("team", "own"):
+        env = make_env(EnvConfig.from_kwargs(scenario="congested", cv_rate=0.67,
+                                             action_mode="maneuver", max_vehicles=72,
+                                             cv_term_credit=credit))  # fmt: skip
+        env.reset(seed=3)
+        rows, speeds, present = [], [], []
+        for t in range(30):  # every strategy in turn: CVs at different speeds
+            acts = {a: np.array([t % 4, 0, 0, 0], dtype=np.float32) for a in env.agents}
+            _, rewards, *_ = env.step(acts)
+            rows.append([rewards[a] for a in env.possible_agents])
+            snap, cv_rows = env.simulation.snapshot, env.simulation.cv_rows
+            speeds.append(snap.speed[cv_rows])
+            present.append(snap.present[cv_rows])
+        paid[credit] = np.array(rows)
+        env.close()
+    moved = paid["own"] - paid["team"]
+    np.testing.assert_allclose(moved.sum(axis=1), 0.0, atol=1e-9)
+    assert np.abs(moved).max() > 0.1
+    here = np.flatnonzero(present[-1])
+    last = speeds[-1][here]
+    slow, fast = here[np.argmin(last)], here[np.argmax(last)]
+    assert last.max() - last.min() > 1.0  # the strategies spread the speeds
+    assert moved[-1, slow] < 0 < moved[-1, fast]
