@@ -256,8 +256,9 @@ class CorridorParallelEnv(ParallelEnv):
         w = cfg.reward_weights.path_shaping
         # an exited slot's reward: nothing ("stop"), or the team reward to the end ("team")
         after = reward if cfg.exited_slots == "team" else 0.0
+        paid = reward + w * shaping + self._own_credit(snap, rows, terms)
         rewards = {
-            a: reward + w * shaping[i] if acted[i] else (after if self._exited[i] else 0.0)
+            a: float(paid[i]) if acted[i] else (after if self._exited[i] else 0.0)
             for i, a in enumerate(agents)
         }
         infos = {
