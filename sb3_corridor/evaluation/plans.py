@@ -5,7 +5,9 @@ corridor head at P(lane 0) = 0.49 and one at 0.51 give opposite corridors and T_
 differ by 10 s, while neither has learned a side. This plays a model's episodes exactly as
 evaluation does (deterministic actions, ``evaluation.runner``) and records, on every
 planner decision step and for every active CV, the strategy head's probabilities (yield =
-aggressive + normal yield, hold, accelerate) and the corridor head's, grouped by how far
+aggressive + normal yield, and the aggressive part of it on its own: a platoon that
+stops at its lane edges holds the EMV up behind the humans it boxes in; hold,
+accelerate) and the corridor head's, grouped by how far
 behind the CV the EMV is (as the CV knows it: V2X; "unknown" where it has not heard of
 it). ``acts``: the share of those rows on which the corridor lane changes what the CV does
 under the ``maneuver`` mode (it is not in lane 0; ``CorridorPolicy``'s ``corridor_credit``).
@@ -91,6 +93,7 @@ def measure(
             "emv_behind": name,
             "rows": len(data),
             "p_yield": float(data[:, 0].mean()),
+            "p_aggressive": float(data[:, -1].mean()),
             "p_hold": float(data[:, 1].mean()),
             "p_accelerate": float(data[:, 2].mean()),
             "p_corridor": [float(v) for v in data[:, 4 : 4 + lanes].mean(0)],
@@ -121,6 +124,7 @@ def _record(policy, env, obs: dict, config: EnvConfig, groups: dict) -> None:
         strategy[:, ACCELERATE],
         view.lane >= 1,
         corridor,
+        strategy[:, AGGRESSIVE_YIELD],
     ])  # fmt: skip
     which = np.digitize(view.emv_behind, BINS[1:-1])
     for i, name in enumerate(BIN_NAMES):
@@ -143,14 +147,15 @@ def format_summary(summary: dict[str, Any]) -> str:
         f"{summary['model']}: T_EMV {np.mean(t):.2f} s, mean per-slot return "
         f"{np.mean(ret):.1f}, over {len(t)} episodes (deterministic, {how})",
         "",
-        f"| EMV behind | rows | P(yield) | P(hold) | P(accelerate) | {head} | argmax lane 0 "
-        "| corridor acts |",
-        "|---" * (7 + lanes) + "|",
+        f"| EMV behind | rows | P(yield) | of it aggressive | P(hold) | P(accelerate) | {head} "
+        "| argmax lane 0 | corridor acts |",
+        "|---" * (8 + lanes) + "|",
     ]
     for r in summary["rows"]:
         corridor = " | ".join(f"{p:.2f}" for p in r["p_corridor"])
         lines.append(
-            f"| {r['emv_behind']} | {r['rows']} | {r['p_yield']:.2f} | {r['p_hold']:.2f} | "
+            f"| {r['emv_behind']} | {r['rows']} | {r['p_yield']:.2f} | {r['p_aggressive']:.2f} | "
+            f"{r['p_hold']:.2f} | "
             f"{r['p_accelerate']:.2f} | {corridor} | {100 * r['argmax_lane0']:.0f} % | "
             f"{100 * r['acts']:.0f} % |"
         )
