@@ -161,8 +161,9 @@ class SavedModel:
                 "evaluate it on a scenario like the one it was trained on"
             )
         config = config.replace(action_mode=self.action_mode, max_vehicles=self.max_vehicles)
-        if (self.trained_env or {}).get("corridor_commit"):  # it decides its lane once
-            config = config.replace(corridor_commit=True)
+        commit = (self.trained_env or {}).get("corridor_commit")
+        if commit:  # it decides its lane once (per CV, or for the platoon)
+            config = config.replace(corridor_commit=commit)
         fields = variant_fields(ObservationEncoder(config.scenario, 1).layout)
         mixed = self.trained_on_mixture and set(fields) <= set(self.variant)
         if self.variant and self.variant != fields and not mixed:

@@ -14,6 +14,7 @@ from sb3_corridor.sim.simulation import CV_MODES
 if TYPE_CHECKING:
     from sb3_corridor.envs.observation import ObservationLayout
 
+CORRIDOR_COMMIT = (False, True, "platoon")  # no commitment / per CV / one lane per platoon
 EXITED_SLOTS = ("stop", "team")  # an exited CV's slot: paid nothing / the team reward
 CV_TERM_CREDIT = ("team", "own")  # the CV-mean reward terms: the team's mean / the slot's CV
 
@@ -66,7 +67,14 @@ class EnvConfig:
         their ``decision`` field reads ``COMMITTED_DECISION`` (0.75) instead of 1 so the
         policy knows its corridor draw does nothing there. ``False`` (as before): the lane
         is drawn afresh on every decision step, so a side is held for one planner interval
-        (2.5 s) of a 20-40 s approach and a committed alternative is never sampled
+        (2.5 s) of a 20-40 s approach and a committed alternative is never sampled.
+        ``"platoon"``: one lane for the whole platoon, the draw of the first decision at
+        which any CV knows the EMV; every slot holds it from then on (its own draws are
+        ignored and read 0.75), so the platoon's corridor is one decision per episode. Per
+        CV (``true``) the CVs commit at the steps their own V2X messages arrive, each with
+        its own draw, and a CV that draws the side the others do not blocks the EMV: the
+        advantages then pay the side the platoon already holds, whichever it is
+        (reports/findings.md, "Seeds that stop")
     :param cv_term_credit: how the two reward terms that are means over the CVs
         (``traffic_efficiency``, ``smoothness``) reach each slot: ``"team"`` (the paper's,
         default) the mean, the same for every slot; ``"own"`` the slot's own CV's term (its
@@ -92,7 +100,7 @@ class EnvConfig:
     time_penalty: float = 0.0
     mixture: tuple[str, ...] = ()
     exited_slots: str = "stop"
-    corridor_commit: bool = False
+    corridor_commit: bool | str = False
     cv_term_credit: str = "team"
 
     def __post_init__(self) -> None:
@@ -125,9 +133,12 @@ class EnvConfig:
             raise ConfigError(f"time_penalty must be a number >= 0, got {self.time_penalty!r}")
         if self.backend not in BACKENDS:
             raise ConfigError(f"backend must be one of {BACKENDS}, got {self.backend!r}")
-        if not isinstance(self.corridor_commit, bool):
+        if not any(
+            self.corridor_commit is v if isinstance(v, bool) else self.corridor_commit == v
+            for v in CORRIDOR_COMMIT
+        ):
             raise ConfigError(
-                f"corridor_commit must be true or false, got {self.corridor_commit!r}"
+                f"corridor_commit must be true, false or platoon, got {self.corridor_commit!r}"
             )
         if self.corridor_commit and not action_type(self.action_mode).hierarchical:
             raise ConfigError(
@@ -316,7 +327,7 @@ class EnvConfig:
         if self.exited_slots != "stop":  # likewise
             out["exited_slots"] = self.exited_slots
         if self.corridor_commit:  # likewise
-            out["corridor_commit"] = True
+            out["corridor_commit"] = self.corridor_commit
         if self.cv_term_credit != "team":  # likewise
             out["cv_term_credit"] = self.cv_term_credit
         return out

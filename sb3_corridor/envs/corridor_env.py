@@ -388,8 +388,14 @@ class CorridorParallelEnv(ParallelEnv):
             ok = np.isfinite(value)
             if col == 1 and self.config.corridor_commit:  # a held lane stays
                 ok &= ~self._corridor_held[:k]
-                # drawn knowing the EMV: held from now on (corridor_commit)
-                self._corridor_held[:k] |= ok & self._knows_emv(k)
+                knows = ok & self._knows_emv(k)  # drawn knowing the EMV: held from now on
+                if self.config.corridor_commit == "platoon" and knows.any():
+                    # the first knowing slot's draw is every slot's, now and later
+                    held[:] = np.clip(np.rint(value[np.flatnonzero(knows)[0]]), 0, top[col])
+                    self._corridor_held[:] = True
+                    continue
+                if self.config.corridor_commit != "platoon":
+                    self._corridor_held[:k] |= knows
             held[:k][ok] = np.clip(np.rint(value[ok]), 0, top[col])
 
     def _knows_emv(self, k: int) -> np.ndarray:

@@ -195,11 +195,15 @@ def test_the_clearance_margin_counts_the_driver_s_blockers_and_zero_is_the_kerne
 def test_corridor_commit_needs_a_hierarchical_mode_and_is_saved_only_when_on():
     with pytest.raises(ConfigError, match="corridor_commit needs a hierarchical action_mode"):
         EnvConfig.from_kwargs(scenario="congested", action_mode="lateral", corridor_commit=True)
-    with pytest.raises(ConfigError, match="corridor_commit must be true or false"):
+    with pytest.raises(ConfigError, match="corridor_commit must be true, false or platoon"):
         EnvConfig.from_kwargs(scenario="congested", action_mode="maneuver", corridor_commit=1)
     on = EnvConfig.from_kwargs(scenario="congested", action_mode="maneuver", corridor_commit=True)
     assert on.to_dict()["corridor_commit"] is True
     assert "corridor_commit" not in on.replace(corridor_commit=False).to_dict()
+    platoon = on.replace(corridor_commit="platoon")
+    assert EnvConfig.from_kwargs(**platoon.to_dict()).corridor_commit == "platoon"
+    with pytest.raises(ConfigError, match="corridor_commit must be true, false or platoon"):
+        on.replace(corridor_commit="everyone")
 
 
 @pytest.mark.slow
@@ -232,6 +236,47 @@ def test_a_committed_corridor_is_drawn_once_knowing_the_emv_and_then_held(make_e
     assert held.any()
     np.testing.assert_array_equal(later[held, lay.corridor][:, 0], 0.0)
     np.testing.assert_array_equal(later[held, lay.decision][:, 0], COMMITTED_DECISION)
+
+
+@pytest.mark.slow
+def test_a_platoon_commit_gives_every_slot_the_first_knowing_draw(make_env):
+    """``corridor_commit: platoon``: at the first decision at which any CV knows the EMV,
+    that CV's draw becomes every slot's lane (the others' draws, of the other lane, are
+    ignored), held from then on with every decision reading 0.75."""
+    from sb3_corridor.envs.observation import COMMITTED_DECISION
+
+    config = EnvConfig.from_kwargs(scenario="congested", cv_rate=1.0, action_mode="maneuver",
+                                   corridor_commit="platoon")  # fmt: skip
+    env = make_env(config)
+    lay, agents, interval = env.layout, env.possible_agents, config.planner_interval
+    obs, _ = env.reset(seed=3)
+
+    def observed():
+        batch = np.stack([obs[a] for a in agents])
+        return batch, batch[:, lay.active][:, 0] > 0.5
+
+    def play(lanes):
+        return env.step({a: np.array([0.0, lanes[i], 0.0, 0.0]) for i, a in enumerate(agents)
+                         if a in env.agents})[0]  # fmt: skip
+
+    alternate = (np.arange(len(agents)) % 2).astype(float)
+    for t in range(10 * interval):  # up to the first decision with a CV that knows the EMV
+        batch, on = observed()
+        knows = on & (batch[:, lay.v2x_age][:, 0] < 1.0)
+        if t % interval == 0 and knows.any():
+            break
+        obs = play(alternate)
+    drawn = alternate[np.flatnonzero(knows)[0]]
+    assert (on & (alternate != drawn)).any()  # some active slots drew the other lane
+    obs = play(alternate)
+    for _ in range(interval - 1):
+        obs = play(1.0 - alternate)
+    batch, on = observed()
+    np.testing.assert_array_equal(batch[on, lay.corridor][:, 0], drawn)
+    np.testing.assert_array_equal(batch[on, lay.decision][:, 0], COMMITTED_DECISION)
+    obs = play(1.0 - alternate)  # a later draw of the other lane changes nothing
+    batch, on = observed()
+    np.testing.assert_array_equal(batch[on, lay.corridor][:, 0], drawn)
 
 
 def test_own_cv_terms_average_to_the_team_terms_and_a_bad_credit_is_one_line():
