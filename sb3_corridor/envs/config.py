@@ -71,9 +71,11 @@ class EnvConfig:
         ``"platoon"``: one lane for the whole platoon, the draw of the first decision at
         which any CV knows the EMV; every slot holds it from then on (its own draws are
         ignored and read 0.75), so the platoon's corridor is one decision per episode. Per
-        CV (``true``) the CVs commit at the steps their own V2X messages arrive, each with
-        its own draw, and a CV that draws the side the others do not blocks the EMV: the
-        advantages then pay the side the platoon already holds, whichever it is
+        CV (``true``) each CV commits at the decision its own first V2X message arrives
+        by, with that step's draw; with ``shared_corridor`` the CVs of one step draw
+        alike, so the two differ only where messages reach the CVs at different
+        decisions. On ``congested`` every CV knows the EMV from the second decision
+        (t = 2.5 s) on, and training with either gave the same runs to the digit
         (reports/findings.md, "Seeds that stop")
     :param cv_term_credit: how the two reward terms that are means over the CVs
         (``traffic_efficiency``, ``smoothness``) reach each slot: ``"team"`` (the paper's,
