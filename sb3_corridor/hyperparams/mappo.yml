@@ -134,8 +134,12 @@ congested-maneuver: &maneuver
 # decision knowing the EMV on (corridor_commit), and the draw is credited only where it
 # acts (corridor_credit: effect). Without them the corridor head stayed at P(lane 0)
 # 0.48-0.58 and evaluation's argmax decided the seed (reports/findings.md, "Why seeds of
-# --preset quick fail": seeds-quick.yml against seeds-quick-shared.yml). The variants'
-# and the mixture's quick runs inherit it (not measured there yet).
+# --preset quick fail": seeds-quick.yml against seeds-quick-shared.yml). The CV-mean reward
+# terms are paid per slot (cv_term_credit: own): with the team mean the per-slot return
+# cannot tell the aggressive yield from the normal one, and runs drifted to the aggressive
+# one (make run's seed 0 after issue 42's physics: 43 % at 67 % CV; with the own credit 77 %,
+# reports/findings.md, "Seeds that stop"). The variants' and the mixture's quick runs
+# inherit both (not measured there yet).
 congested-quick:
   <<: *maneuver
   n_timesteps: 8.0e5
@@ -150,6 +154,7 @@ congested-quick:
     reward_weights: {path_shaping: 2.0}
     reward_constants: {corridor_capacity: 12, corridor_margin: 0.3, shaping_gamma: 0.99}
     corridor_commit: true
+    cv_term_credit: own
   curriculum:
     - {start: 0.0, density: 78-85, cv_rate: 0.67-1.0}
     - {start: 0.3, density: 78-85, cv_rate: 0.33-1.0}

@@ -199,7 +199,9 @@ def test_congested_blocks_replace_the_paper_presets():
     maneuver = load_hyperparams("mappo", "maneuver", scenario="congested")
     platoon = {"shared_corridor": True, "corridor_credit": "effect"}
     assert quick["policy_kwargs"] == {**maneuver["policy_kwargs"], **platoon}
-    assert quick["env_kwargs"] == {**maneuver["env_kwargs"], "corridor_commit": True}
+    # and the CVs' speed credited per slot (findings, "Seeds that stop")
+    assert quick["env_kwargs"] == {**maneuver["env_kwargs"], "corridor_commit": True,
+                                   "cv_term_credit": "own"}  # fmt: skip
     assert float(quick["n_timesteps"]) < float(maneuver["n_timesteps"])
     scenario = EnvConfig.from_kwargs(scenario="congested", lanes=3).scenario
     stages = parse_stages(quick["curriculum"], scenario)

@@ -25,7 +25,8 @@ methods:
     hyperparams:
       policy_kwargs: {action_mode: maneuver, local_context: true, control_log_std: [-1.2, -1.2],
                       corridor_credit: effect}
-    env_kwargs: {corridor_commit: true}
+    # the team mean, as when it ran (the preset credits per slot since "Seeds that stop")
+    env_kwargs: {corridor_commit: true, cv_term_credit: team}
     label: "hier-gat (GNN-MAPPO), --preset quick, corridor committed and credited where it acts"
 evaluation:
   cv_rates: [0.67, 1.0]

@@ -26,6 +26,8 @@ methods:
     hyperparams:
       policy_kwargs: {action_mode: maneuver, local_context: true, control_log_std: [-1.2, -1.2],
                       corridor_credit: effect}
+    # the team mean, as when it ran (the preset credits per slot since "Seeds that stop")
+    env_kwargs: {cv_term_credit: team}
     label: "hier-gat (GNN-MAPPO), --preset quick, corridor credited where it acts"
 evaluation:
   cv_rates: [0.67, 1.0]

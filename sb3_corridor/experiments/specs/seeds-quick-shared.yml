@@ -23,7 +23,8 @@ methods:
     hyperparams:
       policy_kwargs: {action_mode: maneuver, local_context: true, control_log_std: [-1.2, -1.2],
                       corridor_credit: effect, shared_corridor: true}
-    env_kwargs: {corridor_commit: true}
+    # the team mean, as when it ran (the preset credits per slot since "Seeds that stop")
+    env_kwargs: {corridor_commit: true, cv_term_credit: team}
     label: "hier-gat (GNN-MAPPO), --preset quick, one corridor draw per step, committed, credited where it acts"
 evaluation:
   cv_rates: [0.67, 1.0]
