@@ -14,7 +14,6 @@ from sb3_corridor.sim.simulation import CV_MODES
 if TYPE_CHECKING:
     from sb3_corridor.envs.observation import ObservationLayout
 
-CORRIDOR_COMMIT = (False, True, "platoon")  # no commitment / per CV / one lane per platoon
 EXITED_SLOTS = ("stop", "team")  # an exited CV's slot: paid nothing / the team reward
 CV_TERM_CREDIT = ("team", "own")  # the CV-mean reward terms: the team's mean / the slot's CV
 
@@ -135,10 +134,7 @@ class EnvConfig:
             raise ConfigError(f"time_penalty must be a number >= 0, got {self.time_penalty!r}")
         if self.backend not in BACKENDS:
             raise ConfigError(f"backend must be one of {BACKENDS}, got {self.backend!r}")
-        if not any(
-            self.corridor_commit is v if isinstance(v, bool) else self.corridor_commit == v
-            for v in CORRIDOR_COMMIT
-        ):
+        if not (isinstance(self.corridor_commit, bool) or self.corridor_commit == "platoon"):
             raise ConfigError(
                 f"corridor_commit must be true, false or platoon, got {self.corridor_commit!r}"
             )

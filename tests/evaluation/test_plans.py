@@ -36,7 +36,7 @@ def test_the_shipped_maneuver_model_s_heads_are_distributions():
     assert summary["rows"] and sum(r["rows"] for r in summary["rows"]) > 0
     for r in summary["rows"]:
         assert r["p_yield"] + r["p_hold"] + r["p_accelerate"] == pytest.approx(1.0, abs=1e-5)
-        assert 0.0 <= r["p_aggressive"] <= r["p_yield"]
+        assert 0.0 <= r["p_aggressive"] < r["p_yield"]  # the normal yield has the rest
         assert sum(r["p_corridor"]) == pytest.approx(1.0, abs=1e-5)
         assert 0.0 <= r["argmax_lane0"] <= 1.0 and 0.0 <= r["acts"] <= 1.0
     with pytest.raises(ValueError, match="has no planner"):
