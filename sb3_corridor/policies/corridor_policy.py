@@ -86,6 +86,7 @@ VARIANTS: dict[str, dict[str, Any]] = {
     "mlp": {"encoder": "mlp", "hierarchical": True, "edge_features": False},
 }
 CORRIDOR_CREDIT = ("all", "effect")  # CorridorPolicy's corridor_credit
+CORRIDOR_UPDATES = ("joint", "option")  # CorridorPolicy's corridor_update
 YIELDS = (AGGRESSIVE_YIELD, NORMAL_YIELD)  # the strategies under which the corridor acts
 ACTION_OUTPUT_GAIN = 0.01  # SB3 ActorCriticPolicy: orthogonal gain of the action net
 
@@ -185,6 +186,13 @@ class CorridorPolicy(ActorCriticPolicy):
         argmax flipped between the rescue lane and none from one checkpoint to the next
         (``reports/findings.md``). Only training changes: sampling and the argmax are the
         same
+    :param corridor_update: ``joint`` (as models saved before it): the corridor lane's
+        log-probability is one term of each CV row's joint log-probability, trained with
+        that row's per-step advantage. ``option``: it is left out of the joint one and
+        MAPPO trains it as an option (``algos.options``): each draw credited with the
+        team's return to the episode's end against the ``option_value`` head (this
+        policy's, on the corridor head's input), with a clip and an entropy coefficient
+        of its own. Sampling and the argmax are the same
     """
 
     default_variant = "hier-gat"
@@ -220,6 +228,7 @@ class CorridorPolicy(ActorCriticPolicy):
         observation_layout: dict[str, Any] | None = None,
         shared_corridor: bool = False,
         corridor_credit: str = "all",
+        corridor_update: str = "joint",
         **kwargs: Any,
     ) -> None:
         variant = variant or self.default_variant
@@ -286,6 +295,16 @@ class CorridorPolicy(ActorCriticPolicy):
         if corridor_credit == "effect" and mode != "maneuver":
             raise ValueError("corridor_credit: effect needs action_mode maneuver")
         self.corridor_credit = corridor_credit
+        if corridor_update not in CORRIDOR_UPDATES:
+            raise ValueError(
+                f"corridor_update must be one of {', '.join(CORRIDOR_UPDATES)}, got "
+                f"{corridor_update!r}"
+            )
+        if corridor_update == "option" and not self.hierarchical:
+            raise ValueError(
+                f"corridor_update: option needs a hierarchical variant, not {variant!r}"
+            )
+        self.corridor_update = corridor_update
         if control_log_std is not None:
             control_log_std = tuple(float(v) for v in control_log_std)
             if len(control_log_std) != self.control_dim:
@@ -318,6 +337,11 @@ class CorridorPolicy(ActorCriticPolicy):
         )
         self.planner, self.critic, self.controller = parts.planner, parts.critic, parts.controller
         self.uses_graphs = self.encoder_kind != "mlp"
+        if self.corridor_update == "option":
+            # the option's baseline: the team return of a corridor draw, from what the
+            # corridor head reads (detached: it does not shape the planner's embedding)
+            width = self.planner.corridor_head.in_features
+            self.option_value = nn.Sequential(nn.Linear(width, 64), nn.Tanh(), nn.Linear(64, 1))
         self._init_action_outputs()
         if self.control_log_std is not None:
             self.log_std = nn.Parameter(torch.tensor(self.control_log_std, dtype=torch.float32))
@@ -333,8 +357,11 @@ class CorridorPolicy(ActorCriticPolicy):
 
     def _make_optimizer(self, lr: float) -> None:
         """Two param groups, actor then critic, each with its ``lr_scale`` (the critic's is
-        ``critic_lr_scale``); MAPPO clips and schedules them separately."""
+        ``critic_lr_scale``, with the ``option_value`` head if any); MAPPO clips and
+        schedules them separately."""
         critic = {id(p) for p in self.critic.parameters()}
+        if hasattr(self, "option_value"):
+            critic |= {id(p) for p in self.option_value.parameters()}
         groups = [
             {"params": [p for p in self.parameters() if id(p) not in critic], "lr_scale": 1.0},
             {"params": [p for p in self.parameters() if id(p) in critic],
@@ -410,6 +437,7 @@ class CorridorPolicy(ActorCriticPolicy):
             observation_layout=self.layout.to_dict(),
             shared_corridor=self.shared_corridor,
             corridor_credit=self.corridor_credit,
+            corridor_update=self.corridor_update,
             **self.arch,
         )
         return data
@@ -453,6 +481,35 @@ class CorridorPolicy(ActorCriticPolicy):
             return graphs.inverse
         return unique_rows(obs[:, self.layout.shared])[1]
 
+    def _plan(self, obs: torch.Tensor, emb: torch.Tensor, corridor_in: torch.Tensor):
+        """The plan's distribution (no control yet) from the planner's embedding and the
+        corridor head's input, and that input as the corridor head reads it."""
+        if self.corridor_context and self.layout.variant_size:
+            corridor_in = torch.cat([corridor_in, obs[:, self.layout.variant]], dim=1)
+        return self._plan_dist(obs, *self.planner.plan_logits(emb, corridor_in)), corridor_in
+
+    def _plan_dist(
+        self, obs: torch.Tensor, strategy_logits: torch.Tensor, corridor_logits: torch.Tensor
+    ) -> HybridDistribution:
+        """The plan's distribution of these logits, with the masks the observation sets:
+        decision steps, the lane held by ``corridor_commit``, where the corridor acts."""
+        lay = self.layout
+        acts = None
+        if self.corridor_credit == "effect":  # the lanes the corridor's side acts on
+            acts = obs[:, lay.local][:, LANE] * self.n_lanes > 0.5
+        decision = obs[:, lay.decision][:, 0]
+        return HybridDistribution(
+            strategy_logits,
+            corridor_logits,
+            decision > 0.5,
+            torch.cat([obs[:, lay.strategy], obs[:, lay.corridor]], dim=1),
+            corridor_acts=acts,
+            acting_strategies=YIELDS,
+            # the env's corridor_commit: a decision with the lane held reads 0.75, not 1
+            corridor_open=decision > 0.5 * (1.0 + COMMITTED_DECISION),
+            corridor_separate=self.corridor_update == "option",
+        )
+
     def _actor(self, obs: torch.Tensor, graphs: GlobalGraphs | None = None):
         """Build the distribution; returns (dist, controller_fn(plan) -> mean), the
         function ``None`` for a flat policy (its control mean is already set)."""
@@ -470,21 +527,7 @@ class CorridorPolicy(ActorCriticPolicy):
         if extra is not None:
             z = torch.cat([z, extra], dim=1)
             emb = torch.cat([emb, extra], dim=1)
-        if self.corridor_context and lay.variant_size:
-            corridor_in = torch.cat([corridor_in, obs[:, lay.variant]], dim=1)
-        acts = None
-        if self.corridor_credit == "effect":  # the lanes the corridor's side acts on
-            acts = obs[:, lay.local][:, LANE] * self.n_lanes > 0.5
-        decision = obs[:, lay.decision][:, 0]
-        dist = HybridDistribution(
-            *self.planner.plan_logits(emb, corridor_in),
-            decision > 0.5,
-            torch.cat([obs[:, lay.strategy], obs[:, lay.corridor]], dim=1),
-            corridor_acts=acts,
-            acting_strategies=YIELDS,
-            # the env's corridor_commit: a decision with the lane held reads 0.75, not 1
-            corridor_open=decision > 0.5 * (1.0 + COMMITTED_DECISION),
-        )
+        dist, _ = self._plan(obs, emb, corridor_in)
 
         def controller(plan: torch.Tensor, rows: torch.Tensor | None = None) -> torch.Tensor:
             """Control mean of each row's ``plan`` (rows of the batch: ``rows``, else all)."""
@@ -561,6 +604,33 @@ class CorridorPolicy(ActorCriticPolicy):
 
     def predict_values(self, obs: torch.Tensor) -> torch.Tensor:
         return self._values(obs)
+
+    # ------------------------------------------------------------------ corridor options
+    def corridor_draws(
+        self, obs: torch.Tensor, actions: torch.Tensor
+    ) -> tuple[torch.Tensor, torch.Tensor]:
+        """Of a rollout's rows, from the observations and the actions alone (no network
+        runs): (B,) bool each, the rows whose corridor lane was drawn and counts
+        (``HybridDistribution.corridor_drawn``), and the active rows whose lane was open
+        (drawn, counted or not: not held by ``corridor_commit``)."""
+        placeholder = obs.new_zeros((obs.shape[0], len(STRATEGIES) + self.n_lanes))
+        dist = self._plan_dist(obs, *placeholder.split([len(STRATEGIES), self.n_lanes], 1))
+        active = obs[:, self.layout.active][:, 0] > 0.5
+        opened = dist.decision & dist.corridor_open & active
+        return dist.corridor_drawn(actions) & active, opened
+
+    def option_terms(self, obs: torch.Tensor, lanes: torch.Tensor):
+        """Of corridor draws (rows ``obs``, drawn lane indices ``lanes``): the corridor
+        head's log-probability of each lane, its entropy, and the ``option_value`` head's
+        value (B,) each (``corridor_update: option``, ``algos.options``)."""
+        graphs = self._global_graphs(obs)
+        emb, corridor_in = self.planner.embed(obs, self.layout, graphs)
+        extra = self._extra_context(obs)
+        if extra is not None:
+            emb = torch.cat([emb, extra], dim=1)
+        dist, corridor_in = self._plan(obs, emb, corridor_in)
+        value = self.option_value(corridor_in.detach())[:, 0]
+        return dist.corridor.log_prob(lanes), dist.corridor.entropy(), value
 
     def _predict(self, observation: torch.Tensor, deterministic: bool = False) -> torch.Tensor:
         return self._act(observation, deterministic, log_prob=False)[0]

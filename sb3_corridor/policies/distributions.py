@@ -46,6 +46,9 @@ class HybridDistribution:
         (the env's ``corridor_commit`` holds it elsewhere: those rows keep the held lane,
         and neither its log-probability nor its entropy counts). ``None``: every decision
         row draws
+    :param corridor_separate: leave the corridor lane out of :meth:`log_prob` and
+        :meth:`entropy` altogether: an update of its own credits it (``corridor_update:
+        option``, ``algos.options``), through :meth:`corridor_drawn` and ``corridor``
     """
 
     def __init__(
@@ -57,8 +60,10 @@ class HybridDistribution:
         corridor_acts: torch.Tensor | None = None,
         acting_strategies: tuple[int, ...] = (),
         corridor_open: torch.Tensor | None = None,
+        corridor_separate: bool = False,
     ) -> None:
         self.discrete = strategy_logits is not None
+        self.corridor_separate = corridor_separate
         self.corridor_acts = corridor_acts
         self.corridor_open = corridor_open
         self.acting_strategies = tuple(acting_strategies)
@@ -120,15 +125,27 @@ class HybridDistribution:
         if self.discrete:
             plan = self.plan_from_actions(actions)
             s = plan[:, 0].clamp(0, self.strategy.logits.shape[-1] - 1)
-            c = plan[:, 1].clamp(0, self.corridor.logits.shape[-1] - 1)
-            corridor = self.corridor.log_prob(c)
-            counts = self._corridor_counts()
-            if self.corridor_acts is not None:
-                counts = counts & torch.isin(s, self._acting(s.device))
-            corridor = torch.where(counts, corridor, torch.zeros_like(corridor))
-            cat = self.strategy.log_prob(s) + corridor
+            cat = self.strategy.log_prob(s)
+            if not self.corridor_separate:
+                corridor = self.corridor.log_prob(self.corridor_lane(actions))
+                counts = self.corridor_drawn(actions)
+                cat = cat + torch.where(counts, corridor, torch.zeros_like(corridor))
             logp = logp + torch.where(self.decision, cat, torch.zeros_like(cat))
         return logp
+
+    def corridor_lane(self, actions: torch.Tensor) -> torch.Tensor:
+        """(B,) the corridor lane stored in a batch of actions, as an index of the head."""
+        return self.plan_from_actions(actions)[:, 1].clamp(0, self.corridor.logits.shape[-1] - 1)
+
+    def corridor_drawn(self, actions: torch.Tensor) -> torch.Tensor:
+        """(B,) bool: the rows whose corridor lane was drawn and counts (a decision step,
+        the lane not held by ``corridor_commit``, and with ``corridor_acts`` a CV the drawn
+        strategy makes act on it)."""
+        counts = self.decision & self._corridor_counts()
+        if self.corridor_acts is not None:
+            s = self.plan_from_actions(actions)[:, 0]
+            counts = counts & torch.isin(s, self._acting(s.device))
+        return counts
 
     def _corridor_counts(self) -> torch.Tensor:
         """(B,) rows whose corridor draw can count: open, and where it acts on the lane."""
@@ -145,7 +162,10 @@ class HybridDistribution:
     def entropy(self) -> torch.Tensor:
         """(B,) exact entropy (categorical part on decision steps only)."""
         ent = self.gaussian.entropy().sum(-1)
-        if self.discrete:
+        if self.discrete and self.corridor_separate:
+            cat = self.strategy.entropy()
+            ent = ent + torch.where(self.decision, cat, torch.zeros_like(cat))
+        elif self.discrete:
             corridor = self.corridor.entropy() * self._corridor_counts().to(
                 self.corridor.probs.dtype
             )

@@ -52,6 +52,12 @@ _RULES: dict[str, tuple[Callable[[Any], bool], str]] = {
     "exploration_initial_eps": (lambda v: _number(v) and 0 <= v <= 1, "a number in [0, 1]"),
     "exploration_final_eps": (lambda v: _number(v) and 0 <= v <= 1, "a number in [0, 1]"),
     "policy_kwargs": (lambda v: v is None or isinstance(v, dict), "a mapping"),
+    "option_gamma": (lambda v: v is None or (_number(v) and 0 < v <= 1), "null or in (0, 1]"),
+    "option_clip_range": (lambda v: _number(v) and v > 0, "a number > 0"),
+    "option_ent_coef": (lambda v: _number(v) and v >= 0, "a number >= 0"),
+    "option_vf_coef": (lambda v: _number(v) and v >= 0, "a number >= 0"),
+    "option_buffer_size": (lambda v: _int(v) and v >= 2, "an int >= 2"),
+    "option_min": (lambda v: _int(v) and v >= 2, "an int >= 2 (and <= option_buffer_size)"),
 }
 
 

@@ -142,7 +142,9 @@ def merged_settings(
     ``training.settings.build_settings``, which resolves the result.
 
     :param algo_overrides: algorithm keyword arguments (``-params``, sampled values); a
-        run setting among them is a ``ConfigError``
+        run setting among them is a ``ConfigError``; a mapping (``policy_kwargs``) is
+        merged into the preset's key by key, as the yml blocks merge (``-params
+        'policy_kwargs:{corridor_update: option}'`` keeps the preset's other policy kwargs)
     :param run_overrides: run settings (``n_timesteps``, ``n_envs``, ``policy``, ...)
     :param eval_overrides: periodic evaluation settings (``freq``, ``episodes``)
     :param env_kwargs: env options over the preset's ``env_kwargs``
@@ -152,7 +154,7 @@ def merged_settings(
     for key, value in (algo_overrides or {}).items():
         if key in run:
             raise ConfigError(f"hyperparams: {key!r} is a run setting; use its own flag")
-        algo_kwargs[key] = value
+        algo_kwargs[key] = _merge({key: algo_kwargs.get(key)}, {key: value})[key]
     run.update({k: v for k, v in (run_overrides or {}).items() if v is not None})
     given = {k: v for k, v in (eval_overrides or {}).items() if v is not None}
     run["eval"] = {**(run.get("eval") or {}), **given}

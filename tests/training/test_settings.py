@@ -48,6 +48,20 @@ def test_the_file_names_what_the_settings_resolved_to(tmp_path):
     assert "observation_layout" not in (saved["hyperparams"].get("policy_kwargs") or {})
 
 
+def test_params_merge_a_mapping_into_the_preset_s():
+    """``-params 'policy_kwargs:{corridor_update: option}'`` adds one policy kwarg and keeps
+    the preset's others (it replaced the mapping, silently dropping them); a bad option
+    setting is one line naming it."""
+    base = build_settings("mappo", "quick", "congested").algo_kwargs["policy_kwargs"]
+    over = {"policy_kwargs": {"corridor_update": "option"}, "option_min": 3}
+    settings = build_settings("mappo", "quick", "congested", algo_overrides=over)
+    kwargs = settings.algo_kwargs["policy_kwargs"]
+    assert kwargs == {**base, "corridor_update": "option"}
+    assert settings.algo_kwargs["option_min"] == 3
+    with pytest.raises(ConfigError, match="option_buffer_size must be an int >= 2"):
+        build_settings("mappo", "quick", "congested", algo_overrides={"option_buffer_size": 1})
+
+
 def test_another_seed_moves_the_validation_episodes_with_it():
     settings = build_settings("mappo", "quick", "congested", seed=0)
     assert settings.with_seed(1).evaluation.seeds != settings.evaluation.seeds

@@ -24,7 +24,13 @@ critic inside the policy (``CorridorPolicy``). On top of PPO this class adds (ov
 * **Huber value loss** (the reference's ``use_huber_loss``, delta 10, in normalised
   units; ``value_loss="mse"``: the squared error, as before);
 * **grouped minibatches** (``rollout_buffer_class``): the slots of one env step stay in
-  one minibatch, so the planner and the critic run once per env step in the update too.
+  one minibatch, so the planner and the critic run once per env step in the update too;
+* **corridor options** (a policy with ``corridor_update: option``): the corridor draws are
+  credited with the team's return to the episode's end (``algos.options``), in a loss of
+  their own added once per epoch: PPO clip ``option_clip_range`` against the
+  log-probability each was drawn with, advantage normalised over the completed options
+  against the policy's ``option_value`` head (coefficient ``option_vf_coef``), entropy
+  coefficient ``option_ent_coef``.
 
 Defaults are the paper's (Appendix A): GAE λ 0.95, γ 0.99, clip 0.2, value clip 0.2,
 entropy 0.01, grad-norm 0.5, 10 epochs, actor lr 3e-4, critic lr 1e-3. Log keys are SB3's
@@ -52,6 +58,7 @@ from stable_baselines3 import PPO
 from stable_baselines3.common.policies import BasePolicy
 
 from sb3_corridor.algos.buffers import GroupedRolloutBuffer
+from sb3_corridor.algos.options import OptionBuffer
 from sb3_corridor.algos.updates import ActorCriticUpdates
 from sb3_corridor.envs.vec import slots_per_env
 from sb3_corridor.policies import POLICY_ALIASES, CorridorPolicy
@@ -89,6 +96,14 @@ class MAPPO(ActorCriticUpdates, PPO):
         ``None``: read from the env (``CorridorVecEnv.slots_per_env``), else 1
     :param rollout_threads: torch threads while collecting rollouts (``None``: leave
         torch's setting); the update runs on torch's setting
+    :param option_gamma: per-step discount of a corridor option's team return (``None``:
+        ``gamma``); only with a policy's ``corridor_update: option``, as the next four
+    :param option_clip_range: the option loss's PPO clip
+    :param option_ent_coef: the corridor head's entropy coefficient
+    :param option_vf_coef: the ``option_value`` head's loss coefficient
+    :param option_buffer_size: completed options the loss reads (the latest ones)
+    :param option_min: completed options before the loss starts (>= 2: the advantage is
+        normalised over them)
     :param kwargs: everything ``PPO`` takes
     """
 
@@ -119,6 +134,12 @@ class MAPPO(ActorCriticUpdates, PPO):
         active_index: int = 0,
         group_size: int | None = None,
         rollout_threads: int | None = 1,
+        option_gamma: float | None = None,
+        option_clip_range: float = 0.2,
+        option_ent_coef: float = 0.01,
+        option_vf_coef: float = 0.5,
+        option_buffer_size: int = 16,
+        option_min: int = 4,
         policy_kwargs: dict[str, Any] | None = None,
         **kwargs: Any,
     ) -> None:
@@ -141,6 +162,22 @@ class MAPPO(ActorCriticUpdates, PPO):
         if rollout_threads is not None and rollout_threads < 1:
             raise ValueError(f"rollout_threads must be >= 1 or None, got {rollout_threads!r}")
         self.rollout_threads = rollout_threads
+        if not 2 <= option_min <= option_buffer_size:
+            raise ValueError(
+                f"option_min must be in [2, option_buffer_size={option_buffer_size}], got "
+                f"{option_min!r}"
+            )
+        if option_gamma is not None and not 0.0 < option_gamma <= 1.0:
+            raise ValueError(f"option_gamma must be in (0, 1] or None, got {option_gamma!r}")
+        if not option_clip_range > 0:
+            raise ValueError(f"option_clip_range must be > 0, got {option_clip_range!r}")
+        self.option_gamma = option_gamma
+        self.option_clip_range = float(option_clip_range)
+        self.option_ent_coef = float(option_ent_coef)
+        self.option_vf_coef = float(option_vf_coef)
+        self.option_buffer_size = int(option_buffer_size)
+        self.option_min = int(option_min)
+        self._options: OptionBuffer | None = None
         super().__init__(
             policy,
             env,
@@ -200,6 +237,81 @@ class MAPPO(ActorCriticUpdates, PPO):
         exited = valued(obs) & ~active
         return exited if bool(exited.any()) else None
 
+    def _excluded_save_params(self) -> list[str]:
+        """SB3's, and the option buffer (rebuilt empty on load: not JSON, and a saved
+        model must not need unpickling, ``algos.safe_load``)."""
+        return [*super()._excluded_save_params(), "_options"]
+
+    @property
+    def uses_options(self) -> bool:
+        """The policy's corridor is trained as an option (``corridor_update: option``)."""
+        return getattr(self.policy, "corridor_update", "joint") == "option"
+
+    def _observe_options(self) -> None:
+        """Follow this rollout's corridor draws (``algos.options``): the draws' rows and
+        the log-probabilities they were drawn with (the policy has not changed since)."""
+        buf = self.rollout_buffer
+        if getattr(self, "_options", None) is None:
+            group = getattr(buf, "group_size", 1)
+            gamma = self.gamma if self.option_gamma is None else self.option_gamma
+            self._options = OptionBuffer(group, gamma, self.option_buffer_size)
+        steps, entries = buf.rewards.shape
+        obs = th.as_tensor(buf.observations.reshape(steps * entries, -1), device=self.device)
+        actions = th.as_tensor(buf.actions.reshape(steps * entries, -1), device=self.device)
+        lanes = th.zeros(steps * entries, dtype=th.long, device=self.device)
+        log_prob = th.zeros(steps * entries, device=self.device)
+        with th.no_grad():
+            draws, opened = self.policy.corridor_draws(obs, actions)
+            rows = draws.nonzero()[:, 0]
+            if rows.numel():
+                lanes[rows] = actions[rows, 1].round().long().clamp(0, self.policy.n_lanes - 1)
+                log_prob[rows] = self.policy.option_terms(obs[rows], lanes[rows])[0]
+
+        def grid(x: th.Tensor) -> np.ndarray:
+            return x.cpu().numpy().reshape(steps, entries)
+
+        active = buf.observations[..., self.active_index] > 0.5
+        self._options.add_rollout(
+            buf.observations, buf.rewards, buf.episode_starts, grid(draws), grid(lanes),
+            grid(log_prob), grid(opened), active,
+        )  # fmt: skip
+
+    def _option_loss(self) -> tuple[th.Tensor, dict[str, float]] | None:
+        """The corridor options' loss on the completed ones (``None`` before
+        ``option_min`` of them): clipped surrogate + value error - entropy bonus, each
+        option weighing 1 whatever its number of rows."""
+        options = self._options
+        if options is None or len(options) < self.option_min:
+            return None
+        b = options.batch()
+        dev = self.device
+        idx = th.as_tensor(b.index, device=dev)
+        n = len(b.returns)
+        log_prob, entropy, value_rows = self.policy.option_terms(
+            th.as_tensor(b.obs, device=dev), th.as_tensor(b.lanes, device=dev).long()
+        )
+        weight = 1.0 / th.bincount(idx, minlength=n).to(log_prob.dtype)[idx]
+        value = th.zeros(n, device=dev, dtype=log_prob.dtype).index_add(0, idx, value_rows * weight)
+        returns = th.as_tensor(b.returns, device=dev)
+        target = (returns - returns.mean()) / (returns.std() + 1e-8)
+        adv = target - value.detach()
+        adv = ((adv - adv.mean()) / (adv.std() + 1e-8))[idx]
+        ratio = th.exp(log_prob - th.as_tensor(b.log_prob, device=dev))
+        clip = self.option_clip_range
+        surrogate = th.min(adv * ratio, adv * th.clamp(ratio, 1 - clip, 1 + clip))
+        policy_loss = -(surrogate * weight).sum() / n
+        value_loss = (value - target).square().mean()
+        ent = (entropy * weight).sum() / n
+        loss = policy_loss + self.option_vf_coef * value_loss - self.option_ent_coef * ent
+        stats = {
+            "option_policy_loss": policy_loss.item(),
+            "option_value_loss": value_loss.item(),
+            "option_clip_fraction": float(((ratio - 1).abs() > clip).float().mean()),
+            "corridor_entropy": ent.item(),
+            "option_return_mean": float(returns.mean()),
+        }
+        return loss, stats
+
     def _update_learning_rate(self, optimizers) -> None:
         """Like SB3's, but each param group keeps its ``lr_scale`` (critic vs actor)."""
         lr = self.lr_schedule(self._current_progress_remaining)
@@ -216,11 +328,15 @@ class MAPPO(ActorCriticUpdates, PPO):
 
         entropy_losses, pg_losses, value_losses, clip_fractions = [], [], [], []
         approx_kl_divs: list[float] = []
+        option_stats: list[dict[str, float]] = []
+        if self.uses_options:
+            self._observe_options()
         grad_norms: dict[str, list[float]] = {"actor": [], "critic": []}
         loss = th.zeros(())
         continue_training = True
         for epoch in range(self.n_epochs):
             approx_kl_divs = []
+            option_due = self.uses_options  # once per epoch, with its first minibatch
             for data in buf.get(self.batch_size):
                 active = data.observations[:, self.active_index] > 0.5
                 if not active.any():
@@ -253,6 +369,12 @@ class MAPPO(ActorCriticUpdates, PPO):
                 entropy_loss = -th.mean(-log_prob) if entropy is None else -th.mean(entropy)
                 entropy_losses.append(entropy_loss.item())
                 loss = policy_loss + self.ent_coef * entropy_loss + self.vf_coef * value_loss
+                if option_due:
+                    option_due = False
+                    option = self._option_loss()
+                    if option is not None:
+                        loss = loss + option[0]
+                        option_stats.append(option[1])
 
                 with th.no_grad():
                     log_ratio = log_prob - old_log_prob
@@ -286,6 +408,11 @@ class MAPPO(ActorCriticUpdates, PPO):
         self.logger.record("train/active_fraction", active_fraction)
         for name, values_ in grad_norms.items():
             self.logger.record(f"train/{name}_grad_norm", np.mean(values_ or [np.nan]))
+        if self.uses_options:
+            self.logger.record("train/option_completed", self._options.added)
+            self.logger.record("train/option_dropped", self._options.dropped)
+            for key in option_stats[0] if option_stats else ():
+                self.logger.record(f"train/{key}", np.mean([s[key] for s in option_stats]))
         self.logger.record("train/value_norm_mean", float(norm.mean))
         self.logger.record("train/value_norm_std", float(norm.var.sqrt()))
         if hasattr(self.policy, "log_std"):
