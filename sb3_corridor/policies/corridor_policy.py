@@ -52,6 +52,7 @@ import numpy as np
 import torch
 from stable_baselines3.common.policies import ActorCriticPolicy
 from torch import nn
+from torch.distributions import Categorical
 
 from sb3_corridor.envs.actions import (
     AGGRESSIVE_YIELD,
@@ -619,10 +620,9 @@ class CorridorPolicy(ActorCriticPolicy):
         opened = dist.decision & dist.corridor_open & active
         return dist.corridor_drawn(actions) & active, opened
 
-    def option_terms(self, obs: torch.Tensor, lanes: torch.Tensor):
-        """Of corridor draws (rows ``obs``, drawn lane indices ``lanes``): the corridor
-        head's log-probability of each lane, its entropy, and the ``option_value`` head's
-        value (B,) each (``corridor_update: option``, ``algos.options``)."""
+    def option_terms(self, obs: torch.Tensor) -> tuple[Categorical, torch.Tensor]:
+        """Of corridor draws (rows ``obs``): the corridor head's categorical and the
+        ``option_value`` head's value (B,) (``corridor_update: option``, ``algos.options``)."""
         graphs = self._global_graphs(obs)
         emb, corridor_in = self.planner.embed(obs, self.layout, graphs)
         extra = self._extra_context(obs)
@@ -630,7 +630,7 @@ class CorridorPolicy(ActorCriticPolicy):
             emb = torch.cat([emb, extra], dim=1)
         dist, corridor_in = self._plan(obs, emb, corridor_in)
         value = self.option_value(corridor_in.detach())[:, 0]
-        return dist.corridor.log_prob(lanes), dist.corridor.entropy(), value
+        return dist.corridor, value
 
     def _predict(self, observation: torch.Tensor, deterministic: bool = False) -> torch.Tensor:
         return self._act(observation, deterministic, log_prob=False)[0]

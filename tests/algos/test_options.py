@@ -104,7 +104,7 @@ def test_the_option_loss_moves_the_corridor_head_toward_the_better_lane():
     for k in range(8):  # lane 0 returns more than lane 1
         lanes = torch.full((SLOTS,), k % 2)
         with torch.no_grad():
-            logp = policy.option_terms(obs, lanes)[0]
+            logp = policy.option_terms(obs)[0].log_prob(lanes)
         ret = 10.0 - 5.0 * (k % 2) + 0.1 * k
         model._options.completed.append(
             Option(np.arange(SLOTS), obs.numpy(), lanes.numpy(), logp.numpy(), ret)
@@ -118,6 +118,7 @@ def test_the_option_loss_moves_the_corridor_head_toward_the_better_lane():
         p1 = policy._actor(obs)[0].corridor.probs[:, 0].mean()
     assert p1 > p0 + 0.01
     assert set(stats) >= {"option_policy_loss", "option_value_loss", "corridor_entropy"}
+    assert stats["corridor_p0"] + stats["corridor_p1"] == pytest.approx(1.0)
 
 
 def test_the_corridor_leaves_the_joint_log_probability():

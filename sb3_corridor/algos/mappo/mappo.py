@@ -265,7 +265,7 @@ class MAPPO(ActorCriticUpdates, PPO):
             rows = draws.nonzero()[:, 0]
             if rows.numel():
                 lanes[rows] = actions[rows, 1].round().long().clamp(0, self.policy.n_lanes - 1)
-                log_prob[rows] = self.policy.option_terms(obs[rows], lanes[rows])[0]
+                log_prob[rows] = self.policy.option_terms(obs[rows])[0].log_prob(lanes[rows])
 
         def grid(x: th.Tensor) -> np.ndarray:
             return x.cpu().numpy().reshape(steps, entries)
@@ -287,9 +287,9 @@ class MAPPO(ActorCriticUpdates, PPO):
         dev = self.device
         idx = th.as_tensor(b.index, device=dev)
         n = len(b.returns)
-        log_prob, entropy, value_rows = self.policy.option_terms(
-            th.as_tensor(b.obs, device=dev), th.as_tensor(b.lanes, device=dev).long()
-        )
+        corridor, value_rows = self.policy.option_terms(th.as_tensor(b.obs, device=dev))
+        log_prob = corridor.log_prob(th.as_tensor(b.lanes, device=dev).long())
+        entropy = corridor.entropy()
         weight = 1.0 / th.bincount(idx, minlength=n).to(log_prob.dtype)[idx]
         value = th.zeros(n, device=dev, dtype=log_prob.dtype).index_add(0, idx, value_rows * weight)
         returns = th.as_tensor(b.returns, device=dev)
@@ -303,7 +303,9 @@ class MAPPO(ActorCriticUpdates, PPO):
         value_loss = (value - target).square().mean()
         ent = (entropy * weight).sum() / n
         loss = policy_loss + self.option_vf_coef * value_loss - self.option_ent_coef * ent
+        probs = corridor.probs.detach().mean(0)  # the head's mean of each lane on these rows
         stats = {
+            **{f"corridor_p{k}": float(p) for k, p in enumerate(probs)},
             "option_policy_loss": policy_loss.item(),
             "option_value_loss": value_loss.item(),
             "option_clip_fraction": float(((ratio - 1).abs() > clip).float().mean()),
