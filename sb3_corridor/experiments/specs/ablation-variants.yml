@@ -28,7 +28,10 @@ methods:                    # preset quick on congested-* = hyperparams blocks c
     preset: quick
     label: "flat-gat (w/o hierarchy: lateral commands)"
     env_kwargs: {action_mode: lateral, corridor_commit: false}  # no corridor lane to hold
-    hyperparams: {policy_kwargs: {action_mode: lateral, local_context: true, control_log_std: null}}
+    # the preset's corridor options are the planner's: off for a flat policy (-params
+    # mappings merge into the preset's since 451d281, so they are named)
+    hyperparams: {policy_kwargs: {action_mode: lateral, local_context: true, control_log_std: null,
+                                  shared_corridor: false, corridor_credit: all, corridor_context: false}}
   mlp: {algo: mappo, policy: mlp, preset: quick, label: "mlp (w/o graph)"}
   # one model for all three (issue 28): trained once on congested-mix (3 lanes, each
   # episode one variant), evaluated in every scenario's columns; on congested-2emv

@@ -27,7 +27,10 @@ methods:                    # preset quick on congested = hyperparams blocks con
     preset: quick
     label: "flat-gat (w/o hierarchy: lateral commands)"
     env_kwargs: {action_mode: lateral, corridor_commit: false}  # no corridor lane to hold
-    hyperparams: {policy_kwargs: {action_mode: lateral, local_context: true, control_log_std: null}}
+    # the preset's corridor options are the planner's: off for a flat policy (-params
+    # mappings merge into the preset's since 451d281, so they are named)
+    hyperparams: {policy_kwargs: {action_mode: lateral, local_context: true, control_log_std: null,
+                                  shared_corridor: false, corridor_credit: all, corridor_context: false}}
   gcn: {algo: mappo, policy: gcn, preset: quick, label: "gcn (w/o attention)"}
   mlp: {algo: mappo, policy: mlp, preset: quick, label: "mlp (w/o graph)"}
   qmix: {algo: qmix, preset: quick, label: QMIX}

@@ -28,7 +28,7 @@ methods:
     hyperparams:
       policy_kwargs: {action_mode: maneuver, local_context: true,
                       control_log_std: [-1.2, -1.2], corridor_context: true,
-                      shared_corridor: true}
+                      shared_corridor: true, corridor_credit: all}
     label: "hier-gat on the mixture, one corridor draw per step (shared_corridor)"
 evaluation:
   cv_rates: [0.33, 0.67, 1.0]

@@ -24,7 +24,7 @@ methods:
     preset: quick
     hyperparams:
       policy_kwargs: {action_mode: maneuver, local_context: true, control_log_std: [-1.2, -1.2],
-                      corridor_credit: effect}
+                      corridor_credit: effect, shared_corridor: false}
     # the team mean, as when it ran (the preset credits per slot since "Seeds that stop")
     env_kwargs: {corridor_commit: true, cv_term_credit: team}
     label: "hier-gat (GNN-MAPPO), --preset quick, corridor committed and credited where it acts"
