@@ -62,6 +62,18 @@ def test_params_merge_a_mapping_into_the_preset_s():
         build_settings("mappo", "quick", "congested", algo_overrides={"option_buffer_size": 1})
 
 
+@pytest.mark.parametrize(
+    ("kwargs", "needle"),
+    [
+        ({"corridor_update": "episode"}, "policy_kwargs: corridor_update must be one of joint"),
+        ({"planner_dim": 3}, "policy_kwargs: .*unexpected keyword argument 'planner_dim'"),
+    ],
+)
+def test_a_policy_kwarg_the_policy_refuses_is_one_line_before_anything_runs(kwargs, needle):
+    with pytest.raises(ConfigError, match=needle):
+        build_settings("mappo", "quick", "congested", algo_overrides={"policy_kwargs": kwargs})
+
+
 def test_another_seed_moves_the_validation_episodes_with_it():
     settings = build_settings("mappo", "quick", "congested", seed=0)
     assert settings.with_seed(1).evaluation.seeds != settings.evaluation.seeds
