@@ -270,7 +270,7 @@ def resolve_settings(
     algo_kwargs = hyperparams
     if policy in POLICY_ALIASES:  # after the checks above: they name the real problem
         algo_kwargs = {**hyperparams, "policy_kwargs": fitted_policy_kwargs(hyperparams, env)}
-        check_policy_kwargs(policy, algo_kwargs["policy_kwargs"], env)
+        check_policy_kwargs(algo, policy, algo_kwargs["policy_kwargs"], env)
     evaluation = EvalSettings(int(float(ev.get("freq", 50_000))), eval_env, eval_seeds)
     return RunSettings(
         algo=algo, seed=int(seed), run=run, hyperparams=hyperparams, algo_kwargs=algo_kwargs,
@@ -308,14 +308,18 @@ def _check_combination(
         )
 
 
-def check_policy_kwargs(policy: str, kwargs: dict[str, Any], env: EnvConfig) -> None:
+def check_policy_kwargs(algo: str, policy: str, kwargs: dict[str, Any], env: EnvConfig) -> None:
     """Build the policy once on the env's spaces, before any simulation starts, so that a
     policy kwarg it refuses (an unknown value, a combination its variant cannot take) is a
     one-line ``ConfigError`` naming ``policy_kwargs`` rather than a traceback from inside
-    SB3 once the simulations run. A few milliseconds: the networks are small."""
+    SB3 once the simulations run. A few milliseconds: the networks are small. The corridor
+    as an option is MAPPO's (``algos.options``): TRPO's closed-form distribution would
+    train it jointly whatever the option says."""
     import gymnasium
     import numpy as np
 
+    if algo != "mappo" and kwargs.get("corridor_update", "joint") != "joint":
+        raise ConfigError(f"policy_kwargs: corridor_update: option needs mappo, not {algo}")
     space = gymnasium.spaces.Box(-np.inf, np.inf, (env.layout.size,), np.float32)
     action_space = env.action.space(env.scenario.lanes)
     try:

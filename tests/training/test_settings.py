@@ -72,6 +72,9 @@ def test_params_merge_a_mapping_into_the_preset_s():
 def test_a_policy_kwarg_the_policy_refuses_is_one_line_before_anything_runs(kwargs, needle):
     with pytest.raises(ConfigError, match=needle):
         build_settings("mappo", "quick", "congested", algo_overrides={"policy_kwargs": kwargs})
+    with pytest.raises(ConfigError, match="corridor_update: option needs mappo, not trpo"):
+        over = {"policy_kwargs": {"corridor_update": "option"}}
+        build_settings("trpo", "quick", "congested", algo_overrides=over)
 
 
 def test_another_seed_moves_the_validation_episodes_with_it():
