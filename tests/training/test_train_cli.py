@@ -285,7 +285,8 @@ def test_a_mixture_s_monitor_names_each_episode_s_variant(tmp_path, monkeypatch,
 
 def test_the_envs_action_mode_wins_over_the_presets_policy_mode(tmp_path):
     """--env-kwargs action_mode on a preset whose policy_kwargs name another mode: the
-    policy follows the env; a control_log_std of the wrong length is one ConfigError."""
+    policy follows the env; a control_log_std of the wrong length, or the manoeuvres'
+    corridor credit, is one ConfigError."""
     from sb3_corridor.sim.config import ConfigError
     from sb3_corridor.training.hyperparams import merged_settings
     from sb3_corridor.training.settings import resolve_settings
@@ -295,6 +296,9 @@ def test_the_envs_action_mode_wins_over_the_presets_policy_mode(tmp_path):
     with pytest.raises(ConfigError, match="control_log_std has 2 values"):
         resolve_settings("mappo", run, algo_kwargs)
     algo_kwargs["policy_kwargs"]["control_log_std"] = None
+    with pytest.raises(ConfigError, match="corridor_credit: effect needs action_mode maneuver"):
+        resolve_settings("mappo", run, algo_kwargs)
+    algo_kwargs["policy_kwargs"]["corridor_credit"] = "all"
     fitted = resolve_settings("mappo", run, algo_kwargs).algo_kwargs["policy_kwargs"]
     assert fitted["action_mode"] == "hierarchical-lateral"
     assert fitted["local_context"] is True  # the rest stays
