@@ -27,6 +27,8 @@ Examples::
     python -m sb3_corridor.diagnose training logs/mappo/quick_1 logs/mappo/quick_2
     python -m sb3_corridor.diagnose plans logs/mappo/congested-quick_1/best_model.zip \
         --episodes 10
+    python -m sb3_corridor.diagnose plans RUN/best_model.zip --env-kwargs incident_lane:2 \
+        --cv-rate 1.0 --episodes 10          # one case of congested-incident
     python -m sb3_corridor.diagnose returns logs/mappo/congested-quick_1 --vehicles 30 \
         --cv-rate 0.67 --episodes 10
 """
@@ -78,6 +80,14 @@ def main(argv: list[str] | None = None) -> int:
         help="CV penetration, value or LO-HI (yield-signal: default 0.67-1.0; returns: the run's)",
     )
     p.add_argument("--n-envs", type=int, default=2, help="simulations, one process each (2)")
+    p.add_argument(
+        "--env-kwargs",
+        nargs="+",
+        default=[],
+        metavar="KEY:VALUE",
+        help="plans: env options over the model's scenario, e.g. incident_lane:0 (one case of "
+        "a variant)",
+    )
     p.add_argument(
         "--corridor",
         type=int,
@@ -193,7 +203,13 @@ def _plans(p: argparse.ArgumentParser, args: argparse.Namespace) -> int:
         p.error("plans: give one or more saved models")
     if args.episodes < 1:
         p.error(f"--episodes must be >= 1, got {args.episodes}")
+    from sb3_corridor.envs.options import parse_env_kwargs
+
     given = {k: v for k, v in (("vehicles", args.vehicles), ("cv_rate", args.cv_rate)) if v}
+    try:
+        given.update(parse_env_kwargs(args.env_kwargs))
+    except ConfigError as err:
+        p.error(str(err))
     out = []
     for model in args.model:
         try:

@@ -117,6 +117,9 @@ CASES = [
     (experiments.main, ["penetration", "--scenario", "congested"], "tables run on 'paper' only"),
     (experiments.main, ["--episodes", "0", "penetration"], "--episodes must be >= 1"),
     (diagnose.main, ["traffic", "--json", "/nonexistent/x.json"], "argument --json"),
+    (diagnose.main, ["plans", "m.zip", "--env-kwargs", "incident_lane"], "expected KEY:VALUE"),
+    (train.main, ["-params", "policy_kwargs:{corridor_update: all}"], "policy_kwargs: corridor_"),
+    (train.main, ["-params", "option_min:1"], "option_min must be an int >= 2"),
     (benchmark, ["env", "--json", "/nonexistent/x.json"], "argument --json"),
 ]
 

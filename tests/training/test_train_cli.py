@@ -48,8 +48,6 @@ def _train(*args, **kw):
         (["--resume", "/nonexistent/run"], "no checkpoint to resume"),
         (["--scenario", "jammed"], "invalid choice"),
         (["--device", "tpu"], "device must be auto, cpu, cuda or cuda:<index>, got 'tpu'"),
-        (["-params", "policy_kwargs:{corridor_update: all}"], "policy_kwargs: corridor_update"),
-        (["-params", "option_min:1"], "option_min must be an int >= 2"),
     ],
 )
 @pytest.mark.slow
