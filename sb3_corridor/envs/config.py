@@ -15,6 +15,7 @@ if TYPE_CHECKING:
     from sb3_corridor.envs.observation import ObservationLayout
 
 EXITED_SLOTS = ("stop", "team")  # an exited CV's slot: paid nothing / the team reward
+VARIANT_FIELDS = ("shown", "shuffled")  # the incident field: the episode's / another draw's
 CV_TERM_CREDIT = ("team", "own")  # the CV-mean reward terms: the team's mean / the slot's CV
 
 
@@ -86,6 +87,11 @@ class EnvConfig:
         team mean the per-slot return cannot tell an aggressive yield (slow to 1 m/s) from
         a normal one (reports/findings.md, "Seeds that stop"). What the mean would also
         carry and this drops: the speed a CV's braking costs the CVs behind it
+    :param variant_fields: ``"shown"`` (default): the observation's ``incident`` field is
+        the episode's incident; ``"shuffled"``: its lane is that of an independent draw
+        from the same lanes (a generator of its own: the episode is unchanged), so the
+        field says nothing about the episode. A control for a planner whose corridor
+        follows the field (issue 40, item 2); the stopped cars stay in the graph as nodes
     """
 
     scenario: ScenarioConfig = field(default_factory=ScenarioConfig)
@@ -103,6 +109,7 @@ class EnvConfig:
     exited_slots: str = "stop"
     corridor_commit: bool | str = False
     cv_term_credit: str = "team"
+    variant_fields: str = "shown"
 
     def __post_init__(self) -> None:
         self._set_mixture()
@@ -151,6 +158,11 @@ class EnvConfig:
             raise ConfigError(
                 f"cv_term_credit must be one of {', '.join(CV_TERM_CREDIT)}, got "
                 f"{self.cv_term_credit!r}"
+            )
+        if self.variant_fields not in VARIANT_FIELDS:
+            raise ConfigError(
+                f"variant_fields must be one of {', '.join(VARIANT_FIELDS)}, got "
+                f"{self.variant_fields!r}"
             )
         scenarios = [self.scenario, *self._variants.values()]
         need = max(scen.max_rows for scen in scenarios)
@@ -328,4 +340,6 @@ class EnvConfig:
             out["corridor_commit"] = self.corridor_commit
         if self.cv_term_credit != "team":  # likewise
             out["cv_term_credit"] = self.cv_term_credit
+        if self.variant_fields != "shown":  # likewise
+            out["variant_fields"] = self.variant_fields
         return out

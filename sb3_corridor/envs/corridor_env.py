@@ -180,6 +180,11 @@ class CorridorParallelEnv(ParallelEnv):
         # seeded by the episode, so the paper scenario's episodes stay what they were
         self._spec = sample_drivers(spec, np.random.default_rng([sumo_seed, 1]))
         self._spec = place_incident(self._spec, sampling, incident)
+        self._shown_incident_lane = self._spec.incident_lane
+        if incident is not None and self.config.variant_fields == "shuffled":
+            # another draw of the lane, from a generator of its own: the episode unchanged
+            other = draw_incident(sampling, np.random.default_rng([sumo_seed, 2]))
+            self._shown_incident_lane = other[0]
         if emv2 is not None:
             self._spec = replace(self._spec, emv2_lane=emv2[0], emv2_behind=emv2[1])
         if junction is not None:
@@ -480,7 +485,8 @@ class CorridorParallelEnv(ParallelEnv):
         if self.layout.incident and len(rows) and self.config.scenario.incident_vehicles:
             cfg = self.config.scenario
             spec = self._spec
-            where = (spec.incident_lane / cfg.lanes, spec.incident_front[0] / cfg.road_length)
+            lane = self._shown_incident_lane  # the episode's, unless variant_fields: shuffled
+            where = (lane / cfg.lanes, spec.incident_front[0] / cfg.road_length)
             obs[:, self.layout.incident_info] = np.outer(obs[:, 0], where)
         if self.layout.junction and len(rows) and self.config.scenario.junction:
             where = junction_features(self._spec.emv_turn, snap)

@@ -46,6 +46,7 @@ def test_the_preset_is_congested_on_three_lanes_with_two_stopped_vehicles():
         ("incident_position", "abc", "incident_position"),
         ("hv_speed_gain", -1, "hv_speed_gain"),
         ("hv_speed_gain", "off", "hv_speed_gain"),
+        ("variant_fields", "hidden", "variant_fields must be one of shown, shuffled"),
     ],
 )
 def test_bad_incident_options_name_the_field(option, value, field):
@@ -198,6 +199,32 @@ def test_the_incident_is_the_same_under_every_policy_of_a_seed(make_env):
     for lane, fronts in places[1:]:
         assert lane == places[0][0]
         np.testing.assert_allclose(fronts, places[0][1])
+
+
+@pytest.mark.slow
+def test_shuffled_variant_fields_show_another_draw_and_leave_the_episode(make_env):
+    """``variant_fields: shuffled`` (issue 40's control): the incident field's lane is an
+    independent draw (equal to the episode's in some episodes, not in others), the episode
+    itself (the incident, the traffic) is the one ``shown`` gives."""
+    shown = make_env(incident(incident_lane=[0, 2]))
+    shuffled = make_env(incident(incident_lane=[0, 2], variant_fields="shuffled"))
+    agree = []
+    for seed in range(10):
+        obs_a, _ = shown.reset(seed=seed)
+        obs_b, _ = shuffled.reset(seed=seed)
+        a, b = shown.episode_spec, shuffled.episode_spec
+        assert a.incident_lane == b.incident_lane
+        np.testing.assert_allclose(a.incident_front, b.incident_front)
+        field = shown.layout.incident_info
+        k = next(i for i, name in enumerate(shown.possible_agents) if obs_a[name][0] > 0.5)
+        agent = shown.possible_agents[k]
+        lanes = shown.config.scenario.lanes
+        assert obs_a[agent][field][0] * lanes == pytest.approx(a.incident_lane)
+        np.testing.assert_allclose(obs_a[agent][: field.start], obs_b[agent][: field.start])
+        shown_lane = round(float(obs_b[agent][field][0]) * lanes)
+        assert shown_lane in (0, 2)
+        agree.append(shown_lane == a.incident_lane)
+    assert 0 < sum(agree) < len(agree)
 
 
 @pytest.mark.slow
