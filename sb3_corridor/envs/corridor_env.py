@@ -384,6 +384,15 @@ class CorridorParallelEnv(ParallelEnv):
         """Whether the coming step is a hierarchical planner decision step."""
         return self._t % self.config.planner_interval == 0
 
+    @property
+    def platoon_corridor(self) -> int | None:
+        """The corridor lane most CVs hold committed (``corridor_commit``): the side the
+        platoon chose this episode; ``None`` before any commits, or without the option."""
+        held = self._corridor[self._corridor_held]
+        if not self.config.corridor_commit or not held.size:
+            return None
+        return int(np.bincount(held.astype(int)).argmax())
+
     def hold_plan(self, plan: np.ndarray) -> None:
         """Store the strategy / corridor lane chosen on a decision step (NaN keeps the old)."""
         k = plan.shape[0]

@@ -19,6 +19,7 @@ import argparse
 import json
 import os
 import sys
+from collections import Counter
 from pathlib import Path
 from typing import Any
 
@@ -196,6 +197,27 @@ def format_collisions(results: list[dict[str, Any]]) -> str:
     return "\n".join(lines)
 
 
+def format_corridor(results: list[dict[str, Any]]) -> str:
+    """Per policy whose episodes record the committed corridor lane (a hierarchical model
+    with ``corridor_commit``): the share of episodes on each lane, per case where the
+    episodes have one (the closed lane, the EMV's turn); ``""`` when none does."""
+    labels = policy_labels([r["policy"] for r in results])
+    lines = []
+    for r in results:
+        eps = [e for e in r.get("per_episode", []) if "corridor" in e]
+        if not eps:
+            continue
+        case = next((k for k in ("incident_lane", "emv_turn") if k in eps[0]), None)
+        groups = sorted({e.get(case) for e in eps}) if case else [None]
+        for g in groups:
+            lanes = [e["corridor"] for e in eps if case is None or e.get(case) == g]
+            counts = sorted(Counter(lanes).items())
+            shares = ", ".join(f"lane {k} {100 * n / len(lanes):.0f} %" for k, n in counts)
+            where = f" ({case} {g})" if case else ""
+            lines.append(f"- {labels[r['policy']]}{where}: {shares} of {len(lanes)} episodes")
+    return "\n".join(lines)
+
+
 # not compared against: the floor, and no control (the delay-removed share is that)
 UNPAIRED = ("empty", "nocontrol")
 
@@ -309,6 +331,9 @@ def main(argv: list[str] | None = None) -> int:
             "records in --json have each one's lanes, lateral offsets and SUMO's "
             "lane-change reasons):\n" + collisions
         )
+    corridor = format_corridor(results)
+    if corridor:
+        print("\nThe corridor lane the platoon committed to, per episode:\n" + corridor)
     paired = format_paired(results)
     if paired:
         print(

@@ -120,6 +120,8 @@ def run_episode(env: CorridorParallelEnv, runner: _PolicyRunner, seed: int) -> d
     facts = {"incident_lane": spec.incident_lane} if spec.incident_lane >= 0 else {}
     if env.config.scenario.junction:
         facts.update(emv_turn=spec.emv_turn, red_remaining=spec.red_remaining)
+    if env.platoon_corridor is not None:  # the side a committing planner chose
+        facts["corridor"] = env.platoon_corridor
     log = env.simulation.collision_log  # who hit whom (sim.collisions), when any
     if log:
         facts["collisions"] = list(log)

@@ -217,6 +217,7 @@ def test_a_committed_corridor_is_drawn_once_knowing_the_emv_and_then_held(make_e
                                          action_mode="maneuver", corridor_commit=True))  # fmt: skip
     lay = env.layout
     obs, _ = env.reset(seed=3)
+    assert env.platoon_corridor is None  # nothing committed yet
     seen = []
     for t in range(4 * env.config.planner_interval):
         batch = np.stack([obs[a] for a in env.possible_agents])
@@ -236,6 +237,7 @@ def test_a_committed_corridor_is_drawn_once_knowing_the_emv_and_then_held(make_e
     assert held.any()
     np.testing.assert_array_equal(later[held, lay.corridor][:, 0], 0.0)
     np.testing.assert_array_equal(later[held, lay.decision][:, 0], COMMITTED_DECISION)
+    assert env.platoon_corridor == 0  # what evaluation records as the platoon's side
 
 
 @pytest.mark.slow

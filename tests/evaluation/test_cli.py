@@ -8,7 +8,7 @@ import sys
 
 import pytest
 
-from sb3_corridor.evaluation.cli import format_paired
+from sb3_corridor.evaluation.cli import format_corridor, format_paired
 from sb3_corridor.evaluation.stats import episode_seeds, paired_difference, summarize
 
 
@@ -231,3 +231,18 @@ def test_paired_table_compares_models_with_baselines_only():
     assert format_paired(results[:3]) == ""  # no learned policy: nothing to pair
     results[2]["per_episode"][0]["t_emv"] = None  # throttle left the EMV unfinished once
     assert "-1.00 [-1.00, -1.00] (3 / 0, 3 pairs) |" in format_paired(results)
+
+
+def test_the_committed_corridor_is_counted_per_case():
+    """A committing planner's episodes record the lane it held (``corridor``): shares per
+    closed lane; a rule's episodes have none and give no line."""
+    eps = [{"seed": k, "t_emv": 20.0, "incident_lane": lane, "corridor": c}
+           for k, (lane, c) in enumerate([(0, 1), (0, 1), (0, 0), (2, 0)])]  # fmt: skip
+    results = [
+        {"policy": "heuristic", "per_episode": _episodes([20.0] * 4)},
+        {"policy": "logs/mappo/incident_1/best_model.zip", "per_episode": eps},
+    ]
+    text = format_corridor(results)
+    assert "(incident_lane 0): lane 0 33 %, lane 1 67 % of 3 episodes" in text
+    assert "(incident_lane 2): lane 0 100 % of 1 episodes" in text
+    assert "heuristic" not in text and format_corridor(results[:1]) == ""
