@@ -120,6 +120,11 @@ CASES = [
     (diagnose.main, ["plans", "m.zip", "--env-kwargs", "incident_lane"], "expected KEY:VALUE"),
     (train.main, ["-params", "policy_kwargs:{corridor_update: all}"], "policy_kwargs: corridor_"),
     (train.main, ["-params", "option_min:1"], "option_min must be an int >= 2"),
+    (
+        train.main,
+        ["-params", "option_min:20"],
+        "option_min (20) must be <= option_buffer_size (16)",
+    ),
     (benchmark, ["env", "--json", "/nonexistent/x.json"], "argument --json"),
 ]
 

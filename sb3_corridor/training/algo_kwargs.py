@@ -115,3 +115,11 @@ def check_algo_kwargs(algo: str, kwargs: dict[str, Any]) -> None:
         rule = _RULES.get(key)
         if rule is not None and not rule[0](value):
             raise ConfigError(f"hyperparams: {key} must be {rule[1]}, got {value!r}")
+    if {"option_min", "option_buffer_size"} & set(kwargs):  # MAPPO's corridor options
+        defaults = inspect.signature(cls.__init__).parameters
+        least = kwargs.get("option_min", defaults["option_min"].default)
+        size = kwargs.get("option_buffer_size", defaults["option_buffer_size"].default)
+        if least > size:
+            raise ConfigError(
+                f"hyperparams: option_min ({least}) must be <= option_buffer_size ({size})"
+            )
