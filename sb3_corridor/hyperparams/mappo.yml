@@ -139,7 +139,7 @@ congested-maneuver: &maneuver
 # cannot tell the aggressive yield from the normal one, and runs drifted to the aggressive
 # one (make run's seed 0 after issue 42's physics: 43 % at 67 % CV; with the own credit 77 %,
 # reports/findings.md, "Seeds that stop"). The variants' and the mixture's quick runs
-# inherit both (not measured there yet).
+# inherit the platoon corridor; the own credit they do not (their blocks below).
 congested-quick:
   <<: *maneuver
   n_timesteps: 8.0e5
@@ -158,3 +158,14 @@ congested-quick:
   curriculum:
     - {start: 0.0, density: 78-85, cv_rate: 0.67-1.0}
     - {start: 0.3, density: 78-85, cv_rate: 0.33-1.0}
+
+# the variants' quick presets keep the team mean of the CV-mean reward terms: on
+# congested-incident the own credit pulled the strategy head to accelerate (P 0.34-0.71,
+# 28.7 s with lane 0 closed where every rule gives the floor), the team mean learned the
+# yield (16.67 s there at 100k; reports/findings.md, "The corridor draw as an option");
+# the other variants were measured with the team mean only
+congested-incident-quick: &variant_quick
+  env_kwargs: {cv_term_credit: team}
+congested-2emv-quick: *variant_quick
+congested-junction-quick: *variant_quick
+congested-mix-quick: *variant_quick

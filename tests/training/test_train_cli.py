@@ -221,6 +221,13 @@ def test_congested_blocks_replace_the_paper_presets():
     for variant in ("congested-incident", "congested-heavy"):
         with pytest.raises(ConfigError, match="not a block"):
             load_hyperparams("mappo", "tiny", scenario=variant)
+    # the variants' quick presets keep the team mean (findings, "The corridor draw as an
+    # option"); a density level is congested's
+    for variant in ("congested-incident", "congested-2emv", "congested-junction", "congested-mix"):
+        assert load_hyperparams("mappo", "quick", scenario=variant)["env_kwargs"][
+            "cv_term_credit"] == "team"  # fmt: skip
+    assert load_hyperparams("mappo", "quick", scenario="congested-heavy")["env_kwargs"][
+        "cv_term_credit"] == "own"  # fmt: skip
 
 
 @pytest.mark.slow
