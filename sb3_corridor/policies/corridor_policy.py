@@ -614,6 +614,9 @@ class CorridorPolicy(ActorCriticPolicy):
         runs): (B,) bool each, the rows whose corridor lane was drawn and counts
         (``HybridDistribution.corridor_drawn``), and the active rows whose lane was open
         (drawn, counted or not: not held by ``corridor_commit``)."""
+        if not self.hierarchical:  # no corridor lane in a flat policy's action
+            none = torch.zeros(obs.shape[0], dtype=torch.bool, device=obs.device)
+            return none, none
         placeholder = obs.new_zeros((obs.shape[0], len(STRATEGIES) + self.n_lanes))
         dist = self._plan_dist(obs, *placeholder.split([len(STRATEGIES), self.n_lanes], 1))
         active = obs[:, self.layout.active][:, 0] > 0.5
