@@ -170,3 +170,12 @@ def test_mappo_follows_the_rollouts_draws_to_the_episode_end(tmp_path):
     loaded = MAPPO.load(path, env=env)
     assert loaded._options is None and loaded.policy.corridor_update == "option"
     assert loaded.option_min == 2
+
+
+def test_a_flat_policy_has_no_corridor_draws():
+    env = ScriptedVecEnv(np.ones((T + 1, SLOTS), bool), np.zeros((T, SLOTS)), np.zeros(T, bool),
+                         action_mode="lateral")  # fmt: skip
+    policy = MAPPO("flat-gat", env, n_steps=T, batch_size=T * SLOTS).policy
+    obs = torch.as_tensor(env.reset())
+    drawn, opened = policy.corridor_draws(obs, torch.zeros((SLOTS, 3)))
+    assert not drawn.any() and not opened.any() and drawn.shape == (SLOTS,)
