@@ -162,16 +162,13 @@ class HybridDistribution:
     def entropy(self) -> torch.Tensor:
         """(B,) exact entropy (categorical part on decision steps only)."""
         ent = self.gaussian.entropy().sum(-1)
-        if self.discrete and self.corridor_separate:
+        if self.discrete:
             cat = self.strategy.entropy()
-            ent = ent + torch.where(self.decision, cat, torch.zeros_like(cat))
-        elif self.discrete:
-            corridor = self.corridor.entropy() * self._corridor_counts().to(
-                self.corridor.probs.dtype
-            )
-            if self.corridor_acts is not None:
-                corridor = corridor * self.strategy.probs[:, self._acting(corridor.device)].sum(-1)
-            cat = self.strategy.entropy() + corridor
+            if not self.corridor_separate:  # else the option update has its own entropy
+                corridor = self.corridor.entropy() * self._corridor_counts().to(cat.dtype)
+                if self.corridor_acts is not None:
+                    corridor = corridor * self.strategy.probs[:, self._acting(cat.device)].sum(-1)
+                cat = cat + corridor
             ent = ent + torch.where(self.decision, cat, torch.zeros_like(cat))
         return ent
 
