@@ -219,11 +219,19 @@ def test_a_committed_corridor_is_drawn_once_knowing_the_emv_and_then_held(make_e
     obs, _ = env.reset(seed=3)
     assert env.platoon_corridor is None  # nothing committed yet
     seen = []
+    # draws 0, 0, then 1; every third slot draws 1 first (a minority side)
+    first = np.array([float(i % 3 == 0) for i in range(len(env.possible_agents))])
     for t in range(4 * env.config.planner_interval):
         batch = np.stack([obs[a] for a in env.possible_agents])
         seen.append(batch)
-        lane = 0.0 if t < 2 * env.config.planner_interval else 1.0  # draws 0, 0, then 1
-        obs, *_ = env.step({a: np.array([0.0, lane, 0.0, 0.0]) for a in env.agents})
+        lanes = first if t < 2 * env.config.planner_interval else np.ones_like(first)
+        obs, *_ = env.step(
+            {
+                a: np.array([0.0, lanes[i], 0.0, 0.0])
+                for i, a in enumerate(env.possible_agents)
+                if a in env.agents
+            }
+        )
     start, second, later = (seen[i * env.config.planner_interval] for i in (0, 1, 3))
 
     def on(batch):
@@ -233,11 +241,11 @@ def test_a_committed_corridor_is_drawn_once_knowing_the_emv_and_then_held(make_e
     np.testing.assert_array_equal(start[on(start), lay.decision][:, 0], 1.0)
     np.testing.assert_array_equal(second[on(second), lay.decision][:, 0], 1.0)  # none held
     knew = on(second) & (second[:, lay.v2x_age][:, 0] < 1.0)
-    held = knew & on(later)  # committed to lane 0 at the second decision
-    assert held.any()
-    np.testing.assert_array_equal(later[held, lay.corridor][:, 0], 0.0)
+    held = knew & on(later)  # committed to their first draw at the second decision
+    assert held.any() and (first[held] == 0).sum() > (first[held] == 1).sum() > 0
+    np.testing.assert_array_equal(later[held, lay.corridor][:, 0], first[held])
     np.testing.assert_array_equal(later[held, lay.decision][:, 0], COMMITTED_DECISION)
-    assert env.platoon_corridor == 0  # what evaluation records as the platoon's side
+    assert env.platoon_corridor == 0  # the majority's side: what evaluation records
 
 
 @pytest.mark.slow
