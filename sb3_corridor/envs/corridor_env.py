@@ -257,7 +257,7 @@ class CorridorParallelEnv(ParallelEnv):
         obs = self._observe(snap, active)
         agents = self.possible_agents
         acted, self._acting = self._acting, active
-        shaping = self._path_shaping(snap, rows, terminated or truncated)
+        shaping = self._path_shaping(snap, rows, terminated)  # truncated: bootstrapped
         w = cfg.reward_weights.path_shaping
         # an exited slot's reward: nothing ("stop"), or the team reward to the end ("team")
         after = reward if cfg.exited_slots == "team" else 0.0
@@ -304,7 +304,8 @@ class CorridorParallelEnv(ParallelEnv):
     # --------------------------------------------------------------- helpers
     def _path_shaping(self, snap: Snapshot, rows: np.ndarray, done: bool) -> np.ndarray:
         """Raw ``path_shaping`` per slot, gamma Phi(s') - Phi(s) (``envs.reward``); the
-        potential of the episode's last state is 0, so each slot's sum telescopes."""
+        potential of a terminal state is 0, so each slot's sum telescopes (at the time
+        limit Phi(s_T) stays: the learner bootstraps V(s_T), which carries it on)."""
         phi = np.zeros(len(self.possible_agents))
         if len(rows) and not done:
             phi[: len(rows)] = path_potential(snap, self.config.scenario, rows)

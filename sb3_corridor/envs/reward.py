@@ -15,14 +15,19 @@ One more named term is paid **per slot** on top of the team reward (weight 0 by 
 so the paper's reward is unchanged):
 
 * ``path_shaping``  F_i = gamma Phi_i(s') - Phi_i(s), Phi_i = -1 while CV i is in the
-  EMV's path (:func:`path_potential`), 0 otherwise and at the episode's end.
+  EMV's path (:func:`path_potential`), 0 otherwise and once the episode terminates (at
+  the time limit it keeps its value: the learner bootstraps the value of that state).
 
-It is potential-based shaping (Ng et al. 1999): summed over an episode it telescopes to
--Phi_i(s_0) whatever the policy does, so it leaves the optimal policy unchanged while it
+It is potential-based shaping (Ng et al. 1999): summed over an episode that terminates it
+telescopes to -Phi_i(s_0) whatever the policy does (one cut at the time limit ends on
+gamma^T Phi_i(s_T), which SB3's bootstrap of V(s_T) on ``TimeLimit.truncated`` carries on;
+a potential forced to 0 there paid a CV still in the path +1 for the clock running out,
+and the bootstrap counted it again), so it leaves the optimal policy unchanged while it
 tells each CV, on the step it happens, that *it* left (+1) or entered (-gamma) the EMV's
 path. A shared team reward cannot: every slot gets the same number, and with the
 conjunctive payoff of a corridor a single CV's yield changes it little
-(``reports/findings.md``). ``RewardConstants.shaping_gamma`` must be the algorithm's gamma.
+(``reports/findings.md``). ``RewardConstants.shaping_gamma`` must be the algorithm's gamma:
+training sets it so (``training.settings.shaping_kwargs``) unless the run names it.
 
 The *corridor zone* is the stretch of the EMV's path from its front bumper to
 ``corridor_length`` (50 m) ahead, cut at the segment end; a background vehicle blocks it
@@ -31,7 +36,8 @@ the path: in the EMV's lane (the paper), or, on the sublane model (``congested``
 its width overlaps the EMV's at the EMV's lateral position. On the sublane model a rescue
 lane opens inside the lanes, so lane membership would count a vehicle pressed to its lane
 edge as blocking and r2 would not pay for the corridor at all; without sublanes every
-vehicle is at its lane centre and the two tests agree.
+vehicle is at its lane centre and the two tests agree. An incident's stopped vehicles block
+it too (the reward's count; the episode metrics' leave them out, :func:`stopped_blockers`).
 """
 
 from __future__ import annotations
@@ -178,19 +184,45 @@ def step_statistics(
     return StepStatistics(n_block, n_cv, v_sum / n_cv, a_sum / n_cv, lag)
 
 
+def _zone_mask(
+    snap: Snapshot, scenario: ScenarioConfig, corridor_length: float, margin: float
+) -> np.ndarray:
+    """Rows in the corridor zone and the EMV's path (the module doc's test), the EMV's
+    own row excluded: on the sublane model the bodies overlap with ``margin`` [m] on each
+    side of the EMV, without sublanes the vehicle is in the EMV's lane."""
+    x_e = snap.x[0]
+    end = min(x_e + corridor_length, scenario.road_length)
+    inside = snap.present & (snap.x > x_e) & (snap.x - snap.length < end)
+    if scenario.uses_sublanes:
+        half = 0.5 * (snap.width + snap.width[0]) + margin
+        inside &= np.abs(snap.y - snap.y[0]) < half
+    else:
+        inside &= snap.lane == snap.lane[0]
+    inside[0] = False
+    return inside
+
+
 def corridor_blockers(
     snap: Snapshot, scenario: ScenarioConfig, corridor_length: float, margin: float
 ) -> int:
     """Background vehicles in the corridor zone with ``margin`` [m] of lateral clearance
     on each side of the EMV (sublane model; ``step_statistics``'s count is ``margin`` 0,
-    and that count also feeds the episode metrics, which stay as they are)."""
-    x_e = snap.x[0]
-    end = min(x_e + corridor_length, scenario.road_length)
-    others = snap.present & (snap.free_speed > 0)  # an incident's stopped vehicles: no
-    others[0] = False
-    half = 0.5 * (snap.width + snap.width[0]) + margin
-    inside = others & (snap.x > x_e) & (snap.x - snap.length < end)
-    return int(np.count_nonzero(inside & (np.abs(snap.y - snap.y[0]) < half)))
+    and that count also feeds the episode metrics, which stay as they are). An
+    incident's stopped vehicles are not counted here (:func:`stopped_blockers`)."""
+    zone = _zone_mask(snap, scenario, corridor_length, margin)
+    return int(np.count_nonzero(zone & (snap.free_speed > 0)))
+
+
+def stopped_blockers(
+    snap: Snapshot, scenario: ScenarioConfig, corridor_length: float, margin: float
+) -> int:
+    """An incident's stopped vehicles (free speed 0) in the corridor zone and the EMV's
+    path. The episode metrics leave them out (no CV can clear them: ``T_corridor`` would
+    wait for nothing), the reward counts them: a corridor that runs into the closed lane
+    is blocked, and read as clear it paid ``corridor_clearance`` in full for the wrong
+    side (issue 40, cause 4)."""
+    zone = _zone_mask(snap, scenario, corridor_length, margin)
+    return int(np.count_nonzero(zone & (snap.free_speed <= 0)))
 
 
 def path_potential(snap: Snapshot, scenario: ScenarioConfig, rows: np.ndarray) -> np.ndarray:
@@ -219,8 +251,11 @@ def reward_terms(
     """The five raw team reward terms for the state after one step."""
     cap = consts.corridor_capacity
     n_block = stats.n_block
-    if consts.corridor_margin > 0 and scenario.uses_sublanes:
-        n_block = corridor_blockers(snap, scenario, consts.corridor_length, consts.corridor_margin)
+    margin = consts.corridor_margin if scenario.uses_sublanes else 0.0
+    if margin > 0:
+        n_block = corridor_blockers(snap, scenario, consts.corridor_length, margin)
+    if scenario.incident_vehicles:
+        n_block += stopped_blockers(snap, scenario, consts.corridor_length, margin)
     return {
         "emv_progress": float(snap.speed[0]) / scenario.emv_speed,
         "corridor_clearance": 1.0 - min(n_block, cap) / cap,

@@ -113,7 +113,7 @@ congested-maneuver: &maneuver
   env_kwargs:
     action_mode: maneuver
     reward_weights: {path_shaping: 2.0}
-    reward_constants: {corridor_capacity: 12, corridor_margin: 0.3, shaping_gamma: 0.99}
+    reward_constants: {corridor_capacity: 12, corridor_margin: 0.3}
   curriculum:
     - {start: 0.0, density: 78-85, cv_rate: 0.67-1.0}
     - {start: 0.3, density: 78-85, cv_rate: 0.33-1.0}
@@ -152,7 +152,7 @@ congested-quick:
   env_kwargs:
     action_mode: maneuver
     reward_weights: {path_shaping: 2.0}
-    reward_constants: {corridor_capacity: 12, corridor_margin: 0.3, shaping_gamma: 0.99}
+    reward_constants: {corridor_capacity: 12, corridor_margin: 0.3}
     corridor_commit: true
     cv_term_credit: own
   curriculum:

@@ -13,7 +13,8 @@ Resolution, in order (each a one-line ``ConfigError`` naming the field):
 1. the yml blocks of the preset and the scenario, then the overrides
    (``training.hyperparams.merged_settings``; algorithm kwargs checked there);
 2. the policy the algorithm can train (``ALGO_POLICIES``);
-3. the env: the scenario's preset, the run's ``env_kwargs`` over it, the action mode the
+3. the env: the scenario's preset, the run's ``env_kwargs`` over it, the path shaping's
+   discount tied to the algorithm's gamma (:func:`shaping_kwargs`), the action mode the
    algorithm's network acts in (``own_action_mode``), and with a curriculum the first
    stage's ranges and agent slots that hold every stage's largest episode;
 4. the curriculum's stages (densities turned into vehicle counts on the run's road),
@@ -256,8 +257,9 @@ def resolve_settings(
         raise ConfigError(f"eval.seed must be an integer >= 0, got {eval_root!r}")
     eval_seeds = tuple(episode_seeds(EVAL_SEED_ROOT + eval_root, int(ev.get("episodes", 20))))
     device = resolve_device(str(run.get("device", "cpu")))  # runs saved before it: cpu
+    env_kwargs = shaping_kwargs(run.get("env_kwargs") or {}, hyperparams)
     env, stages, eval_env = training_envs(
-        run.get("env_kwargs") or {},
+        env_kwargs,
         run.get("scenario", BASE_SCENARIO),  # runs saved before the field: paper
         run.get("curriculum", "paper"),
         own_action_mode(algo, policy, hyperparams),
@@ -267,6 +269,7 @@ def resolve_settings(
         eval_kwargs=ev.get("env_kwargs") or {},
     )
     _check_combination(algo, policy, env, pretrain)
+    _check_shaping_gamma(env, hyperparams)
     algo_kwargs = hyperparams
     if policy in POLICY_ALIASES:  # after the checks above: they name the real problem
         algo_kwargs = {**hyperparams, "policy_kwargs": fitted_policy_kwargs(hyperparams, env)}
@@ -276,6 +279,41 @@ def resolve_settings(
         algo=algo, seed=int(seed), run=run, hyperparams=hyperparams, algo_kwargs=algo_kwargs,
         env=env, stages=stages, evaluation=evaluation, pretrain=pretrain, device=device,
     )  # fmt: skip
+
+
+def _algo_gamma(hyperparams: dict[str, Any]) -> float | None:
+    """The algorithm's discount (SB3's default 0.99 where unnamed), ``None`` if it is not
+    a number in (0, 1] (``algo_kwargs`` names that error)."""
+    gamma = hyperparams.get("gamma", 0.99)
+    number = isinstance(gamma, (int, float)) and not isinstance(gamma, bool)
+    return float(gamma) if number and 0.0 < gamma <= 1.0 else None
+
+
+def shaping_kwargs(env_kwargs: dict[str, Any], hyperparams: dict[str, Any]) -> dict[str, Any]:
+    """``env_kwargs`` with ``reward_constants.shaping_gamma`` set to the algorithm's gamma
+    unless the run names it: ``path_shaping`` is potential-based (policy-invariant) only
+    with the discount the learner uses (``envs.reward``), and a study that samples gamma
+    (0.98 / 0.995) otherwise trained on a shaping tied to a preset's 0.99 (issue 40,
+    cause 4). A copy; the run's own ``env_kwargs`` (its ``config.yml``) stay as given."""
+    gamma, consts = _algo_gamma(hyperparams), env_kwargs.get("reward_constants")
+    if gamma is None or not isinstance(consts, (dict, type(None))):
+        return env_kwargs  # EnvConfig / algo_kwargs name what is wrong
+    consts = dict(consts or {})
+    if "shaping_gamma" in consts:
+        return env_kwargs
+    return {**env_kwargs, "reward_constants": {**consts, "shaping_gamma": gamma}}
+
+
+def _check_shaping_gamma(env: EnvConfig, hyperparams: dict[str, Any]) -> None:
+    """A named ``shaping_gamma`` other than the algorithm's gamma, with the shaping on: one
+    line (the shaping would not be potential-based for that learner)."""
+    gamma, named = _algo_gamma(hyperparams), env.reward_constants.shaping_gamma
+    if env.reward_weights.path_shaping and gamma is not None and abs(named - gamma) > 1e-12:
+        raise ConfigError(
+            f"env_kwargs: reward_constants.shaping_gamma {named:g} is not the algorithm's "
+            f"gamma {gamma:g} (path_shaping is potential-based only with the learner's "
+            "discount); leave shaping_gamma out and it follows gamma"
+        )
 
 
 def _check_combination(

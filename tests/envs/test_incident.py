@@ -113,6 +113,26 @@ def test_stopped_vehicles_are_neither_traffic_delay_nor_corridor_blockers():
     assert n_block == 1 and lag == pytest.approx(1 - 2.0 / 13.89)
 
 
+@pytest.mark.parametrize(
+    ("scenario", "margin"), [("congested", 0.0), ("congested", 0.3), ("paper", 0.0)]
+)
+def test_the_reward_counts_stopped_vehicles_in_the_emv_s_path_as_blockers(scenario, margin):
+    from sb3_corridor.envs.reward import RewardConstants, reward_terms
+    from sb3_corridor.envs.reward import step_statistics as statistics
+
+    cfg = EnvConfig.from_kwargs(scenario=scenario, incident_vehicles=2).scenario
+    # EMV at 0 in lane 0; stopped vehicles 20 m and 30 m ahead in its path (then in the
+    # next lane: clear), one beside it
+    consts = RewardConstants.from_any({"corridor_capacity": 4, "corridor_margin": margin})
+    for lanes, clearance in (([0, 0, 0, 1], 0.5), ([0, 1, 1, 1], 1.0)):
+        snap = make_snapshot([0.0, 20.0, 30.0, 25.0], lanes, speed=[10.0, 0.0, 0.0, 0.0])
+        snap.free_speed[1:] = 0.0
+        stats = statistics(snap, cfg, np.zeros(0, dtype=np.int64), 50.0)
+        assert stats.n_block == 0  # the metrics' count leaves them out (no CV clears them)
+        terms = reward_terms(snap, cfg, consts, stats)
+        assert terms["corridor_clearance"] == pytest.approx(clearance)
+
+
 # ------------------------------------------------------------------ the informed rule
 @pytest.mark.parametrize(
     "lanes, blocked, boundary",

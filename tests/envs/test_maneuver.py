@@ -170,6 +170,28 @@ def test_path_shaping_pays_a_cv_for_leaving_the_emv_s_path_and_telescopes(make_e
     assert started_in_path.any() and enter.sum() <= leave.sum()
 
 
+@pytest.mark.slow
+def test_at_the_time_limit_the_potential_stays_for_the_bootstrap(make_env):
+    gamma = 0.99
+    env = make_env(
+        EnvConfig.from_kwargs(
+            scenario="congested",
+            cv_rate=1.0,
+            action_mode="maneuver",
+            max_vehicles=72,
+            time_limit=8.0,
+            reward_weights={"path_shaping": 1.0},
+            reward_constants={"shaping_gamma": gamma},
+        )
+    )
+    metrics, shaping = _play(env, 2, [2, 0, 0, 0])  # everyone holds: no one leaves the path
+    assert not metrics["emv_finished"]  # cut by the clock
+    # a CV still in the EMV's path at the cut gets gamma * (-1) - (-1), as on every step
+    # before; with Phi(s_T) forced to 0 it was paid +1 for the clock running out
+    assert np.isclose(shaping[-1], 1 - gamma).any()
+    assert not np.isclose(shaping[-1], 1.0).any()
+
+
 def test_the_clearance_margin_counts_the_driver_s_blockers_and_zero_is_the_kernel_s():
     from sb3_corridor.envs.reward import corridor_blockers, reward_terms, step_statistics
 

@@ -160,3 +160,26 @@ def test_a_saved_config_alone_trains_the_same_run(tmp_path):
     assert a.keys() == b.keys() and all(torch.equal(a[k], b[k]) for k in a)
     state = [json.loads((r / "run_state.json").read_text()) for r in (source, copy)]
     assert state[0]["timesteps"] == state[1]["timesteps"] > 0
+
+
+def test_the_path_shaping_s_discount_follows_the_algorithm_s_gamma_unless_named():
+    """potential-based shaping leaves the optimum alone only with the learner's discount: a
+    study's sampled gamma reaches the env; a named different one is one line"""
+    for gamma in (0.98, 0.995):
+        tied = build_settings("mappo", "quick", "congested", algo_overrides={"gamma": gamma})
+        assert tied.env.reward_weights.path_shaping > 0  # the maneuver design shapes
+        assert tied.env.reward_constants.shaping_gamma == gamma
+        assert "shaping_gamma" not in str(tied.to_config()["env_kwargs"])  # config as given
+    named = {"reward_constants": {"shaping_gamma": 0.99}}
+    kept = build_settings("mappo", "quick", "congested", env_kwargs=named)
+    assert kept.env.reward_constants.shaping_gamma == 0.99
+    with pytest.raises(
+        ConfigError,
+        match=r"shaping_gamma 0\.99 is not the algorithm's gamma 0\.98",
+    ):
+        build_settings(
+            "mappo", "quick", "congested", algo_overrides={"gamma": 0.98}, env_kwargs=named
+        )
+    unshaped = build_settings("mappo", "quick", "paper", algo_overrides={"gamma": 0.98},
+                              env_kwargs=named)  # fmt: skip
+    assert unshaped.env.reward_weights.path_shaping == 0  # no shaping: nothing to tie
