@@ -45,6 +45,7 @@ the largest real graph of the batch are cropped before the dense layers.
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from typing import Any
 
 import gymnasium
@@ -88,6 +89,7 @@ VARIANTS: dict[str, dict[str, Any]] = {
 }
 CORRIDOR_CREDIT = ("all", "effect")  # CorridorPolicy's corridor_credit
 CORRIDOR_UPDATES = ("joint", "option")  # CorridorPolicy's corridor_update
+STRATEGY_NOISE = ("independent", "episode")  # CorridorPolicy's strategy_noise
 YIELDS = (AGGRESSIVE_YIELD, NORMAL_YIELD)  # the strategies under which the corridor acts
 ACTION_OUTPUT_GAIN = 0.01  # SB3 ActorCriticPolicy: orthogonal gain of the action net
 
@@ -194,6 +196,19 @@ class CorridorPolicy(ActorCriticPolicy):
         team's return to the episode's end against the ``option_value`` head (this
         policy's, on the corridor head's input), with a clip and an entropy coefficient
         of its own. Sampling and the argmax are the same
+    :param strategy_noise: how training's rollouts draw the strategy. ``independent`` (as
+        models saved before it): each CV at each decision on its own. ``episode``: every
+        CV of one env copy draws with one uniform number for the whole episode (inverse
+        CDF; MAPPO holds the numbers, ``algos.exploration``), so the platoon explores
+        *together and consistently*: with P(yield) 0.3, about 3 episodes in 10 have every
+        CV yield at every decision. Independent draws never show a corridor: a lone CV's
+        yield among accelerating ones changes nothing the EMV meets, so from a platoon
+        that accelerates the per-row advantage says accelerate (seed 1 of the option grid
+        at 200k agent-steps: accelerate +3.33 vs normal yield -0.08, 100-200 m ahead of
+        the EMV) and from one that yields it says yield (the same run at 800k: -6.48 vs
+        -5.09): two equilibria, and which one a seed starts in decided how long it failed
+        (``reports/findings.md``). Each row's marginal is still its own categorical:
+        log-probabilities, entropy, the argmax and evaluation's draws are unchanged
     """
 
     default_variant = "hier-gat"
@@ -230,6 +245,7 @@ class CorridorPolicy(ActorCriticPolicy):
         shared_corridor: bool = False,
         corridor_credit: str = "all",
         corridor_update: str = "joint",
+        strategy_noise: str = "independent",
         **kwargs: Any,
     ) -> None:
         variant = variant or self.default_variant
@@ -306,6 +322,18 @@ class CorridorPolicy(ActorCriticPolicy):
                 f"corridor_update: option needs a hierarchical variant, not {variant!r}"
             )
         self.corridor_update = corridor_update
+        if strategy_noise not in STRATEGY_NOISE:
+            raise ValueError(
+                f"strategy_noise must be one of {', '.join(STRATEGY_NOISE)}, got {strategy_noise!r}"
+            )
+        if strategy_noise != "independent" and not self.hierarchical:
+            raise ValueError(
+                f"strategy_noise: {strategy_noise} needs a hierarchical variant, not {variant!r}"
+            )
+        self.strategy_noise = strategy_noise
+        #: ``() -> (B,)`` uniform numbers of the rollout's vector entries, or ``None``
+        #: (independent draws); set by MAPPO during its rollouts (``strategy_noise``)
+        self.strategy_uniforms: Callable[[], torch.Tensor] | None = None
         if control_log_std is not None:
             control_log_std = tuple(float(v) for v in control_log_std)
             if len(control_log_std) != self.control_dim:
@@ -439,6 +467,7 @@ class CorridorPolicy(ActorCriticPolicy):
             shared_corridor=self.shared_corridor,
             corridor_credit=self.corridor_credit,
             corridor_update=self.corridor_update,
+            strategy_noise=self.strategy_noise,
             **self.arch,
         )
         return data
@@ -551,14 +580,19 @@ class CorridorPolicy(ActorCriticPolicy):
         ``MAPPO.load``, see ``algos.mappo``).
         """
         active = obs[:, self.layout.active][:, 0] > 0.5
+        uniforms = None
+        if self.strategy_uniforms is not None and not deterministic:
+            uniforms = self.strategy_uniforms().to(obs.device)
+            if uniforms.shape[0] != obs.shape[0]:  # not the rollout's batch of entries
+                uniforms = None
         if bool(active.all()):
-            return self._forward_rows(obs, deterministic)
+            return self._forward_rows(obs, deterministic, uniforms)
         actions = obs.new_zeros((obs.shape[0], *self.action_space.shape))
         values, log_prob = obs.new_zeros((obs.shape[0], 1)), obs.new_zeros(obs.shape[0])
         if bool(active.any()):
             rows = active.nonzero()[:, 0]
             actions[rows], values[rows], log_prob[rows] = self._forward_rows(
-                obs[rows], deterministic
+                obs[rows], deterministic, None if uniforms is None else uniforms[rows]
             )
         exited = self.valued(obs) & ~active  # valued, never acted for (exited_slots: team)
         if bool(exited.any()) and not self.defer_values:
@@ -566,9 +600,11 @@ class CorridorPolicy(ActorCriticPolicy):
             values[rows] = self._values(obs[rows])
         return actions, values, log_prob
 
-    def _forward_rows(self, obs: torch.Tensor, deterministic: bool):
+    def _forward_rows(
+        self, obs: torch.Tensor, deterministic: bool, uniforms: torch.Tensor | None = None
+    ):
         graphs = self._global_graphs(obs)
-        actions, log_prob = self._act(obs, deterministic, graphs)
+        actions, log_prob = self._act(obs, deterministic, graphs, uniforms=uniforms)
         if self.defer_values:  # the rollout's values come later, in one batch
             return actions, obs.new_zeros((obs.shape[0], 1)), log_prob
         return actions, self._values(obs, graphs), log_prob
@@ -585,13 +621,23 @@ class CorridorPolicy(ActorCriticPolicy):
                 out[part] = self._values(obs[part].to(self.device)).to(out.device)
         return out
 
-    def _act(self, obs: torch.Tensor, deterministic: bool, graphs=None, log_prob: bool = True):
+    def _act(
+        self,
+        obs: torch.Tensor,
+        deterministic: bool,
+        graphs=None,
+        log_prob: bool = True,
+        uniforms: torch.Tensor | None = None,
+    ):
+        """Actions (and their log-probabilities) of ``obs``; ``uniforms`` (B,): the numbers
+        the strategies are drawn with (``strategy_noise``), ``None``: independent draws."""
         dist, controller = self._actor(obs, graphs)
         if controller is None:
             actions = dist.control(deterministic)
         else:
             tied = self.shared_corridor and not deterministic  # groups only where drawn
-            plan = dist.plan(deterministic, self._corridor_groups(obs, graphs) if tied else None)
+            groups = self._corridor_groups(obs, graphs) if tied else None
+            plan = dist.plan(deterministic, groups, uniforms)
             dist.set_control(controller(plan), self.log_std)
             actions = torch.cat([plan.to(obs.dtype), dist.control(deterministic)], dim=1)
         return actions, (dist.log_prob(actions) if log_prob else None)

@@ -26,6 +26,13 @@ import torch
 from torch.distributions import Categorical, Distribution, Normal, kl_divergence, register_kl
 
 
+def _inverse_cdf(probs: torch.Tensor, u: torch.Tensor) -> torch.Tensor:
+    """(B,) the first category whose cumulative probability exceeds ``u`` (B,) (clamped:
+    rounding of the sum), i.e. a draw of each row's categorical from its number."""
+    index = (probs.cumsum(-1) <= u.to(probs.dtype)[:, None]).sum(-1)
+    return index.clamp(max=probs.shape[-1] - 1)
+
+
 class HybridDistribution:
     """Categorical (decision steps only) x categorical x diagonal Gaussian.
 
@@ -76,19 +83,31 @@ class HybridDistribution:
         self.gaussian: Normal | None = None
 
     # -- stage 1: the plan (before the controller runs) ---------------------------------
-    def plan(self, deterministic: bool, corridor_group: torch.Tensor | None = None) -> torch.Tensor:
+    def plan(
+        self,
+        deterministic: bool,
+        corridor_group: torch.Tensor | None = None,
+        strategy_uniform: torch.Tensor | None = None,
+    ) -> torch.Tensor:
         """(B, 2) long [strategy, corridor]: sampled / argmax where deciding, else held.
 
         ``corridor_group`` (B,) long: rows of one group draw their corridor lane with one
         shared uniform number (inverse-CDF sampling), so rows whose corridor logits are
         equal (the CVs of one env step: the corridor head reads the global graph) choose
-        the same lane. Each row's marginal is still its own categorical, so
-        log-probabilities, entropy and the argmax are unchanged. ``None``: independent
-        draws per row."""
+        the same lane. ``strategy_uniform`` (B,) in [0, 1): each row's strategy is the
+        inverse CDF of its categorical at that number (``CorridorPolicy``'s
+        ``strategy_noise: episode``: one number per env copy and episode). Each row's
+        marginal is still its own categorical, so log-probabilities, entropy and the
+        argmax are unchanged. ``None``: independent draws per row."""
         if deterministic:
             new = torch.stack([self.strategy.logits.argmax(-1), self.corridor.logits.argmax(-1)], 1)
         else:
-            new = torch.stack([self.strategy.sample(), self._sample_corridor(corridor_group)], 1)
+            strategy = (
+                self.strategy.sample()
+                if strategy_uniform is None
+                else _inverse_cdf(self.strategy.probs, strategy_uniform)
+            )
+            new = torch.stack([strategy, self._sample_corridor(corridor_group)], 1)
         if self.corridor_open is not None:  # a held corridor lane stays (corridor_commit)
             new[:, 1] = torch.where(self.corridor_open, new[:, 1], self.held[:, 1])
         return torch.where(self.decision[:, None], new, self.held)
@@ -99,9 +118,7 @@ class HybridDistribution:
             return self.corridor.sample()
         probs = self.corridor.probs
         u = torch.rand(int(group.max()) + 1, device=probs.device, dtype=probs.dtype)[group]
-        # the first lane whose cumulative probability exceeds u (clamped: rounding of the sum)
-        lane = (probs.cumsum(-1) <= u[:, None]).sum(-1)
-        return lane.clamp(max=probs.shape[-1] - 1)
+        return _inverse_cdf(probs, u)
 
     def plan_from_actions(self, actions: torch.Tensor) -> torch.Tensor:
         """The plan stored in a batch of actions (B, 2 + C): its first two entries."""

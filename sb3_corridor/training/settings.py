@@ -352,12 +352,17 @@ def check_policy_kwargs(algo: str, policy: str, kwargs: dict[str, Any], env: Env
     one-line ``ConfigError`` naming ``policy_kwargs`` rather than a traceback from inside
     SB3 once the simulations run. A few milliseconds: the networks are small. The corridor
     as an option is MAPPO's (``algos.options``): TRPO's closed-form distribution would
-    train it jointly whatever the option says."""
+    train it jointly whatever the option says; so are the platoon's strategy numbers
+    (``algos.exploration``)."""
     import gymnasium
     import numpy as np
 
     if algo != "mappo" and kwargs.get("corridor_update", "joint") != "joint":
         raise ConfigError(f"policy_kwargs: corridor_update: option needs mappo, not {algo}")
+    if algo != "mappo" and kwargs.get("strategy_noise", "independent") != "independent":
+        raise ConfigError(  # only MAPPO's rollouts hand the policy its episodes' numbers
+            f"policy_kwargs: strategy_noise: {kwargs['strategy_noise']} needs mappo, not {algo}"
+        )
     space = gymnasium.spaces.Box(-np.inf, np.inf, (env.layout.size,), np.float32)
     action_space = env.action.space(env.scenario.lanes)
     try:

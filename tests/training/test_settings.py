@@ -183,3 +183,12 @@ def test_the_path_shaping_s_discount_follows_the_algorithm_s_gamma_unless_named(
     unshaped = build_settings("mappo", "quick", "paper", algo_overrides={"gamma": 0.98},
                               env_kwargs=named)  # fmt: skip
     assert unshaped.env.reward_weights.path_shaping == 0  # no shaping: nothing to tie
+
+
+def test_the_platoon_s_strategy_numbers_are_mappo_s():
+    kwargs = {"policy_kwargs": {"strategy_noise": "episode"}}
+    with pytest.raises(ConfigError, match="strategy_noise: episode needs mappo, not trpo"):
+        build_settings("trpo", "quick", "congested", algo_overrides=kwargs)
+    on = build_settings("mappo", "quick", "congested", algo_overrides=kwargs)
+    assert on.algo_kwargs["policy_kwargs"]["strategy_noise"] == "episode"
+    assert on.algo_kwargs["policy_kwargs"]["corridor_credit"] == "effect"  # merged

@@ -30,7 +30,10 @@ critic inside the policy (``CorridorPolicy``). On top of PPO this class adds (ov
   their own added once per epoch: PPO clip ``option_clip_range`` against the
   log-probability each was drawn with, advantage normalised over the completed options
   against the policy's ``option_value`` head (coefficient ``option_vf_coef``), entropy
-  coefficient ``option_ent_coef``.
+  coefficient ``option_ent_coef``;
+* **platoon exploration** (a policy with ``strategy_noise: episode``): during rollouts
+  the CVs of an env copy draw their strategies with one uniform number per episode
+  (``algos.exploration``), so whole-platoon yields are in the rollout.
 
 Defaults are the paper's (Appendix A): GAE λ 0.95, γ 0.99, clip 0.2, value clip 0.2,
 entropy 0.01, grad-norm 0.5, 10 epochs, actor lr 3e-4, critic lr 1e-3. Log keys are SB3's
@@ -58,6 +61,7 @@ from stable_baselines3 import PPO
 from stable_baselines3.common.policies import BasePolicy
 
 from sb3_corridor.algos.buffers import GroupedRolloutBuffer
+from sb3_corridor.algos.exploration import EpisodeUniforms
 from sb3_corridor.algos.options import OptionBuffer
 from sb3_corridor.algos.updates import ActorCriticUpdates
 from sb3_corridor.envs.vec import slots_per_env
@@ -178,6 +182,7 @@ class MAPPO(ActorCriticUpdates, PPO):
         self.option_buffer_size = int(option_buffer_size)
         self.option_min = int(option_min)
         self._options: OptionBuffer | None = None
+        self._strategy_uniforms: EpisodeUniforms | None = None
         super().__init__(
             policy,
             env,
@@ -197,7 +202,9 @@ class MAPPO(ActorCriticUpdates, PPO):
         )
 
     def collect_rollouts(self, env, callback, rollout_buffer, n_rollout_steps: int) -> bool:
-        """SB3's, with two changes that leave the rollout as it was:
+        """SB3's, with two changes that leave the rollout as it was (and, with a policy's
+        ``strategy_noise: episode``, the episodes' numbers its strategies are drawn with,
+        ``algos.exploration``):
 
         * on at most ``rollout_threads`` torch threads: the rollout's policy calls (one env
           step's slots at a time) are too small to gain from more, and lose to the
@@ -212,10 +219,18 @@ class MAPPO(ActorCriticUpdates, PPO):
         if defer:
             self.policy.defer_values = True
             rollout_buffer.value_fn = functools.partial(self._rollout_values, threads=threads)
+        if getattr(self.policy, "strategy_noise", "independent") == "episode":
+            if getattr(self, "_strategy_uniforms", None) is None:  # kept across rollouts
+                group = getattr(rollout_buffer, "group_size", 1)
+                self._strategy_uniforms = EpisodeUniforms(
+                    env.num_envs, group, lambda: self._last_episode_starts
+                )
+            self.policy.strategy_uniforms = self._strategy_uniforms
         try:
             with _torch_threads(min(self.rollout_threads or threads, threads)):
                 return super().collect_rollouts(env, callback, rollout_buffer, n_rollout_steps)
         finally:
+            self.policy.strategy_uniforms = None
             if defer:
                 self.policy.defer_values = False
                 rollout_buffer.value_fn = None
@@ -238,9 +253,9 @@ class MAPPO(ActorCriticUpdates, PPO):
         return exited if bool(exited.any()) else None
 
     def _excluded_save_params(self) -> list[str]:
-        """SB3's, and the option buffer (rebuilt empty on load: not JSON, and a saved
-        model must not need unpickling, ``algos.safe_load``)."""
-        return [*super()._excluded_save_params(), "_options"]
+        """SB3's, the option buffer and the episodes' numbers (rebuilt on load: not JSON,
+        and a saved model must not need unpickling, ``algos.safe_load``)."""
+        return [*super()._excluded_save_params(), "_options", "_strategy_uniforms"]
 
     @property
     def uses_options(self) -> bool:
