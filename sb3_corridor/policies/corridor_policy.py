@@ -669,9 +669,10 @@ class CorridorPolicy(ActorCriticPolicy):
         opened = dist.decision & dist.corridor_open & active
         return dist.corridor_drawn(actions) & active, opened
 
-    def option_terms(self, obs: torch.Tensor) -> tuple[Categorical, torch.Tensor]:
-        """Of corridor draws (rows ``obs``): the corridor head's categorical and the
-        ``option_value`` head's value (B,) (``corridor_update: option``, ``algos.options``)."""
+    def option_terms(self, obs: torch.Tensor) -> tuple[Categorical, torch.Tensor, torch.Tensor]:
+        """Of corridor draws (rows ``obs``): the corridor head's categorical, the
+        ``option_value`` head's value (B,) and the head's raw logits (B, lanes), before the
+        categorical normalises them (``corridor_update: option``, ``algos.options``)."""
         graphs = self._global_graphs(obs)
         emb, corridor_in = self.planner.embed(obs, self.layout, graphs)
         extra = self._extra_context(obs)
@@ -679,7 +680,7 @@ class CorridorPolicy(ActorCriticPolicy):
             emb = torch.cat([emb, extra], dim=1)
         dist, corridor_in = self._plan(obs, emb, corridor_in)
         value = self.option_value(corridor_in.detach())[:, 0]
-        return dist.corridor, value
+        return dist.corridor, value, self.planner.corridor_head(corridor_in)
 
     def _predict(self, observation: torch.Tensor, deterministic: bool = False) -> torch.Tensor:
         return self._act(observation, deterministic, log_prob=False)[0]

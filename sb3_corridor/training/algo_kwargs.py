@@ -58,6 +58,8 @@ _RULES: dict[str, tuple[Callable[[Any], bool], str]] = {
     "option_vf_coef": (lambda v: _number(v) and v >= 0, "a number >= 0"),
     "option_buffer_size": (lambda v: _int(v) and v >= 2, "an int >= 2"),
     "option_min": (lambda v: _int(v) and v >= 2, "an int >= 2 (and <= option_buffer_size)"),
+    "option_objective": (lambda v: v in ("clip", "value"), "clip or value"),
+    "option_temperature": (lambda v: _number(v) and v > 0, "a number > 0"),
 }
 
 

@@ -92,9 +92,11 @@ def _model(env, **kwargs) -> MAPPO:
                  policy_kwargs={**KWARGS, **kwargs}, option_min=2)  # fmt: skip
 
 
-def test_the_option_loss_moves_the_corridor_head_toward_the_better_lane():
+@pytest.mark.parametrize("objective", ["clip", "value"])
+def test_the_option_loss_moves_the_corridor_head_toward_the_better_lane(objective):
     env = _env()
     model = _model(env)
+    model.option_objective = objective
     policy = model.policy
     obs = torch.as_tensor(env.reset())
     obs[:, policy.layout.decision] = 1.0
@@ -109,16 +111,25 @@ def test_the_option_loss_moves_the_corridor_head_toward_the_better_lane():
         model._options.completed.append(
             Option(np.arange(SLOTS), obs.numpy(), lanes.numpy(), logp.numpy(), ret)
         )
-    for _ in range(5):
+    losses = []
+    for _ in range(5 if objective == "clip" else 60):
         loss, stats = model._option_loss()
         policy.optimizer.zero_grad()
         loss.backward()
         policy.optimizer.step()
+        losses.append(loss.item())
     with torch.no_grad():
         p1 = policy._actor(obs)[0].corridor.probs[:, 0].mean()
     assert p1 > p0 + 0.01
-    assert set(stats) >= {"option_policy_loss", "option_value_loss", "corridor_entropy"}
+    assert set(stats) >= {"option_value_loss", "corridor_entropy", "corridor_p0"}
     assert stats["corridor_p0"] + stats["corridor_p1"] == pytest.approx(1.0)
+    if objective == "clip":
+        assert "option_policy_loss" in stats
+    else:  # a regression: no clip stops it, the lanes' values approach their returns
+        assert losses[-1] < 0.5 * losses[0] and "option_policy_loss" not in stats
+        with torch.no_grad():
+            q = model.option_temperature * policy.option_terms(obs)[2][0]
+        assert q[0] - q[1] > 1.0  # lane 0: +1 deviation of the returns, lane 1: -1
 
 
 def test_the_corridor_leaves_the_joint_log_probability():
@@ -179,3 +190,19 @@ def test_a_flat_policy_has_no_corridor_draws():
     obs = torch.as_tensor(env.reset())
     drawn, opened = policy.corridor_draws(obs, torch.zeros((SLOTS, 3)))
     assert not drawn.any() and not opened.any() and drawn.shape == (SLOTS,)
+
+
+def test_the_option_objective_and_its_temperature_are_checked():
+    from sb3_corridor.sim.config import ConfigError
+    from sb3_corridor.training.algo_kwargs import check_algo_kwargs
+
+    env = _env()
+    cases = (
+        ({"option_objective": "q"}, "option_objective must be one of"),
+        ({"option_temperature": 0.0}, "option_temperature must be > 0"),
+    )
+    for bad, match in cases:
+        with pytest.raises(ValueError, match=match):
+            MAPPO("hier-gat", env, n_steps=T, batch_size=T * SLOTS, policy_kwargs=KWARGS, **bad)
+        with pytest.raises(ConfigError, match=next(iter(bad))):
+            check_algo_kwargs("mappo", bad)

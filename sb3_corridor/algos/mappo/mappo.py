@@ -85,6 +85,9 @@ def _torch_threads(n: int) -> Iterator[None]:
             th.set_num_threads(after)
 
 
+OPTION_OBJECTIVES = ("clip", "value")  # MAPPO's option_objective
+
+
 class MAPPO(ActorCriticUpdates, PPO):
     """PPO + active masks, value normalisation, value clipping and a critic learning rate.
 
@@ -108,6 +111,18 @@ class MAPPO(ActorCriticUpdates, PPO):
     :param option_buffer_size: completed options the loss reads (the latest ones)
     :param option_min: completed options before the loss starts (>= 2: the advantage is
         normalised over them)
+    :param option_objective: ``clip`` (default): the corridor head is a policy, trained by
+        the clipped surrogate on the options' advantages. ``value``: it is the options'
+        value per lane, a contextual bandit's (h-DQN's meta-controller, on Monte-Carlo
+        returns): ``option_temperature`` x the drawn lane's raw logit is regressed on the
+        option's normalised return, every completed option in the buffer each epoch (no
+        clip: a regression stays valid for options drawn several updates ago), so the
+        draws are the softmax of the values over the temperature. Where the PPO clip lets
+        an option pull the head by ~0.2 in log-probability before it stops, the
+        regression fits each (context, lane) cell to its returns
+    :param option_temperature: ``value``: the softmax temperature, in units of the
+        returns' standard deviation over the buffer (0.25: a lane one deviation better
+        is drawn ~55 times as often)
     :param kwargs: everything ``PPO`` takes
     """
 
@@ -144,6 +159,8 @@ class MAPPO(ActorCriticUpdates, PPO):
         option_vf_coef: float = 0.5,
         option_buffer_size: int = 16,
         option_min: int = 4,
+        option_objective: str = "clip",
+        option_temperature: float = 0.25,
         policy_kwargs: dict[str, Any] | None = None,
         **kwargs: Any,
     ) -> None:
@@ -181,6 +198,15 @@ class MAPPO(ActorCriticUpdates, PPO):
         self.option_vf_coef = float(option_vf_coef)
         self.option_buffer_size = int(option_buffer_size)
         self.option_min = int(option_min)
+        if option_objective not in OPTION_OBJECTIVES:
+            raise ValueError(
+                f"option_objective must be one of {', '.join(OPTION_OBJECTIVES)}, got "
+                f"{option_objective!r}"
+            )
+        if not option_temperature > 0:
+            raise ValueError(f"option_temperature must be > 0, got {option_temperature!r}")
+        self.option_objective = option_objective
+        self.option_temperature = float(option_temperature)
         self._options: OptionBuffer | None = None
         self._strategy_uniforms: EpisodeUniforms | None = None
         super().__init__(
@@ -293,8 +319,9 @@ class MAPPO(ActorCriticUpdates, PPO):
 
     def _option_loss(self) -> tuple[th.Tensor, dict[str, float]] | None:
         """The corridor options' loss on the completed ones (``None`` before
-        ``option_min`` of them): clipped surrogate + value error - entropy bonus, each
-        option weighing 1 whatever its number of rows."""
+        ``option_min`` of them), each option weighing 1 whatever its number of rows:
+        clipped surrogate + value error - entropy bonus (``option_objective: clip``), or
+        the lanes' values' squared error (``value``)."""
         options = self._options
         if options is None or len(options) < self.option_min:
             return None
@@ -302,13 +329,24 @@ class MAPPO(ActorCriticUpdates, PPO):
         dev = self.device
         idx = th.as_tensor(b.index, device=dev)
         n = len(b.returns)
-        corridor, value_rows = self.policy.option_terms(th.as_tensor(b.obs, device=dev))
-        log_prob = corridor.log_prob(th.as_tensor(b.lanes, device=dev).long())
+        corridor, value_rows, logits = self.policy.option_terms(th.as_tensor(b.obs, device=dev))
+        lanes = th.as_tensor(b.lanes, device=dev).long()
+        log_prob = corridor.log_prob(lanes)
         entropy = corridor.entropy()
         weight = 1.0 / th.bincount(idx, minlength=n).to(log_prob.dtype)[idx]
-        value = th.zeros(n, device=dev, dtype=log_prob.dtype).index_add(0, idx, value_rows * weight)
         returns = th.as_tensor(b.returns, device=dev)
         target = (returns - returns.mean()) / (returns.std() + 1e-8)
+        probs = corridor.probs.detach().mean(0)  # the head's mean of each lane on these rows
+        stats = {
+            **{f"corridor_p{k}": float(p) for k, p in enumerate(probs)},
+            "corridor_entropy": float((entropy * weight).sum() / n),
+            "option_return_mean": float(returns.mean()),
+        }
+        if self.option_objective == "value":  # the head's logits are the lanes' values
+            q = self.option_temperature * logits.gather(1, lanes[:, None])[:, 0]
+            loss = ((q - target[idx]).square() * weight).sum() / n
+            return loss, {**stats, "option_value_loss": loss.item()}
+        value = th.zeros(n, device=dev, dtype=log_prob.dtype).index_add(0, idx, value_rows * weight)
         adv = target - value.detach()
         adv = ((adv - adv.mean()) / (adv.std() + 1e-8))[idx]
         ratio = th.exp(log_prob - th.as_tensor(b.log_prob, device=dev))
@@ -318,16 +356,12 @@ class MAPPO(ActorCriticUpdates, PPO):
         value_loss = (value - target).square().mean()
         ent = (entropy * weight).sum() / n
         loss = policy_loss + self.option_vf_coef * value_loss - self.option_ent_coef * ent
-        probs = corridor.probs.detach().mean(0)  # the head's mean of each lane on these rows
-        stats = {
-            **{f"corridor_p{k}": float(p) for k, p in enumerate(probs)},
+        return loss, {
+            **stats,
             "option_policy_loss": policy_loss.item(),
             "option_value_loss": value_loss.item(),
             "option_clip_fraction": float(((ratio - 1).abs() > clip).float().mean()),
-            "corridor_entropy": ent.item(),
-            "option_return_mean": float(returns.mean()),
         }
-        return loss, stats
 
     def _update_learning_rate(self, optimizers) -> None:
         """Like SB3's, but each param group keeps its ``lr_scale`` (critic vs actor)."""
