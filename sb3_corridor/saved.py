@@ -32,9 +32,46 @@ from sb3_corridor.pretrained import index, is_pretrained, model_file
 from sb3_corridor.run_config import read_run_config
 from sb3_corridor.sim.config import ConfigError
 
+MODEL_OPTIONS = ("corridor",)  # what ``MODEL{...}`` may set (:func:`model_spec`)
+
+
+def model_spec(policy: str) -> tuple[str, dict[str, Any]]:
+    """``"RUN/best_model.zip{corridor: 0}"`` -> ``("RUN/best_model.zip", {"corridor": 0})``:
+    a saved model with options, as a baseline takes them (``heuristic{...}``). The one
+    option, ``corridor``, plays a hierarchical model with its planner's corridor lane
+    fixed to that lane (issue 40, item 5: the best constant side beside the learned
+    choice). A policy without a brace after ``.zip`` / ``pretrained:<name>`` has none.
+
+    :raises ValueError: one line: not a mapping, an unknown option, a lane not an int >= 0
+    """
+    name, brace, rest = str(policy).partition("{")
+    if not brace or not (name.endswith(".zip") or is_pretrained(name)):
+        return str(policy), {}
+    import yaml
+
+    try:
+        options = yaml.safe_load(brace + rest)
+    except yaml.YAMLError:
+        options = None
+    if not isinstance(options, dict):
+        raise ValueError(
+            f"policy: {policy!r}: write the options as a mapping, e.g. '{name}{{corridor: 0}}'"
+        )
+    unknown = sorted(set(options) - set(MODEL_OPTIONS))
+    if unknown:
+        raise ValueError(
+            f"policy: {policy!r}: unknown option(s) {unknown}; a model takes {list(MODEL_OPTIONS)}"
+        )
+    lane = options.get("corridor")
+    if "corridor" in options and (isinstance(lane, bool) or not isinstance(lane, int) or lane < 0):
+        raise ValueError(f"policy: {policy!r}: corridor must be a lane index >= 0, got {lane!r}")
+    return name, options
+
 
 def model_path(policy: str) -> str:
-    """The file of a saved-model policy: a path, or a shipped ``pretrained:<name>``."""
+    """The file of a saved-model policy: a path, or a shipped ``pretrained:<name>`` (its
+    options, :func:`model_spec`, left out)."""
+    policy = model_spec(policy)[0]
     return model_file(policy) if is_pretrained(policy) else policy
 
 
@@ -68,6 +105,8 @@ class SavedModel:
     :param allow_pickle: loads with SB3's own loader (runs code from the file)
     :param variant: the scenario variant's fields its observation ends with (``incident``,
         ``follower``, ``junction``: ``ObservationLayout``); none for a plain scenario
+    :param corridor: the policy's ``{corridor: K}`` option (:func:`model_spec`): play with
+        the planner's corridor lane fixed to K; ``None``: its own
     """
 
     policy: str
@@ -80,10 +119,11 @@ class SavedModel:
     allow_pickle: bool = False
     _objects: dict[str, Any] | None = field(default=None, repr=False, compare=False)
     variant: tuple[str, ...] = ()
+    corridor: int | None = None
 
     @classmethod
     def read(cls, policy: str | os.PathLike, allow_pickle: bool = False) -> SavedModel:
-        """Read ``policy`` (a path or ``pretrained:<name>``).
+        """Read ``policy`` (a path or ``pretrained:<name>``, either with ``{corridor: K}``).
 
         :raises ValueError: one line: no such file or shipped model, not a saved model,
             refused by the weights-only loader, or not trained on the corridor env
@@ -92,6 +132,7 @@ class SavedModel:
         from sb3_corridor.algos.safe_load import read_model_data, space_from_entry
 
         policy = str(policy)
+        base, options = model_spec(policy)
         path = Path(model_path(policy))
         if not path.is_file():
             raise ValueError(f"policy: model file {str(path)!r} does not exist")
@@ -120,15 +161,22 @@ class SavedModel:
         except (ValueError, TypeError, IndexError):
             raise ValueError("policy: the model was not trained on corridor observations") from None
         variant = variant_fields(layout)
+        corridor = options.get("corridor")
+        if corridor is not None and not ACTION_TYPES[mode].hierarchical:
+            raise ValueError(
+                f"policy: {policy!r}: corridor fixes a planner's corridor lane; a model of "
+                f"the {mode} action mode has none"
+            )
         return cls(
             policy, path, algo_class, mode, layout.max_vehicles, layout.v2x,
-            _trained_env(policy, path), allow_pickle, objects, variant,
+            _trained_env(base, path), allow_pickle, objects, variant, corridor,
         )  # fmt: skip
 
     @property
     def name(self) -> str:
         """The shipped model's name, or the file's stem."""
-        return self.policy.split(":", 1)[1] if is_pretrained(self.policy) else self.path.stem
+        base = model_spec(self.policy)[0]
+        return base.split(":", 1)[1] if is_pretrained(base) else self.path.stem
 
     def load(self, device: str = "cpu", **kwargs: Any):
         """The model (``algos.registry.load_model``: weights only unless ``allow_pickle``);
@@ -174,6 +222,11 @@ class SavedModel:
             )
         if mixed and self.variant != fields:  # a mixture's model on one variant: others 0
             config = config.replace(observe_variants=self.variant)
+        if self.corridor is not None and self.corridor >= config.scenario.lanes:
+            raise ValueError(
+                f"policy: {self.policy!r}: corridor {self.corridor} is not one of the "
+                f"scenario's {config.scenario.lanes} lanes"
+            )
         return config
 
     @property

@@ -111,3 +111,63 @@ def test_a_shipped_model_acts_in_its_vec_env(policy):
         assert obs.shape == (vec.num_envs, *model.observation_space.shape)
     finally:
         vec.close()
+
+
+def test_a_model_s_options_parse_like_a_baseline_s():
+    from sb3_corridor.saved import model_spec
+
+    assert model_spec("run/best_model.zip") == ("run/best_model.zip", {})
+    assert model_spec("run/best_model.zip{corridor: 1}") == ("run/best_model.zip", {"corridor": 1})
+    assert model_spec("pretrained:congested-hier-gat{corridor: 0}")[1] == {"corridor": 0}
+    assert model_spec("heuristic{reaction_distance: 300}")[1] == {}  # a baseline's own
+    for bad, match in (
+        ("m.zip{corridor: 1", "write the options as a mapping"),
+        ("m.zip{side: 1}", r"unknown option\(s\) \['side'\]"),
+        ("m.zip{corridor: -1}", "corridor must be a lane index >= 0"),
+        ("m.zip{corridor: left}", "corridor must be a lane index >= 0"),
+    ):
+        with pytest.raises(ValueError, match=match):
+            model_spec(bad)
+
+
+def test_a_model_with_its_corridor_fixed_plays_that_lane():
+    """``{corridor: K}``: the planner's corridor entry of every action is K, the rest the
+    model's own for that plan (fixed to the lane it picks anyway: its own actions); a lane
+    the scenario lacks is one line."""
+    from types import SimpleNamespace
+
+    import torch
+
+    from sb3_corridor.evaluation.runner import _PolicyRunner
+
+    fixed = SavedModel.read("pretrained:congested-hier-gat{corridor: 1}")
+    assert fixed.corridor == 1 and fixed.name == "congested-hier-gat"
+    assert SavedModel.read("pretrained:congested-hier-gat").corridor is None
+    with pytest.raises(ValueError, match="corridor 2 is not one of the scenario's 2 lanes"):
+        SavedModel.read("pretrained:congested-hier-gat{corridor: 2}").env_config()
+    made = fixed.make_env()  # built, not started: no SUMO
+    try:
+        space = made.observation_space(made.possible_agents[0])
+        space.seed(0)
+        torch.manual_seed(0)
+        obs = {}
+        for a in made.possible_agents:
+            row = space.sample()
+            row[made.layout.active] = 1.0
+            row[made.layout.decision] = 1.0
+            obs[a] = row
+        env = SimpleNamespace(possible_agents=made.possible_agents, agents=made.possible_agents,
+                              config=made.config, layout=made.layout)  # fmt: skip
+        for lane in (0, 1):
+            runner = _PolicyRunner(f"pretrained:congested-hier-gat{{corridor: {lane}}}")
+            acts = runner.actions(env, obs)
+            assert {float(v[1]) for v in acts.values()} == {float(lane)}
+        own = _PolicyRunner("pretrained:congested-hier-gat").actions(env, obs)
+        a = made.possible_agents[0]
+        lane = int(own[a][1])  # fixed to the lane it chose itself: its own actions
+        same = _PolicyRunner(f"pretrained:congested-hier-gat{{corridor: {lane}}}")
+        np.testing.assert_allclose(same.actions(env, obs)[a], own[a])
+        other = _PolicyRunner(f"pretrained:congested-hier-gat{{corridor: {1 - lane}}}")
+        assert other._model.policy.fixed_corridor == 1 - lane  # the controller refines for it
+    finally:
+        made.close()

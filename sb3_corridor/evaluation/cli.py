@@ -7,6 +7,8 @@ Examples::
         --json heuristic.json
     python -m sb3_corridor.evaluate --policy logs/mappo/.../best_model.zip nocontrol empty
     python -m sb3_corridor.evaluate --scenario paper --vehicles 9-12 --cv-rate 0.67
+    python -m sb3_corridor.evaluate --scenario congested-incident --env-kwargs incident_lane:2 \
+        --policy RUN/best_model.zip "RUN/best_model.zip{corridor: 0}" informed --cv-rate 1.0
 
 The scenario is ``congested`` (the benchmark) unless ``--scenario`` or a ``--config``
 file names another; episodes are the held-out seed list of ``--seed`` (default 1, as every
@@ -56,7 +58,9 @@ def build_parser() -> argparse.ArgumentParser:
         help="baseline name(s) ("
         + "; ".join(f"{b.name}: {b.description}" for b in BASELINES.values())
         + "), saved model .zip path(s) and/or shipped models pretrained:<name> "
-        f"(pretrained:list lists them); default: {' '.join(DEFAULT_POLICIES)}",
+        "(pretrained:list lists them), a hierarchical one with its planner's corridor "
+        "fixed to lane K as 'MODEL{corridor: K}' (the best constant side beside its own "
+        f"choice); default: {' '.join(DEFAULT_POLICIES)}",
     )
     p.add_argument("--episodes", type=int, default=100, help="episodes per policy (default 100)")
     p.add_argument(

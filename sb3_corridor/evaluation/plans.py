@@ -59,6 +59,7 @@ def measure(
     lanes = config.scenario.lanes
     if corridor is not None and not 0 <= corridor < lanes:
         raise ValueError(f"corridor: lane {corridor} is not one of the {lanes} lanes")
+    policy.fixed_corridor = corridor  # the controller refines for the fixed lane
     env = CorridorParallelEnv(config)
     groups: dict[str, list[np.ndarray]] = {name: [] for name in (*BIN_NAMES, "unknown")}
     t_emv, returns = [], []
@@ -71,10 +72,6 @@ def measure(
             while env.agents:
                 _record(policy, env, obs, config, groups)
                 actions = runner.actions(env, obs)
-                if corridor is not None:
-                    actions = {
-                        a: np.concatenate([[v[0], corridor], v[2:]]) for a, v in actions.items()
-                    }
                 obs, rewards, *_ = env.step(actions)
                 for agent, r in rewards.items():
                     ret[agent] = ret.get(agent, 0.0) + float(r)

@@ -7,7 +7,9 @@ workers: episode i always runs on seed ``episode_seeds(seed, n)[i]``.
 
 A policy is a baseline name (``sb3_corridor.baselines``) or the path of a saved SB3
 model (``.zip``, any algorithm of ``sb3_corridor.algos``), run deterministically through
-``model.predict``; a recurrent model's LSTM state is carried through the episode.
+``model.predict``; a recurrent model's LSTM state is carried through the episode. A
+hierarchical model with ``{corridor: K}`` after its name plays with its planner's
+corridor lane fixed to K (``saved.model_spec``).
 """
 
 from __future__ import annotations
@@ -28,7 +30,7 @@ from sb3_corridor.envs.vec import WorkerFailure
 from sb3_corridor.evaluation.stats import summarize
 from sb3_corridor.pretrained import is_pretrained
 from sb3_corridor.progress import progress_bar
-from sb3_corridor.saved import SavedModel
+from sb3_corridor.saved import SavedModel, model_spec
 from sb3_corridor.sim.collisions import collision_rates
 from sb3_corridor.threads import configure as configure_threads
 
@@ -47,7 +49,8 @@ def check_policy(policy: str, allow_pickle: bool = False) -> str:
     if is_baseline(policy):
         get_baseline(policy)  # options are checked here
         return policy
-    if is_pretrained(policy) or policy.endswith(".zip"):
+    base = model_spec(policy)[0]
+    if is_pretrained(base) or base.endswith(".zip"):
         SavedModel.read(policy, allow_pickle)
         return policy
     raise ValueError(
@@ -76,6 +79,8 @@ class _PolicyRunner:
             self._saved = SavedModel.read(policy, allow_pickle)
             self._model = self._saved.load()
             self._recurrent = is_recurrent(self._model)
+            if self._saved.corridor is not None:  # the planner fixed to one side
+                self._model.policy.fixed_corridor = self._saved.corridor
 
     def reset(self) -> None:
         """Start of an episode: forget any recurrent state."""

@@ -334,6 +334,9 @@ class CorridorPolicy(ActorCriticPolicy):
         #: ``() -> (B,)`` uniform numbers of the rollout's vector entries, or ``None``
         #: (independent draws); set by MAPPO during its rollouts (``strategy_noise``)
         self.strategy_uniforms: Callable[[], torch.Tensor] | None = None
+        #: a lane the planner's corridor is fixed to (evaluation's ``MODEL{corridor: K}``,
+        #: ``saved.model_spec``), the controller refining for it; ``None``: the head's
+        self.fixed_corridor: int | None = None
         if control_log_std is not None:
             control_log_std = tuple(float(v) for v in control_log_std)
             if len(control_log_std) != self.control_dim:
@@ -638,6 +641,8 @@ class CorridorPolicy(ActorCriticPolicy):
             tied = self.shared_corridor and not deterministic  # groups only where drawn
             groups = self._corridor_groups(obs, graphs) if tied else None
             plan = dist.plan(deterministic, groups, uniforms)
+            if self.fixed_corridor is not None:
+                plan[:, 1] = self.fixed_corridor
             dist.set_control(controller(plan), self.log_std)
             actions = torch.cat([plan.to(obs.dtype), dist.control(deterministic)], dim=1)
         return actions, (dist.log_prob(actions) if log_prob else None)

@@ -31,6 +31,7 @@ from sb3_corridor.envs.config import EnvConfig
 from sb3_corridor.evaluation.runner import METRIC_KEYS, evaluate_policies
 from sb3_corridor.evaluation.stats import paired_difference, summarize
 from sb3_corridor.pretrained import is_pretrained, model_file
+from sb3_corridor.saved import model_spec
 from sb3_corridor.sim.collisions import collision_rates
 
 # the code a cell's result depends on: the simulation and env for every cell, plus the
@@ -54,13 +55,16 @@ def code_version(parts: tuple[str, ...]) -> str:
 
 
 def _policy_id(policy: str) -> str:
-    if is_pretrained(policy):  # a shipped file changes with the package: hash its bytes
-        data = Path(model_file(policy)).read_bytes()
-        return f"{policy}:{hashlib.sha1(data).hexdigest()}@{code_version(_MODEL_CODE)}"
-    if not policy.endswith(".zip"):
+    base, options = model_spec(policy)
+    extra = json.dumps(options, sort_keys=True) if options else ""  # {corridor: K}
+    if is_pretrained(base):  # a shipped file changes with the package: hash its bytes
+        data = Path(model_file(base)).read_bytes()
+        return f"{base}{extra}:{hashlib.sha1(data).hexdigest()}@{code_version(_MODEL_CODE)}"
+    if not base.endswith(".zip"):
         return f"{policy}@{code_version(_ENV_CODE)}"
-    st = os.stat(policy)
-    return f"{os.path.abspath(policy)}:{st.st_size}:{st.st_mtime_ns}@{code_version(_MODEL_CODE)}"
+    st = os.stat(base)
+    ident = f"{os.path.abspath(base)}{extra}:{st.st_size}:{st.st_mtime_ns}"
+    return f"{ident}@{code_version(_MODEL_CODE)}"
 
 
 def cell_key(policy: str, config: EnvConfig, seeds: list[int]) -> str:
