@@ -83,8 +83,10 @@ class ActorCriticUpdates:
         return th.max(self._value_error(v_n, ret_n), self._value_error(v_clip, ret_n)).mean()
 
     def _clip_gradients(self) -> dict[str, float]:
-        """Clip the actor's and the critic's gradients (each, or jointly); their norms."""
-        actor, critic = (g["params"] for g in self.policy.optimizer.param_groups)
+        """Clip the actor's and the critic's gradients (each, or jointly); their norms. A
+        third group (the corridor head's own learning rate) is clipped with the actor."""
+        actor, critic, *rest = (g["params"] for g in self.policy.optimizer.param_groups)
+        actor = [*actor, *(p for group in rest for p in group)]
         if not self.separate_grad_clip:
             total = float(th.nn.utils.clip_grad_norm_([*actor, *critic], self.max_grad_norm))
             return {"actor": total, "critic": total}

@@ -209,6 +209,13 @@ class CorridorPolicy(ActorCriticPolicy):
         -5.09): two equilibria, and which one a seed starts in decided how long it failed
         (``reports/findings.md``). Each row's marginal is still its own categorical:
         log-probabilities, entropy, the argmax and evaluation's draws are unchanged
+    :param corridor_lr_scale: the corridor head's learning rate / the actor's (a third
+        optimizer param group, clipped with the actor's). 1 (default, as models saved
+        before it): one actor group. The option's update (``corridor_update: option``)
+        gets ~1 completed option per rollout, ~150 in a quick run: at the actor's
+        learning rate the head's weight on the variant's fields (the closed lane as
+        lane / lanes, 0 or 0.67) moves ~3e-4 per step, ~0.2 in a run, while the logits'
+        gap between the cases' right sides is several units
     """
 
     default_variant = "hier-gat"
@@ -246,6 +253,7 @@ class CorridorPolicy(ActorCriticPolicy):
         corridor_credit: str = "all",
         corridor_update: str = "joint",
         strategy_noise: str = "independent",
+        corridor_lr_scale: float = 1.0,
         **kwargs: Any,
     ) -> None:
         variant = variant or self.default_variant
@@ -272,6 +280,9 @@ class CorridorPolicy(ActorCriticPolicy):
         if not critic_lr_scale > 0:
             raise ValueError(f"critic_lr_scale must be > 0, got {critic_lr_scale!r}")
         self.critic_lr_scale = float(critic_lr_scale)
+        if not corridor_lr_scale > 0:
+            raise ValueError(f"corridor_lr_scale must be > 0, got {corridor_lr_scale!r}")
+        self.corridor_lr_scale = float(corridor_lr_scale)
         if action_output_gain is not None and not action_output_gain > 0:
             raise ValueError(f"action_output_gain must be > 0 or None, got {action_output_gain!r}")
         self.action_output_gain = action_output_gain
@@ -388,17 +399,25 @@ class CorridorPolicy(ActorCriticPolicy):
         return self.controller.scale
 
     def _make_optimizer(self, lr: float) -> None:
-        """Two param groups, actor then critic, each with its ``lr_scale`` (the critic's is
-        ``critic_lr_scale``, with the ``option_value`` head if any); MAPPO clips and
-        schedules them separately."""
+        """Param groups actor, critic (and the corridor head's), each with its
+        ``lr_scale`` (the critic's is ``critic_lr_scale``, with the ``option_value`` head
+        if any; the corridor head's ``corridor_lr_scale``, a group of its own only when it
+        is not 1); MAPPO clips the critic apart and schedules each."""
         critic = {id(p) for p in self.critic.parameters()}
         if hasattr(self, "option_value"):
             critic |= {id(p) for p in self.option_value.parameters()}
+        head = set()
+        if self.hierarchical and self.corridor_lr_scale != 1.0:
+            head = {id(p) for p in self.planner.corridor_head.parameters()}
         groups = [
-            {"params": [p for p in self.parameters() if id(p) not in critic], "lr_scale": 1.0},
+            {"params": [p for p in self.parameters() if id(p) not in critic | head],
+             "lr_scale": 1.0},
             {"params": [p for p in self.parameters() if id(p) in critic],
              "lr_scale": self.critic_lr_scale},
         ]  # fmt: skip
+        if head:
+            params = [p for p in self.parameters() if id(p) in head]
+            groups.append({"params": params, "lr_scale": self.corridor_lr_scale})
         kwargs = dict(self.optimizer_kwargs)
         fused = self.optimizer_class is torch.optim.Adam and not {"fused", "foreach"} & set(kwargs)
         if fused:
@@ -460,6 +479,7 @@ class CorridorPolicy(ActorCriticPolicy):
             graph_config=self.graph_config,
             deduplicate=self.deduplicate,
             critic_lr_scale=self.critic_lr_scale,
+            corridor_lr_scale=self.corridor_lr_scale,
             action_output_gain=self.action_output_gain,
             agent_aware_critic=self.agent_aware_critic,
             action_mode=self.action_mode,

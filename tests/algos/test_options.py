@@ -206,3 +206,24 @@ def test_the_option_objective_and_its_temperature_are_checked():
             MAPPO("hier-gat", env, n_steps=T, batch_size=T * SLOTS, policy_kwargs=KWARGS, **bad)
         with pytest.raises(ConfigError, match=next(iter(bad))):
             check_algo_kwargs("mappo", bad)
+
+
+def test_the_corridor_head_can_learn_at_its_own_rate(tmp_path):
+    """``corridor_lr_scale``: the corridor head in a third param group at that multiple of
+    the actor's learning rate (the schedule keeps it), clipped with the actor; 1 keeps
+    the two groups of models saved before it."""
+    env = _env(dones_at=5)
+    model = _model(env, corridor_lr_scale=30.0)
+    groups = model.policy.optimizer.param_groups
+    head = {id(p) for p in model.policy.planner.corridor_head.parameters()}
+    assert len(groups) == 3 and {id(p) for p in groups[2]["params"]} == head
+    model.learn(2 * T * SLOTS)
+    lrs = [g["lr"] for g in model.policy.optimizer.param_groups]
+    assert lrs[2] == pytest.approx(30.0 * lrs[0])
+    path = tmp_path / "m.zip"
+    model.save(path)
+    loaded = MAPPO.load(path, env=env)
+    assert len(loaded.policy.optimizer.param_groups) == 3
+    assert len(_model(env).policy.optimizer.param_groups) == 2
+    with pytest.raises(ValueError, match="corridor_lr_scale must be > 0"):
+        _model(env, corridor_lr_scale=0.0)
