@@ -164,8 +164,17 @@ congested-quick:
 # 28.7 s with lane 0 closed where every rule gives the floor), the team mean learned the
 # yield (16.67 s there at 100k; reports/findings.md, "The corridor draw as an option");
 # the other variants were measured with the team mean only
-congested-incident-quick: &variant_quick
+congested-2emv-quick: &variant_quick
   env_kwargs: {cv_term_credit: team}
-congested-2emv-quick: *variant_quick
 congested-junction-quick: *variant_quick
 congested-mix-quick: *variant_quick
+# congested-incident's quick preset learns its corridor's side per closed lane (issue 40,
+# item 1): the platoon's draw an option trained as a bandit (option_objective: value, the
+# head fitted to each draw's return) and the platoon's strategies drawn per episode
+# (strategy_noise: episode). Seed 0 with incident_lane [0, 2]: the informed side in 100 of
+# 100 episodes of each case, where the option's clipped update and the joint one held the
+# rule's side in both (reports/findings.md, "congested-incident: the side follows ...")
+congested-incident-quick:
+  env_kwargs: {cv_term_credit: team}
+  policy_kwargs: {corridor_update: option, strategy_noise: episode}
+  option_objective: value

@@ -150,6 +150,17 @@ def _listing(capsys) -> dict[str, str]:
     return {row[1]: (row[0], row[-1] if len(row) > 4 else "") for row in rows}, out
 
 
+SHIPPED_SPECS = sorted((Path(__file__).parents[2] / "sb3_corridor/experiments/specs").glob("*.yml"))
+
+
+@pytest.mark.parametrize("spec", SHIPPED_SPECS, ids=lambda p: p.stem)
+def test_every_shipped_spec_resolves_every_run(spec, tmp_path, capsys):
+    """A preset change reaches every spec that trains on it: each run's settings resolve
+    (a flat policy given a planner's option is one error line, and no grid would start)."""
+    assert _grid(str(spec), "--dry-run", "--out", str(tmp_path / "out")) == 0
+    assert "error" not in capsys.readouterr().err
+
+
 def test_dry_run_lists_runs_and_a_changed_spec_changes_only_its_runs(tmp_path, capsys):
     data = _with(
         TINY,

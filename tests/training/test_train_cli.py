@@ -228,6 +228,14 @@ def test_congested_blocks_replace_the_paper_presets():
             "cv_term_credit"] == "team"  # fmt: skip
     assert load_hyperparams("mappo", "quick", scenario="congested-heavy")["env_kwargs"][
         "cv_term_credit"] == "own"  # fmt: skip
+    # the incident's learns its side per case: the corridor a bandit, the platoon's
+    # strategies drawn together (findings, "congested-incident: the side follows ...")
+    inc = load_hyperparams("mappo", "quick", scenario="congested-incident")
+    assert inc["option_objective"] == "value"
+    bandit = {"corridor_context": True, "corridor_update": "option", "strategy_noise": "episode"}
+    assert inc["policy_kwargs"] == {**quick["policy_kwargs"], **bandit}
+    for variant in ("congested-2emv", "congested-junction", "congested-mix"):
+        assert "option_objective" not in load_hyperparams("mappo", "quick", scenario=variant)
 
 
 @pytest.mark.slow

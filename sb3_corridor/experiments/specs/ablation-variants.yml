@@ -29,9 +29,11 @@ methods:                    # preset quick on congested-* = hyperparams blocks c
     label: "flat-gat (w/o hierarchy: lateral commands)"
     env_kwargs: {action_mode: lateral, corridor_commit: false}  # no corridor lane to hold
     # the preset's corridor options are the planner's: off for a flat policy (-params
-    # mappings merge into the preset's since 451d281, so they are named)
+    # mappings merge into the preset's since 451d281, so they are named; the incident's
+    # corridor option and platoon strategy numbers since 41650ec)
     hyperparams: {policy_kwargs: {action_mode: lateral, local_context: true, control_log_std: null,
-                                  shared_corridor: false, corridor_credit: all, corridor_context: false}}
+                                  shared_corridor: false, corridor_credit: all, corridor_context: false,
+                                  corridor_update: joint, strategy_noise: independent}}
   mlp: {algo: mappo, policy: mlp, preset: quick, label: "mlp (w/o graph)"}
   # one model for all three (issue 28): trained once on congested-mix (3 lanes, each
   # episode one variant), evaluated in every scenario's columns; on congested-2emv
