@@ -153,6 +153,7 @@ def _listing(capsys) -> dict[str, str]:
 SHIPPED_SPECS = sorted((Path(__file__).parents[2] / "sb3_corridor/experiments/specs").glob("*.yml"))
 
 
+@pytest.mark.slow  # no SUMO, but ~1 s a spec: kept out of the fast tier's minute
 @pytest.mark.parametrize("spec", SHIPPED_SPECS, ids=lambda p: p.stem)
 def test_every_shipped_spec_resolves_every_run(spec, tmp_path, capsys):
     """A preset change reaches every spec that trains on it: each run's settings resolve
