@@ -25,6 +25,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+from sb3_corridor.baselines.registry import options_mapping
 from sb3_corridor.envs.actions import ACTION_TYPES, action_mode_of_space
 from sb3_corridor.envs.config import EnvConfig
 from sb3_corridor.envs.observation import ObservationEncoder, ObservationLayout, variant_fields
@@ -47,16 +48,7 @@ def model_spec(policy: str) -> tuple[str, dict[str, Any]]:
     name, brace, rest = str(policy).partition("{")
     if not brace or not (name.endswith(".zip") or is_pretrained(name)):
         return str(policy), {}
-    import yaml
-
-    try:
-        options = yaml.safe_load(brace + rest)
-    except yaml.YAMLError:
-        options = None
-    if not isinstance(options, dict):
-        raise ValueError(
-            f"policy: {policy!r}: write the options as a mapping, e.g. '{name}{{corridor: 0}}'"
-        )
+    options = options_mapping(str(policy), brace + rest, f"{name}{{corridor: 0}}")
     unknown = sorted(set(options) - set(MODEL_OPTIONS))
     if unknown:
         raise ValueError(

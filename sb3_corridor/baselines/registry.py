@@ -180,18 +180,21 @@ def split_options(policy: str) -> tuple[str, dict[str, Any]]:
     name, brace, rest = policy.partition("{")
     if not brace or name.strip() not in BASELINES:
         return policy, {}
+    return name.strip(), options_mapping(policy, brace + rest, "heuristic{reaction_distance: 300}")
+
+
+def options_mapping(policy: str, text: str, example: str) -> dict[str, Any]:
+    """The YAML mapping ``text`` (``{...}``) after a policy's name; ``ValueError`` naming
+    ``policy`` and an ``example`` when it is not one (also a model's, ``saved.model_spec``)."""
     import yaml
 
     try:
-        options = yaml.safe_load(brace + rest)
+        options = yaml.safe_load(text)
     except yaml.YAMLError:
         options = None
     if not isinstance(options, dict):
-        raise ValueError(
-            f"policy: {policy!r}: write the options as a mapping, e.g. "
-            "'heuristic{reaction_distance: 300}'"
-        )
-    return name.strip(), options
+        raise ValueError(f"policy: {policy!r}: write the options as a mapping, e.g. '{example}'")
+    return options
 
 
 def is_baseline(policy: str) -> bool:

@@ -143,19 +143,23 @@ def test_every_cv_yielding_away_from_the_rule_s_corridor_lets_the_emv_through(ma
     assert wrong["t_emv"] > 30.0 and random["t_emv"] > 30.0
 
 
+def _shaped(gamma: float, **changes) -> EnvConfig:
+    """``congested`` at 100 % CV in the maneuver mode, paying ``path_shaping`` alone."""
+    return EnvConfig.from_kwargs(
+        scenario="congested",
+        cv_rate=1.0,
+        action_mode="maneuver",
+        max_vehicles=72,
+        reward_weights={"path_shaping": 1.0},
+        reward_constants={"shaping_gamma": gamma},
+        **changes,
+    )
+
+
 @pytest.mark.slow
 def test_path_shaping_pays_a_cv_for_leaving_the_emv_s_path_and_telescopes(make_env):
     gamma = 0.99
-    env = make_env(
-        EnvConfig.from_kwargs(
-            scenario="congested",
-            cv_rate=1.0,
-            action_mode="maneuver",
-            max_vehicles=72,
-            reward_weights={"path_shaping": 1.0},
-            reward_constants={"shaping_gamma": gamma},
-        )
-    )
+    env = make_env(_shaped(gamma))
     _, shaping = _play(env, 2, [0, 0, 0, 0])
     # its sign: +1 when a CV leaves the path, -gamma when it enters, (1 - gamma) while in it
     leave = np.isclose(shaping, 1.0)
@@ -173,17 +177,7 @@ def test_path_shaping_pays_a_cv_for_leaving_the_emv_s_path_and_telescopes(make_e
 @pytest.mark.slow
 def test_at_the_time_limit_the_potential_stays_for_the_bootstrap(make_env):
     gamma = 0.99
-    env = make_env(
-        EnvConfig.from_kwargs(
-            scenario="congested",
-            cv_rate=1.0,
-            action_mode="maneuver",
-            max_vehicles=72,
-            time_limit=8.0,
-            reward_weights={"path_shaping": 1.0},
-            reward_constants={"shaping_gamma": gamma},
-        )
-    )
+    env = make_env(_shaped(gamma, time_limit=8.0))
     metrics, shaping = _play(env, 2, [2, 0, 0, 0])  # everyone holds: no one leaves the path
     assert not metrics["emv_finished"]  # cut by the clock
     # a CV still in the EMV's path at the cut gets gamma * (-1) - (-1), as on every step
